@@ -1,0 +1,110 @@
+"""Identify eta, corner frequency and damping ratio from a measured transmissibility.
+
+Two ways, for two situations:
+
+* ``identify_mode``, when the mechanism and the loop filter are known (the simulator, a
+  modelled rig): invert eq. 15 for the loop gain the mode actually sees,
+  L N_eff = (1 + c/k s) w_i^2 (1/T - 1) / s^2 - 1, divide by the known filter L(s), fit
+  N_eff = g_P + g_I/s + g_II/s^2, and read eta, w_c and zeta_a off eqs. 23-25. The loop's
+  filters and delays then show up as what they do to the design, not as a misfit.
+* ``fit_second_order``, model-free: the shape of eq. 27, T(s) = eta w_c^2 (1 + c/k s) / (s^2 + 2 zeta w_c s + w_c^2), by
+linear least squares on T (s^2 + a1 s + a0) = b0 (1 + c/k s) (Levy's method), each frequency
+weighted by 1 / |T| so that the small high-frequency values count as much as the peak.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+__all__ = ['ModeIdentification', 'SecondOrderFit', 'fit_second_order', 'identify_mode']
+
+
+@dataclasses.dataclass(frozen=True)
+class SecondOrderFit:
+    """Identified parameters of one mode's transmissibility."""
+
+    eta: float               # rate of low-frequency transmissibility (eq. 23)
+    corner_hz: float         # corner frequency omega_c / 2 pi (eq. 24)
+    damping_ratio: float     # zeta_a (eq. 25)
+    residual: float          # rms relative misfit over the band
+
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def fit_second_order(frequencies_hz, response, c_over_k: float,
+                     band_hz=(2.0, 50.0)) -> SecondOrderFit:
+    """Fit eq. 27's shape to a complex frequency response over band_hz (inclusive)."""
+    f = np.asarray(frequencies_hz, dtype=float)
+    t = np.asarray(response, dtype=complex)
+    keep = (f >= band_hz[0]) & (f <= band_hz[1])
+    if np.count_nonzero(keep) < 3:
+        raise ValueError(f'need at least 3 frequencies in the band {band_hz} Hz to fit')
+    s, t = 2j * np.pi * f[keep], t[keep]
+    weight = 1.0 / np.abs(t)
+    # T s^2 = -a1 T s - a0 T + b0 (1 + c/k s): unknowns (a1, a0, b0), real.
+    columns = np.stack([-t * s, -t, 1.0 + c_over_k * s], axis=1) * weight[:, None]
+    rhs = t * s ** 2 * weight
+    system = np.vstack([columns.real, columns.imag])
+    a1, a0, b0 = np.linalg.lstsq(system, np.concatenate([rhs.real, rhs.imag]), rcond=None)[0]
+    if a0 <= 0.0:
+        raise ValueError('the response does not look like a damped second-order system')
+    corner = np.sqrt(a0)
+    model = b0 * (1.0 + c_over_k * s) / (s ** 2 + a1 * s + a0)
+    residual = float(np.sqrt(np.mean(np.abs(model / t - 1.0) ** 2)))
+    return SecondOrderFit(eta=float(b0 / a0), corner_hz=float(corner / (2 * np.pi)),
+                          damping_ratio=float(a1 / (2 * corner)), residual=residual)
+
+
+@dataclasses.dataclass(frozen=True)
+class ModeIdentification:
+    """Effective sub-controller gains of one mode and the design they amount to."""
+
+    g_P: float
+    g_I: float
+    g_II: float
+    eta: float               # eq. 23
+    corner_hz: float         # eq. 24
+    damping_ratio: float     # eq. 25
+    residual: float          # rms relative misfit of N_eff over the band
+
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def identify_mode(frequencies_hz, response, omega: float, c_over_k: float,
+                  loop_filter=None, band_hz=(1.0, 50.0)) -> ModeIdentification:
+    """Effective eta, corner frequency and damping of one mode from its transmissibility.
+
+    Args:
+        frequencies_hz, response: the mode's measured q_Phi / d_Phi.
+        omega: the mode's natural frequency, rad/s.
+        c_over_k: leg damping over stiffness, s.
+        loop_filter: L(j w) at frequencies_hz (None for no filter).
+        band_hz: the frequencies used.
+    """
+    f = np.asarray(frequencies_hz, dtype=float)
+    t = np.asarray(response, dtype=complex)
+    keep = (f >= band_hz[0]) & (f <= band_hz[1])
+    if np.count_nonzero(keep) < 3:
+        raise ValueError(f'need at least 3 frequencies in the band {band_hz} Hz to identify')
+    s = 2j * np.pi * f[keep]
+    stiffness = (1.0 + c_over_k * s) * omega ** 2
+    loop = stiffness * (1.0 / t[keep] - 1.0) / s ** 2 - 1.0
+    if loop_filter is not None:
+        loop = loop / np.asarray(loop_filter, dtype=complex)[keep]
+    weight = 1.0 / np.abs(loop)
+    columns = np.stack([np.ones_like(s), 1.0 / s, 1.0 / s ** 2], axis=1) * weight[:, None]
+    rhs = loop * weight
+    g_p, g_i, g_ii = np.linalg.lstsq(np.vstack([columns.real, columns.imag]),
+                                     np.concatenate([rhs.real, rhs.imag]), rcond=None)[0]
+    fitted = g_p + g_i / s + g_ii / s ** 2
+    residual = float(np.sqrt(np.mean(np.abs(fitted / loop - 1.0) ** 2)))
+    eta = omega ** 2 / (g_ii + omega ** 2)
+    corner = omega / np.sqrt(eta * (1.0 + g_p)) if eta * (1.0 + g_p) > 0 else float('nan')
+    damping = eta * corner * (g_i / (2.0 * omega ** 2) + 0.5 * c_over_k)
+    return ModeIdentification(g_P=float(g_p), g_I=float(g_i), g_II=float(g_ii),
+                              eta=float(eta), corner_hz=float(corner / (2 * np.pi)),
+                              damping_ratio=float(damping), residual=residual)

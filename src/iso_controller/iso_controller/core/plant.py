@@ -1,0 +1,108 @@
+"""The mechanism as a sampled plant: the full 6-DOF model with base excitation (eq. 4).
+
+In the coordinates e = q - T d (payload pose relative to the pose that moves rigidly with
+the base, so that l = J e), eq. 4 with massless legs reads
+
+    M e_dd + D e_d + K e = J^T f - M T a_d
+
+with a_d the base acceleration (twist at the rig-frame origin). This is why the disturbance
+is a base acceleration, as in the paper's simulation (Sec. IV). The measured quantities:
+
+    r   = k J e + c J e_d          passive leg force (spring and damper, eq. 1)
+    f_s = f - r                    force sensor (eq. 1), N
+    q_dd = M^-1 J^T f_s            payload acceleration at its centre of mass, m/s^2, rad/s^2
+
+Discretisation is exact for the actuator force held between samples (zero-order hold) and
+for a base acceleration that is linear between samples (first-order hold).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg
+
+from .mechanism import MechanismModel
+
+__all__ = ['DiscretePlant', 'continuous_plant']
+
+
+def continuous_plant(model: MechanismModel):
+    """(A, B_f, B_a, R, Q): x_dot = A x + B_f f + B_a a_d; r = R x; q_dd = Q (f - r).
+
+    State x = [e, e_dot] (12), SI units.
+    """
+    m_inv = np.linalg.inv(model.M)
+    a = np.block([[np.zeros((6, 6)), np.eye(6)], [-m_inv @ model.K, -m_inv @ model.D]])
+    b_f = np.vstack([np.zeros((6, 6)), m_inv @ model.J.T])
+    b_a = np.vstack([np.zeros((6, 6)), -model.T])
+    rig = model.rig
+    r = np.hstack([rig.stiffness * model.J, rig.damping * model.J])
+    return a, b_f, b_a, r, m_inv @ model.J.T
+
+
+class DiscretePlant:
+    """The 6-DOF plant sampled at sample_rate_hz; holds its own state.
+
+    One sample period n -> n+1: the actuators apply a constant force (the command the loop
+    delivers for this interval) and the base acceleration goes linearly from a[n] to a[n+1].
+    """
+
+    def __init__(self, model: MechanismModel, sample_rate_hz: float):
+        if not (np.isfinite(sample_rate_hz) and sample_rate_hz > 0.0):
+            raise ValueError(f'sample rate must be positive, got {sample_rate_hz}')
+        self.model = model
+        self.sample_rate_hz = float(sample_rate_hz)
+        self.dt = 1.0 / self.sample_rate_hz
+        a, b_f, b_a, self.r_matrix, self.accel_matrix = continuous_plant(model)
+        self._a, self._b_a = a, b_a
+        n = a.shape[0]
+        # exp of [[A, B_f, B_a, 0], [0, 0, 0, 0], [0, 0, 0, I/dt], [0, 0, 0, 0]] * dt gives the
+        # hold integrals: ZOH for f, and for the ramp of a_d the two first-order-hold terms.
+        big = np.zeros((n + 18, n + 18))
+        big[:n, :n] = a
+        big[:n, n:n + 6] = b_f
+        big[:n, n + 6:n + 12] = b_a
+        big[n + 6:n + 12, n + 12:n + 18] = np.eye(6) / self.dt
+        e = scipy.linalg.expm(big * self.dt)
+        self.phi = e[:n, :n]
+        self.gamma_f = e[:n, n:n + 6]
+        gamma_1 = e[:n, n + 6:n + 12]
+        gamma_2 = e[:n, n + 12:n + 18]
+        self.gamma_a0 = gamma_1 - gamma_2
+        self.gamma_a1 = gamma_2
+        self.state = np.zeros(n)
+
+    @property
+    def states(self) -> int:
+        return self.phi.shape[0]
+
+    def reset(self) -> None:
+        self.state = np.zeros(self.states)
+
+    def passive_force(self) -> np.ndarray:
+        """r = k l + c l_dot per leg, N."""
+        return self.r_matrix @ self.state
+
+    def sensor_force(self, applied: np.ndarray) -> np.ndarray:
+        """f_s = f - r (eq. 1) while the actuators apply `applied`, N."""
+        return applied - self.r_matrix @ self.state
+
+    def payload_acceleration(self, applied: np.ndarray) -> np.ndarray:
+        """Payload acceleration at its centre of mass [m/s^2 x3, rad/s^2 x3]."""
+        return self.accel_matrix @ self.sensor_force(applied)
+
+    def advance(self, applied: np.ndarray, base_accel: np.ndarray,
+                base_accel_next: np.ndarray) -> None:
+        """Move one sample on, the actuators applying `applied` throughout."""
+        self.state = (self.phi @ self.state + self.gamma_f @ applied
+                      + self.gamma_a0 @ base_accel + self.gamma_a1 @ base_accel_next)
+
+    def harmonic_input(self, omega: float) -> np.ndarray:
+        """Gamma(omega) such that x[n+1] = Phi x[n] + ... + Gamma a e^{j omega t_n} exactly.
+
+        For a base acceleration a e^{j omega t}: the integral over one period of
+        e^{A (dt - tau)} B_a e^{j omega tau} d tau = (j omega I - A)^-1 (e^{j omega dt} I - Phi) B_a.
+        """
+        n = self.states
+        return np.linalg.solve(1j * omega * np.eye(n) - self._a,
+                               (np.exp(1j * omega * self.dt) * np.eye(n) - self.phi) @ self._b_a)

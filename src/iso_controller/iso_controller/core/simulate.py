@@ -1,0 +1,214 @@
+"""Offline closed-loop simulation: the sampled plant, the sampled controller, no ROS.
+
+The loop at sample n (t_n = n / fs):
+    1. the sensors read f_s[n] while the actuators apply the command of interval n-1;
+    2. the controller turns f_s[n] into the command c[n];
+    3. c[n] reaches the actuators plant_delay_samples later and is held (zero-order hold);
+    4. the plant advances to t_{n+1} under that force and the base acceleration ramp.
+The plant-simulator node runs the same steps over topics.
+
+Two ways to run it, with the same result up to rounding (tested):
+    * sample by sample, with the DiscretePlant and DiscreteController objects (any setting,
+      force limits included);
+    * lifted: the loop is linear when no force limit is set, so it is one discrete LTI
+      system, simulated blocks of samples at a time, and its frequency response is exact.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+
+import numpy as np
+
+from .controller import DiscreteController
+from .lti import simulate_lti
+from .plant import DiscretePlant
+
+__all__ = ['ClosedLoop', 'SimulationResult', 'simulate']
+
+
+@dataclasses.dataclass
+class SimulationResult:
+    """Time histories, one row per sample (SI units, rig-frame axes, legs in rig order)."""
+
+    sample_rate_hz: float
+    base_accel: np.ndarray       # (N, 6) base acceleration at the rig-frame origin
+    payload_accel: np.ndarray    # (N, 6) payload acceleration at its centre of mass
+    sensor_force: np.ndarray     # (N, 6) f_s per leg
+    command: np.ndarray          # (N, 6) commanded force per leg
+
+    @property
+    def time(self) -> np.ndarray:
+        return np.arange(self.base_accel.shape[0]) / self.sample_rate_hz
+
+
+class ClosedLoop:
+    """The sampled loop as one linear system X[n+1] = A X[n] + B U[n], Y[n] = C X[n] + D U[n].
+
+    State X = [plant state (12), controller state, past commands c[n-1..n-1-Dmax] (6 each),
+    previous passive force r[n-1] (6)]; input U = [a_d[n], a_d[n+1]] (12); output
+    Y = [f_s[n], payload acceleration[n], c[n], extrapolated r[n]] (24).
+    """
+
+    def __init__(self, plant: DiscretePlant, controller: DiscreteController | None,
+                 plant_delay_samples: int = 0):
+        self.plant = plant
+        self.controller = controller
+        self.plant_delay = int(plant_delay_samples)
+        law = None if controller is None else controller.law
+        self.controller_delay = 0 if controller is None else controller.loop_delay_samples
+        self.extrapolation = 0.0 if controller is None else controller.extrapolation
+        self.law_states = 0 if law is None else law.states
+        self.history = max(self.plant_delay, self.controller_delay) + 1
+        sizes = [plant.states, self.law_states, 6 * self.history, 6]
+        self._offsets = np.cumsum([0] + sizes)
+        self.states = int(self._offsets[-1])
+        identity = np.eye(self.states)
+        self.A, self.C = self._step(identity, np.zeros((12, self.states)))
+        self.B, self.D = self._step(np.zeros((self.states, 12)), np.eye(12))
+
+    def _part(self, x, k):
+        return x[self._offsets[k]:self._offsets[k + 1]]
+
+    def _step(self, x, u):
+        """The loop's equations on column-stacked states and inputs (linear, so exact)."""
+        p = self.plant
+        xp, xc, hist, r_prev = (self._part(x, k) for k in range(4))
+        h = [hist[6 * k:6 * k + 6] for k in range(self.history)]
+        sensor = h[self.plant_delay] - p.r_matrix @ xp
+        accel = p.accel_matrix @ sensor
+        if self.controller is None:
+            command = np.zeros_like(sensor)
+            xc_next, r, r_hat = xc, np.zeros_like(sensor), np.zeros_like(sensor)
+        else:
+            law = self.controller.law
+            r = h[self.controller_delay] - sensor
+            r_hat = (1.0 + self.extrapolation) * r - self.extrapolation * r_prev
+            command = law.c @ xc + law.d @ r_hat
+            xc_next = law.a @ xc + law.b @ r_hat
+        applied = command if self.plant_delay == 0 else h[self.plant_delay - 1]
+        xp_next = p.phi @ xp + p.gamma_f @ applied + p.gamma_a0 @ u[:6] + p.gamma_a1 @ u[6:]
+        x_next = np.vstack([xp_next, xc_next, command] + h[:-1] + [r])
+        return x_next, np.vstack([sensor, accel, command, r_hat])
+
+    def initial_state(self) -> np.ndarray:
+        """X[0] from the current state of the plant and controller objects."""
+        x = np.zeros(self.states)
+        x[self._offsets[0]:self._offsets[1]] = self.plant.state
+        if self.controller is not None:
+            c = self.controller
+            if c._offset is not None:
+                raise ValueError('the controller is fading after a law change; the lifted '
+                                 'loop cannot represent that, run sample by sample')
+            x[self._offsets[1]:self._offsets[2]] = c._x
+            commands = list(c._commands)
+            for k in range(self.history):
+                if k < len(commands):
+                    x[self._offsets[2] + 6 * k:self._offsets[2] + 6 * k + 6] = commands[k]
+            applied = commands[-1] if self.plant_delay == self.controller_delay else None
+            if c._r_prev is not None:
+                x[self._offsets[3]:] = c._r_prev
+            elif applied is not None:
+                # The first sample has no previous r: the controller extrapolates nothing.
+                x[self._offsets[3]:] = self.plant.passive_force()
+        return x
+
+    def eigenvalues(self) -> np.ndarray:
+        return np.linalg.eigvals(self.A)
+
+    def is_stable(self) -> bool:
+        return bool(np.max(np.abs(self.eigenvalues())) < 1.0)
+
+    def harmonic_state(self, frequency_hz: float, base_accel: np.ndarray) -> np.ndarray:
+        """Steady-state loop state X (states, m) at the sample instants for base
+        accelerations a_d(t) = base_accel e^{j w t} (columns of base_accel, (6, m)).
+
+        Exact for the sampled loop: the disturbance is not sampled, it enters through the
+        plant's Gamma(w). The first 6 rows are the payload pose relative to the base, e."""
+        omega = 2.0 * np.pi * frequency_hz
+        z = np.exp(1j * omega * self.plant.dt)
+        forcing = np.zeros((self.states, base_accel.shape[1]), dtype=complex)
+        forcing[:self.plant.states] = self.plant.harmonic_input(omega) @ base_accel
+        return np.linalg.solve(z * np.eye(self.states) - self.A, forcing)
+
+
+def simulate(plant: DiscretePlant, controller: DiscreteController | None, base_accel,
+             plant_delay_samples: int = 0, lifted: bool | None = None) -> SimulationResult:
+    """Run the closed loop over a base-acceleration history (N, 6), from the objects' state.
+
+    Args:
+        plant: the plant; its state is advanced.
+        controller: None for the open loop (zero command); its state is advanced.
+        base_accel: (N, 6) base acceleration at the rig-frame origin per sample.
+        plant_delay_samples: extra whole samples before a command reaches the actuators.
+        lifted: force (True) or forbid (False) the lifted fast path; by default it is used
+            whenever the loop is linear (no force limit, no fade in progress).
+    """
+    base_accel = np.asarray(base_accel, dtype=float)
+    if base_accel.ndim != 2 or base_accel.shape[1] != 6:
+        raise ValueError(f'base_accel must have shape (N, 6), got {base_accel.shape}')
+    linear = controller is None or (controller.force_limit is None
+                                    and controller._offset is None)
+    if lifted is None:
+        lifted = linear
+    if lifted and not linear:
+        raise ValueError('the lifted path needs a linear loop (no force limit)')
+    if lifted and controller is not None \
+            and plant_delay_samples != controller.loop_delay_samples \
+            and controller._r_prev is None:
+        lifted = False                   # first-sample special case; rare, keep it exact
+    if lifted:
+        return _simulate_lifted(plant, controller, base_accel, plant_delay_samples)
+    return _simulate_stepwise(plant, controller, base_accel, plant_delay_samples)
+
+
+def _next_rows(base_accel):
+    return np.vstack([base_accel[1:], base_accel[-1:]])
+
+
+def _simulate_stepwise(plant, controller, base_accel, plant_delay):
+    count = base_accel.shape[0]
+    sensor = np.empty((count, 6))
+    accel = np.empty((count, 6))
+    command = np.empty((count, 6))
+    in_flight = collections.deque([np.zeros(6)] * plant_delay)
+    applied_prev = controller.applied_force().copy() if (
+        controller is not None and plant_delay == controller.loop_delay_samples) \
+        else np.zeros(6)
+    following = _next_rows(base_accel)
+    for n in range(count):
+        sensor[n] = plant.sensor_force(applied_prev)
+        accel[n] = plant.accel_matrix @ sensor[n]
+        command[n] = np.zeros(6) if controller is None else controller.step(sensor[n])
+        if plant_delay:
+            in_flight.appendleft(command[n])
+            applied = in_flight.pop()
+        else:
+            applied = command[n]
+        plant.advance(applied, base_accel[n], following[n])
+        applied_prev = applied
+    return SimulationResult(plant.sample_rate_hz, base_accel, accel, sensor, command)
+
+
+def _simulate_lifted(plant, controller, base_accel, plant_delay):
+    loop = ClosedLoop(plant, controller, plant_delay)
+    x0 = loop.initial_state()
+    inputs = np.hstack([base_accel, _next_rows(base_accel)])
+    outputs, x_end = simulate_lti(loop.A, loop.B, loop.C, loop.D, inputs, x0)
+    # Hand the final state back to the objects so a run can be continued either way.
+    plant.state = x_end[loop._offsets[0]:loop._offsets[1]].copy()
+    if controller is not None:
+        controller._x = x_end[loop._offsets[1]:loop._offsets[2]].copy()
+        hist = x_end[loop._offsets[2]:loop._offsets[3]]
+        controller._commands = collections.deque(
+            [hist[6 * k:6 * k + 6].copy() for k in range(controller.loop_delay_samples + 1)],
+            maxlen=controller.loop_delay_samples + 1)
+        controller._r_prev = x_end[loop._offsets[3]:].copy()
+        # Keep the controller's input history, which a later law change replays.
+        history = controller._history
+        for r_hat in outputs[-history.shape[0]:, 18:24]:
+            history[controller._samples % history.shape[0]] = r_hat
+            controller._samples += 1
+    return SimulationResult(plant.sample_rate_hz, base_accel, outputs[:, 6:12],
+                            outputs[:, 0:6], outputs[:, 12:18])
