@@ -12,6 +12,12 @@ is a base acceleration, as in the paper's simulation (Sec. IV). The measured qua
     f_s = f - r                    force sensor (eq. 1), N
     q_dd = M^-1 J^T f_s            payload acceleration at its centre of mass, m/s^2, rad/s^2
 
+The accelerometer reading at t_n is the mean acceleration over the sample interval that
+ends there, (q_dot[n] - q_dot[n-1]) / dt, as an integrating (anti-aliased) sensor gives: the
+instantaneous q_dd jumps with every held force step (the actuators cancel the leg springs
+to 0.1 %, so each step is large against the residual), and its value at a sample instant
+says little about the motion. The base reading is averaged the same way.
+
 Discretisation is exact for the actuator force held between samples (zero-order hold) and
 for a base acceleration that is linear between samples (first-order hold).
 """
@@ -70,7 +76,7 @@ class DiscretePlant:
         gamma_2 = e[:n, n + 12:n + 18]
         self.gamma_a0 = gamma_1 - gamma_2
         self.gamma_a1 = gamma_2
-        self.state = np.zeros(n)
+        self.reset()
 
     @property
     def states(self) -> int:
@@ -78,6 +84,8 @@ class DiscretePlant:
 
     def reset(self) -> None:
         self.state = np.zeros(self.states)
+        self.last_velocity = np.zeros(6)     # e_dot one sample ago
+        self.last_base_accel = np.zeros(6)   # base acceleration one sample ago
 
     def passive_force(self) -> np.ndarray:
         """r = k l + c l_dot per leg, N."""
@@ -87,13 +95,28 @@ class DiscretePlant:
         """f_s = f - r (eq. 1) while the actuators apply `applied`, N."""
         return applied - self.r_matrix @ self.state
 
-    def payload_acceleration(self, applied: np.ndarray) -> np.ndarray:
-        """Payload acceleration at its centre of mass [m/s^2 x3, rad/s^2 x3]."""
+    def instantaneous_acceleration(self, applied: np.ndarray) -> np.ndarray:
+        """Payload acceleration at its centre of mass now [m/s^2 x3, rad/s^2 x3]."""
         return self.accel_matrix @ self.sensor_force(applied)
+
+    def payload_acceleration(self, base_accel: np.ndarray) -> np.ndarray:
+        """Accelerometer reading: mean payload acceleration over the last interval.
+
+        (e_dot[n] - e_dot[n-1]) / dt plus the base's mean, T (a[n-1] + a[n]) / 2 (exact for
+        the first-order hold of the base acceleration).
+        """
+        return ((self.state[6:] - self.last_velocity) * self.sample_rate_hz
+                + self.model.T @ (0.5 * (self.last_base_accel + base_accel)))
+
+    def base_acceleration(self, base_accel: np.ndarray) -> np.ndarray:
+        """Base accelerometer reading, averaged like the payload's."""
+        return 0.5 * (self.last_base_accel + base_accel)
 
     def advance(self, applied: np.ndarray, base_accel: np.ndarray,
                 base_accel_next: np.ndarray) -> None:
         """Move one sample on, the actuators applying `applied` throughout."""
+        self.last_velocity = self.state[6:].copy()
+        self.last_base_accel = np.array(base_accel, dtype=float)
         self.state = (self.phi @ self.state + self.gamma_f @ applied
                       + self.gamma_a0 @ base_accel + self.gamma_a1 @ base_accel_next)
 

@@ -33,8 +33,8 @@ class SimulationResult:
     """Time histories, one row per sample (SI units, rig-frame axes, legs in rig order)."""
 
     sample_rate_hz: float
-    base_accel: np.ndarray       # (N, 6) base acceleration at the rig-frame origin
-    payload_accel: np.ndarray    # (N, 6) payload acceleration at its centre of mass
+    base_accel: np.ndarray       # (N, 6) base acceleration at the rig-frame origin (input)
+    payload_accel: np.ndarray    # (N, 6) payload accelerometer (interval mean) at the CoM
     sensor_force: np.ndarray     # (N, 6) f_s per leg
     command: np.ndarray          # (N, 6) commanded force per leg
 
@@ -47,8 +47,9 @@ class ClosedLoop:
     """The sampled loop as one linear system X[n+1] = A X[n] + B U[n], Y[n] = C X[n] + D U[n].
 
     State X = [plant state (12), controller state, past commands c[n-1..n-1-Dmax] (6 each),
-    previous passive force r[n-1] (6)]; input U = [a_d[n], a_d[n+1]] (12); output
-    Y = [f_s[n], payload acceleration[n], c[n], extrapolated r[n]] (24).
+    previous passive force r[n-1] (6), previous e_dot and base acceleration (12)];
+    input U = [a_d[n], a_d[n+1]] (12); output Y = [f_s[n], payload accelerometer[n], c[n],
+    extrapolated r[n]] (24).
     """
 
     def __init__(self, plant: DiscretePlant, controller: DiscreteController | None,
@@ -61,7 +62,7 @@ class ClosedLoop:
         self.extrapolation = 0.0 if controller is None else controller.extrapolation
         self.law_states = 0 if law is None else law.states
         self.history = max(self.plant_delay, self.controller_delay) + 1
-        sizes = [plant.states, self.law_states, 6 * self.history, 6]
+        sizes = [plant.states, self.law_states, 6 * self.history, 6, 12]
         self._offsets = np.cumsum([0] + sizes)
         self.states = int(self._offsets[-1])
         identity = np.eye(self.states)
@@ -74,10 +75,11 @@ class ClosedLoop:
     def _step(self, x, u):
         """The loop's equations on column-stacked states and inputs (linear, so exact)."""
         p = self.plant
-        xp, xc, hist, r_prev = (self._part(x, k) for k in range(4))
+        xp, xc, hist, r_prev, last = (self._part(x, k) for k in range(5))
         h = [hist[6 * k:6 * k + 6] for k in range(self.history)]
         sensor = h[self.plant_delay] - p.r_matrix @ xp
-        accel = p.accel_matrix @ sensor
+        accel = ((xp[6:12] - last[:6]) * p.sample_rate_hz
+                 + p.model.T @ (0.5 * (last[6:] + u[:6])))
         if self.controller is None:
             command = np.zeros_like(sensor)
             xc_next, r, r_hat = xc, np.zeros_like(sensor), np.zeros_like(sensor)
@@ -89,13 +91,15 @@ class ClosedLoop:
             xc_next = law.a @ xc + law.b @ r_hat
         applied = command if self.plant_delay == 0 else h[self.plant_delay - 1]
         xp_next = p.phi @ xp + p.gamma_f @ applied + p.gamma_a0 @ u[:6] + p.gamma_a1 @ u[6:]
-        x_next = np.vstack([xp_next, xc_next, command] + h[:-1] + [r])
+        x_next = np.vstack([xp_next, xc_next, command] + h[:-1] + [r, xp[6:12], u[:6]])
         return x_next, np.vstack([sensor, accel, command, r_hat])
 
     def initial_state(self) -> np.ndarray:
         """X[0] from the current state of the plant and controller objects."""
         x = np.zeros(self.states)
         x[self._offsets[0]:self._offsets[1]] = self.plant.state
+        x[self._offsets[4]:self._offsets[4] + 6] = self.plant.last_velocity
+        x[self._offsets[4] + 6:] = self.plant.last_base_accel
         if self.controller is not None:
             c = self.controller
             if c._offset is not None:
@@ -108,10 +112,10 @@ class ClosedLoop:
                     x[self._offsets[2] + 6 * k:self._offsets[2] + 6 * k + 6] = commands[k]
             applied = commands[-1] if self.plant_delay == self.controller_delay else None
             if c._r_prev is not None:
-                x[self._offsets[3]:] = c._r_prev
+                x[self._offsets[3]:self._offsets[4]] = c._r_prev
             elif applied is not None:
                 # The first sample has no previous r: the controller extrapolates nothing.
-                x[self._offsets[3]:] = self.plant.passive_force()
+                x[self._offsets[3]:self._offsets[4]] = self.plant.passive_force()
         return x
 
     def eigenvalues(self) -> np.ndarray:
@@ -179,7 +183,7 @@ def _simulate_stepwise(plant, controller, base_accel, plant_delay):
     following = _next_rows(base_accel)
     for n in range(count):
         sensor[n] = plant.sensor_force(applied_prev)
-        accel[n] = plant.accel_matrix @ sensor[n]
+        accel[n] = plant.payload_acceleration(base_accel[n])
         command[n] = np.zeros(6) if controller is None else controller.step(sensor[n])
         if plant_delay:
             in_flight.appendleft(command[n])
@@ -198,13 +202,15 @@ def _simulate_lifted(plant, controller, base_accel, plant_delay):
     outputs, x_end = simulate_lti(loop.A, loop.B, loop.C, loop.D, inputs, x0)
     # Hand the final state back to the objects so a run can be continued either way.
     plant.state = x_end[loop._offsets[0]:loop._offsets[1]].copy()
+    plant.last_velocity = x_end[loop._offsets[4]:loop._offsets[4] + 6].copy()
+    plant.last_base_accel = x_end[loop._offsets[4] + 6:].copy()
     if controller is not None:
         controller._x = x_end[loop._offsets[1]:loop._offsets[2]].copy()
         hist = x_end[loop._offsets[2]:loop._offsets[3]]
         controller._commands = collections.deque(
             [hist[6 * k:6 * k + 6].copy() for k in range(controller.loop_delay_samples + 1)],
             maxlen=controller.loop_delay_samples + 1)
-        controller._r_prev = x_end[loop._offsets[3]:].copy()
+        controller._r_prev = x_end[loop._offsets[3]:loop._offsets[4]].copy()
         # Keep the controller's input history, which a later law change replays.
         history = controller._history
         for r_hat in outputs[-history.shape[0]:, 18:24]:
