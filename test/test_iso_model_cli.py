@@ -1,0 +1,58 @@
+"""The installed iso_model and iso_demo_offline executables, run as a user runs them."""
+
+import json
+import math
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+
+def run(*args, check=True):
+    exe = shutil.which(args[0])
+    assert exe, f'{args[0]} is not on PATH: build the workspace and source env.sh'
+    return subprocess.run([exe, *args[1:]], capture_output=True, text=True, timeout=120,
+                          check=check)
+
+
+def test_iso_model_json_has_the_documented_keys_and_values():
+    out = json.loads(run('iso_model', '--eta', '0.5', '--corner-hz', '5', '--zeta', '1',
+                         '--json').stdout)
+    np.testing.assert_allclose(out['natural_frequencies_hz'],
+                               [42.08, 42.08, 82.03, 83.28, 114.65, 114.65], atol=0.01)
+    assert out['natural_frequencies_hz'] == sorted(out['natural_frequencies_hz'])
+    omega = 2 * math.pi * np.array(out['natural_frequencies_hz'])
+    np.testing.assert_allclose(out['gains']['g_II'], omega ** 2, rtol=1e-9)     # eq. 26
+    np.testing.assert_allclose(out['gains']['g_P'], omega ** 2 / (0.5 * (2 * math.pi * 5) ** 2)
+                               - 1, rtol=1e-9)
+    psi = np.array(out['psi'])
+    assert psi.shape == (6, 6)
+    assert out['psi_condition_number'] == pytest.approx(omega.max() / omega.min(), rel=1e-6)
+    assert out['c_over_k'] == pytest.approx(100.0 / 3.033e6)
+    np.testing.assert_allclose(out['damping_decentralized'],
+                               [0.572, 0.572, 0.300, 0.295, 0.220, 0.220], atol=0.002)
+
+
+def test_iso_model_table_and_errors(tmp_path):
+    table = run('iso_model', '--eta', '0.5', '--corner-hz', '5', '--zeta', '1').stdout
+    assert 'g_II' in table and '114.648' in table
+    bad = run('iso_model', '--eta', '0.5', '--corner-hz', '100', '--zeta', '1', check=False)
+    assert bad.returncode == 2 and 'negative proportional gain' in bad.stderr
+    assert 'Traceback' not in bad.stderr
+    rig = tmp_path / 'rig.yaml'
+    rig.write_text('legs: {}\n')
+    bad = run('iso_model', '--rig', str(rig), '--eta', '0.5', '--corner-hz', '5', '--zeta', '1',
+              check=False)
+    assert bad.returncode == 2 and "'legs.base_joints' is missing" in bad.stderr
+
+
+def test_offline_demo_writes_its_figure_and_numbers(tmp_path):
+    result = run('iso_demo_offline', '--out', str(tmp_path))
+    assert 'isotropic, 10 kHz, delay compensation' in result.stdout
+    summary = json.loads((tmp_path / 'demo_offline.json').read_text())
+    compensated = next(c for c in summary['cases'] if c['label'].startswith('isotropic, 10 kHz, d'))
+    corners = [m['corner_hz'] for m in compensated['modes']]
+    assert max(corners) - min(corners) < 0.05 * 5.0          # isotropic within 5 %
+    png = (tmp_path / 'transmissibility_offline.png').read_bytes()
+    assert png[:8] == b'\x89PNG\r\n\x1a\n' and len(png) > 20_000
