@@ -1,0 +1,1 @@
+../src/iso_controller/iso_controller/rigs/default_rig.yaml
