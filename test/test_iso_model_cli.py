@@ -41,7 +41,7 @@ def test_iso_model_table_and_errors(tmp_path):
     assert bad.returncode == 2 and 'negative proportional gain' in bad.stderr
     assert 'Traceback' not in bad.stderr
     rig = tmp_path / 'rig.yaml'
-    rig.write_text('legs: {}\n')
+    rig.write_text('legs: {}\npayload: {}\n')
     bad = run('iso_model', '--rig', str(rig), '--eta', '0.5', '--corner-hz', '5', '--zeta', '1',
               check=False)
     assert bad.returncode == 2 and "'legs.base_joints' is missing" in bad.stderr
