@@ -1,0 +1,74 @@
+# Environment of the isolation-control workspace, for bash:
+#     source env.sh        (from any directory; run `make setup` first)
+# Activates .venv (the pinned ROS 2 Jazzy wheels), overlays the colcon install/
+# space, keeps all DDS traffic on loopback and puts the installed executables
+# (install/<pkg>/lib/<pkg>/) on PATH. Everything is found relative to this file.
+# ROS_DOMAIN_ID is left as it is; unset means domain 0. Tests pick their own.
+
+_iso_root="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
+
+if [ ! -x "$_iso_root/.venv/bin/python" ]; then
+    echo "env.sh: $_iso_root/.venv is missing: run 'make setup' first" >&2
+    unset _iso_root
+    return 1 2>/dev/null || exit 1
+fi
+
+# shellcheck disable=SC1091
+source "$_iso_root/.venv/bin/activate"
+
+# The ROS wheels install their ament index and share/ into the venv prefix:
+# ament_index (package lookup, rmw implementation lookup, ros2 CLI) needs it on
+# AMENT_PREFIX_PATH, CMake on CMAKE_PREFIX_PATH.
+_iso_prepend() {  # _iso_prepend VAR DIR: put DIR first in VAR, once, no empty entries
+    local var="$1" dir="$2" out="" part
+    local -a parts=()
+    IFS=':' read -r -a parts <<< "${!var:-}"
+    for part in "${parts[@]}"; do
+        if [ -n "$part" ] && [ "$part" != "$dir" ]; then out="${out:+$out:}$part"; fi
+    done
+    export "$var=$dir${out:+:$out}"
+}
+_iso_prepend AMENT_PREFIX_PATH "$VIRTUAL_ENV"
+_iso_prepend CMAKE_PREFIX_PATH "$VIRTUAL_ENV"
+
+if [ -f "$_iso_root/install/setup.bash" ]; then
+    # shellcheck disable=SC1091
+    source "$_iso_root/install/setup.bash"
+    for _iso_dir in "$_iso_root"/install/*/lib/*; do
+        # only install/<pkg>/lib/<pkg>: where ament_python puts executables
+        _iso_pkg="$(basename "$(dirname "$(dirname "$_iso_dir")")")"
+        if [ -d "$_iso_dir" ] && [ "$(basename "$_iso_dir")" = "$_iso_pkg" ]; then
+            _iso_prepend PATH "$_iso_dir"
+        fi
+    done
+    unset _iso_dir _iso_pkg
+else
+    echo "env.sh: $_iso_root/install is missing: run 'make setup' to build the workspace" >&2
+fi
+
+# colcon's scripts leave an empty entry (= the current directory) when a path
+# variable was empty before: drop empty entries.
+for _iso_var in LD_LIBRARY_PATH PYTHONPATH; do
+    if [ -n "${!_iso_var:-}" ]; then
+        _iso_val="$(printf '%s' "${!_iso_var}" | tr -s ':' | sed -e 's/^://' -e 's/:$//')"
+        export "$_iso_var=$_iso_val"
+    fi
+done
+unset _iso_var _iso_val
+
+# DDS: Fast DDS, loopback only. The XML profile (config/fastdds_loopback.xml)
+# does all of it: only a UDPv4 transport whitelisted to 127.0.0.1 plus shared
+# memory, unicast discovery to 127.0.0.1.
+# ROS_AUTOMATIC_DISCOVERY_RANGE is SYSTEM_DEFAULT on purpose, not LOCALHOST:
+# with LOCALHOST, rmw_fastrtps_cpp 8.4 (Jazzy) adds a UDPv4 transport of its
+# own on top of the profile, which binds send sockets to 0.0.0.0 and to the
+# machine's other addresses and tries to listen on 0.0.0.0 (seen with ss and
+# strace). SYSTEM_DEFAULT leaves the profile alone (and ignores ROS_STATIC_PEERS).
+export RMW_IMPLEMENTATION=rmw_fastrtps_cpp
+export FASTRTPS_DEFAULT_PROFILES_FILE="$_iso_root/config/fastdds_loopback.xml"
+export ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT
+unset ROS_LOCALHOST_ONLY ROS_STATIC_PEERS  # LOCALHOST_ONLY=1 would switch rcl to LOCALHOST
+export ISO_WS_ROOT="$_iso_root"
+
+unset -f _iso_prepend
+unset _iso_root
