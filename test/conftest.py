@@ -1,0 +1,251 @@
+"""Shared fixtures for the workspace's tests.
+
+DDS isolation, for every test in the session (set in pytest_configure, before
+any test module can initialise rclpy):
+  - ROS_DOMAIN_ID: one per test session (per xdist worker), in DOMAIN_RANGE,
+    or ISO_TEST_ROS_DOMAIN_ID if that is set.
+  - FASTRTPS_DEFAULT_PROFILES_FILE: config/fastdds_loopback.xml, so nothing a
+    test starts binds or sends outside 127.0.0.1.
+  - RMW_IMPLEMENTATION=rmw_fastrtps_cpp, ROS_AUTOMATIC_DISCOVERY_RANGE=
+    SYSTEM_DEFAULT (see env.sh for why not LOCALHOST).
+
+Fixtures:
+  ros_domain_id   the session's domain id (int)
+  ros_env         environment dict for subprocesses (os.environ + the above)
+  rclpy_context   an initialised rclpy Context on the session domain, shut down
+                  at teardown; create nodes with rclpy.create_node(..., context=)
+  ros_process     factory: ros_process([exe, args...]) starts a process in its
+                  own process group with ros_env, output to a log file; at
+                  teardown the whole group gets SIGINT, then SIGKILL
+Helpers:
+  installed_executable(pkg, name)  path of install/<pkg>/lib/<pkg>/<name>
+  inet_sockets(pid)                the (proto, address, port) a process has bound
+"""
+import atexit
+import hashlib
+import ipaddress
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+LOOPBACK_PROFILE = REPO_ROOT / 'config' / 'fastdds_loopback.xml'
+
+# Fast DDS ports: 7400 + 250 * domain + offsets (+ 2 per participant). Domains
+# up to 232 fit below 65535; domains up to 101 also stay below Linux's
+# ephemeral range (32768+), so a DDS port never collides with a socket that
+# some other program was given at random. 0..19 are left to people and tools.
+DOMAIN_RANGE = (20, 101)
+
+
+def _session_domain_id():
+    override = os.environ.get('ISO_TEST_ROS_DOMAIN_ID')
+    if override:
+        domain = int(override)
+        if not 0 <= domain <= 232:
+            raise pytest.UsageError(f'ISO_TEST_ROS_DOMAIN_ID={override}: must be 0..232')
+        return domain
+    # xdist workers share PYTEST_XDIST_TESTRUNUID and differ in PYTEST_XDIST_WORKER
+    # ('gw0', 'gw1', ...): consecutive domains for the workers of one run.
+    run_uid = os.environ.get('PYTEST_XDIST_TESTRUNUID')
+    seed = int(hashlib.sha1(run_uid.encode()).hexdigest(), 16) if run_uid else os.getpid()
+    worker = os.environ.get('PYTEST_XDIST_WORKER', 'gw0')
+    index = int(worker[2:]) if worker[2:].isdigit() else 0
+    low, high = DOMAIN_RANGE
+    return low + (seed + index) % (high - low + 1)
+
+
+ROS_DOMAIN_ID = _session_domain_id()
+DDS_ENV = {
+    'ROS_DOMAIN_ID': str(ROS_DOMAIN_ID),
+    'RMW_IMPLEMENTATION': 'rmw_fastrtps_cpp',
+    'FASTRTPS_DEFAULT_PROFILES_FILE': str(LOOPBACK_PROFILE),
+    'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SYSTEM_DEFAULT',
+}
+DDS_ENV_UNSET = ('ROS_LOCALHOST_ONLY', 'ROS_STATIC_PEERS')
+
+
+def pytest_configure(config):
+    if not LOOPBACK_PROFILE.is_file():
+        raise pytest.UsageError(f'missing DDS loopback profile {LOOPBACK_PROFILE}')
+    os.environ.update(DDS_ENV)
+    for name in DDS_ENV_UNSET:
+        os.environ.pop(name, None)
+
+
+def pytest_report_header(config):
+    return f'ROS_DOMAIN_ID={ROS_DOMAIN_ID}, DDS profile {LOOPBACK_PROFILE.relative_to(REPO_ROOT)}'
+
+
+@pytest.fixture(scope='session')
+def ros_domain_id():
+    return ROS_DOMAIN_ID
+
+
+@pytest.fixture(scope='session')
+def ros_env():
+    env = dict(os.environ)
+    env.update(DDS_ENV)
+    for name in DDS_ENV_UNSET:
+        env.pop(name, None)
+    env['PYTHONUNBUFFERED'] = '1'
+    return env
+
+
+@pytest.fixture
+def rclpy_context():
+    import rclpy
+    from rclpy.context import Context
+
+    context = Context()
+    rclpy.init(context=context, domain_id=ROS_DOMAIN_ID)
+    try:
+        yield context
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+def installed_executable(package, name):
+    """Path of an executable installed by an ament_python package (like `ros2 run`)."""
+    from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+
+    try:
+        prefix = Path(get_package_prefix(package))
+    except PackageNotFoundError:
+        pytest.fail(f'package {package!r} is not installed: run `make setup` and '
+                    'source env.sh (AMENT_PREFIX_PATH)')
+    path = prefix / 'lib' / package / name
+    if not os.access(path, os.X_OK):
+        pytest.fail(f'{path} is not an installed executable')
+    return str(path)
+
+
+class RosProcess:
+    """A subprocess in its own process group, its output in a log file."""
+
+    def __init__(self, cmd, name, env, log_path, cwd=None):
+        self.cmd = [str(c) for c in cmd]
+        self.name = name
+        self.log_path = Path(log_path)
+        self._log = open(self.log_path, 'wb')
+        self.popen = subprocess.Popen(
+            self.cmd, env=env, cwd=cwd, stdin=subprocess.DEVNULL,
+            stdout=self._log, stderr=subprocess.STDOUT,
+            start_new_session=True)  # new session => new process group, pgid = pid
+        self.pid = self.popen.pid
+        _LIVE.add(self)
+
+    def poll(self):
+        return self.popen.poll()
+
+    @property
+    def returncode(self):
+        return self.popen.returncode
+
+    def output(self):
+        self._log.flush()
+        return self.log_path.read_text(errors='replace')
+
+    def wait_for_output(self, text, timeout=15.0):
+        """Wait until `text` appears in the output; fail if the process dies first."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if text in self.output():
+                return
+            if self.poll() is not None:
+                break
+            time.sleep(0.05)
+        raise AssertionError(
+            f'{self.name}: {text!r} not seen in {timeout} s (exit code {self.poll()}); '
+            f'output:\n{self.output()}')
+
+    def _signal_group(self, sig):
+        try:
+            os.killpg(self.pid, sig)
+            return True
+        except ProcessLookupError:
+            return False
+
+    def stop(self, timeout=5.0):
+        """SIGINT to the whole group, then SIGKILL after `timeout`. Returns the exit code."""
+        if self._signal_group(signal.SIGINT):
+            try:
+                self.popen.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                pass
+            # children the leader left behind, or a leader that ignored SIGINT
+            self._signal_group(signal.SIGKILL)
+        self.popen.wait()
+        self._log.close()
+        _LIVE.discard(self)
+        return self.popen.returncode
+
+
+_LIVE = set()
+
+
+@atexit.register
+def _kill_leftovers():
+    # Only if pytest itself is torn down abnormally: fixture teardown stops the rest.
+    for proc in list(_LIVE):
+        proc._signal_group(signal.SIGKILL)
+
+
+@pytest.fixture
+def ros_process(ros_env, tmp_path):
+    started = []
+
+    def start(cmd, name=None, env=None, cwd=None):
+        name = name or Path(str(cmd[0])).name
+        full_env = dict(ros_env)
+        full_env.update(env or {})
+        proc = RosProcess(cmd, name, full_env, tmp_path / f'{name}-{len(started)}.log', cwd)
+        started.append(proc)
+        return proc
+
+    yield start
+    for proc in reversed(started):
+        proc.stop()
+
+
+def inet_sockets(pid):
+    """(proto, local address, port) of every TCP/UDP socket that process `pid` holds.
+
+    Read from /proc: the socket inodes in /proc/<pid>/fd, matched against
+    /proc/net/{udp,udp6,tcp,tcp6} of the process's network namespace.
+    """
+    inodes = set()
+    fd_dir = Path(f'/proc/{pid}/fd')
+    for fd in fd_dir.iterdir():
+        try:
+            target = os.readlink(fd)
+        except OSError:
+            continue
+        if target.startswith('socket:['):
+            inodes.add(target[8:-1])
+    found = []
+    for proto in ('udp', 'udp6', 'tcp', 'tcp6'):
+        table = Path(f'/proc/{pid}/net/{proto}')
+        if not table.exists():
+            continue
+        for line in table.read_text().splitlines()[1:]:
+            fields = line.split()
+            if len(fields) < 10 or fields[9] not in inodes:
+                continue
+            addr_hex, port_hex = fields[1].split(':')
+            found.append((proto, _hex_to_ip(addr_hex), int(port_hex, 16)))
+    return found
+
+
+def _hex_to_ip(addr_hex):
+    raw = bytes.fromhex(addr_hex)
+    if len(raw) == 4:
+        return '.'.join(str(b) for b in raw[::-1])
+    # IPv6: four 32-bit words, each in host (little-endian) order
+    words = [raw[i:i + 4][::-1] for i in range(0, 16, 4)]
+    return str(ipaddress.IPv6Address(b''.join(words)))
