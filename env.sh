@@ -7,9 +7,13 @@
 
 _iso_root="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 
+# colcon's setup scripts read unset variables: no `set -u` while sourcing.
+case "$-" in *u*) _iso_nounset=1; set +u ;; *) _iso_nounset= ;; esac
+
 if [ ! -x "$_iso_root/.venv/bin/python" ]; then
     echo "env.sh: $_iso_root/.venv is missing: run 'make setup' first" >&2
-    unset _iso_root
+    [ -n "$_iso_nounset" ] && set -u
+    unset _iso_root _iso_nounset
     return 1 2>/dev/null || exit 1
 fi
 
@@ -71,4 +75,5 @@ unset ROS_LOCALHOST_ONLY ROS_STATIC_PEERS  # LOCALHOST_ONLY=1 would switch rcl t
 export ISO_WS_ROOT="$_iso_root"
 
 unset -f _iso_prepend
-unset _iso_root
+[ -n "$_iso_nounset" ] && set -u
+unset _iso_root _iso_nounset
