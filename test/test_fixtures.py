@@ -1,0 +1,72 @@
+"""The conftest fixtures themselves: domain id, environment, process groups, rclpy context."""
+import os
+import signal
+import time
+
+import conftest
+
+
+def _alive(pid):
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # a zombie still answers kill(0): look at its state
+    try:
+        with open(f'/proc/{pid}/stat') as f:
+            return f.read().rsplit(')', 1)[1].split()[0] != 'Z'
+    except FileNotFoundError:
+        return False
+
+
+def test_session_domain_and_environment(ros_domain_id, ros_env):
+    low, high = conftest.DOMAIN_RANGE
+    if not os.environ.get('ISO_TEST_ROS_DOMAIN_ID'):
+        assert low <= ros_domain_id <= high
+    for env in (os.environ, ros_env):
+        assert env['ROS_DOMAIN_ID'] == str(ros_domain_id)
+        assert env['FASTRTPS_DEFAULT_PROFILES_FILE'] == str(conftest.LOOPBACK_PROFILE)
+        assert env['RMW_IMPLEMENTATION'] == 'rmw_fastrtps_cpp'
+        assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'SYSTEM_DEFAULT'
+        assert 'ROS_LOCALHOST_ONLY' not in env
+
+
+def test_rclpy_context_is_on_the_session_domain(rclpy_context, ros_domain_id):
+    import rclpy
+
+    assert rclpy_context.ok()
+    assert rclpy_context.get_domain_id() == ros_domain_id
+    node = rclpy.create_node('iso_test_fixture_node', context=rclpy_context)
+    try:
+        assert node.get_name() == 'iso_test_fixture_node'
+    finally:
+        node.destroy_node()
+
+
+def test_ros_process_runs_in_its_own_group_and_sigint_stops_it(ros_process):
+    proc = ros_process(['sleep', '60'], name='sleeper')
+    assert os.getpgid(proc.pid) == proc.pid != os.getpgid(0)
+    assert proc.stop(timeout=5) == -signal.SIGINT
+
+
+def test_ros_process_kills_the_whole_group_when_sigint_is_ignored(ros_process):
+    # bash and its background child both ignore SIGINT: only the SIGKILL to the
+    # group after the timeout ends them, the child included.
+    proc = ros_process(['bash', '-c', 'trap "" INT; sleep 60 & echo "child $!"; wait'],
+                       name='stubborn')
+    proc.wait_for_output('child ', timeout=10)
+    child = int(proc.output().split('child ')[1].split()[0])
+    assert _alive(child)
+    start = time.monotonic()
+    assert proc.stop(timeout=0.5) == -signal.SIGKILL
+    assert time.monotonic() - start < 5
+    deadline = time.monotonic() + 5
+    while _alive(child) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not _alive(child), 'the leader\'s child survived the group kill'
+
+
+def test_installed_executable_finds_iso_controller_tools():
+    path = conftest.installed_executable('iso_controller', 'iso_model')
+    assert path.endswith(os.path.join('iso_controller', 'lib', 'iso_controller', 'iso_model'))
+    assert os.access(path, os.X_OK)
