@@ -248,3 +248,26 @@ def test_off_mode_commands_nothing_and_reset_forgets(model, gains):
     assert controller.samples == 0 and np.all(controller.applied_force() == 0.0)
     with pytest.raises(ValueError, match='NaN or infinite'):
         controller.step([0, 0, float('nan'), 0, 0, 0])
+
+
+def test_discretised_law_matches_the_continuous_law_where_the_design_lives(model, gains):
+    # What matters is 1 - G = Psi H Psi^-1 ~ 1e-3: compare that, not G ~ 1.
+    law = ControlLaw.isotropic(model, gains)
+    discrete = law.discretize(10_000.0)
+    for f_hz in (0.5, 5.0, 20.0):
+        s = 2j * math.pi * f_hz
+        residual_c = np.eye(6) - law.leg_response(s)
+        residual_d = np.eye(6) - discrete.response(np.exp(s / 10_000.0))
+        assert np.abs(residual_d - residual_c).max() < 5e-3 * np.abs(residual_c).max()
+
+
+def test_model_free_fit_recovers_eq27():
+    from iso_controller.core.identify import fit_second_order
+    f = np.geomspace(0.5, 200.0, 80)
+    c_over_k = 3.297e-5
+    t = transmissibility_isotropic(2j * math.pi * f, c_over_k, 0.3, 2 * math.pi * 7.0, 0.6)
+    noisy = t * (1 + 0.01 * np.random.default_rng(2).standard_normal(f.size))
+    fit = fit_second_order(f, noisy, c_over_k)
+    assert fit.eta == pytest.approx(0.3, rel=0.02)
+    assert fit.corner_hz == pytest.approx(7.0, rel=0.02)
+    assert fit.damping_ratio == pytest.approx(0.6, rel=0.02)

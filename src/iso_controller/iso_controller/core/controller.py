@@ -94,10 +94,6 @@ class DiscreteController:
         return self._commands[-1]
 
     # -- the loop -------------------------------------------------------------------------
-    def passive_force(self, sensor_force: np.ndarray) -> np.ndarray:
-        """r = f_applied - f_s for the next sample, N."""
-        return self._commands[-1] - sensor_force
-
     def step(self, sensor_force) -> np.ndarray:
         """One sample: the six leg sensor forces (N) in, the six commanded forces (N) out.
 
