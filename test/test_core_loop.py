@@ -271,3 +271,19 @@ def test_model_free_fit_recovers_eq27():
     assert fit.eta == pytest.approx(0.3, rel=0.02)
     assert fit.corner_hz == pytest.approx(7.0, rel=0.02)
     assert fit.damping_ratio == pytest.approx(0.6, rel=0.02)
+
+
+def test_lifted_run_leaves_the_controller_as_a_stepwise_run_does(model, gains):
+    # A law change after a lifted run must replay the same input history, and the sample
+    # count must be the number of samples run.
+    law = ControlLaw.isotropic(model, gains).discretize(10_000.0)
+    base = 0.1 * np.random.default_rng(5).standard_normal((25_000, 6))
+    controllers = []
+    for lifted in (False, True):
+        controller = DiscreteController(law)
+        simulate(DiscretePlant(model, 10_000.0), controller, base[:12_345], lifted=lifted)
+        simulate(DiscretePlant(model, 10_000.0), controller, base[12_345:], lifted=lifted)
+        controllers.append(controller)
+    assert controllers[0].samples == controllers[1].samples == base.shape[0]
+    a, b = (c._ordered_history() for c in controllers)
+    assert np.max(np.abs(a - b)) < 1e-9 * np.max(np.abs(a))

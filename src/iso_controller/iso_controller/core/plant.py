@@ -95,22 +95,20 @@ class DiscretePlant:
         """f_s = f - r (eq. 1) while the actuators apply `applied`, N."""
         return applied - self.r_matrix @ self.state
 
-    def instantaneous_acceleration(self, applied: np.ndarray) -> np.ndarray:
-        """Payload acceleration at its centre of mass now [m/s^2 x3, rad/s^2 x3]."""
-        return self.accel_matrix @ self.sensor_force(applied)
-
-    def payload_acceleration(self, base_accel: np.ndarray) -> np.ndarray:
-        """Accelerometer reading: mean payload acceleration over the last interval.
+    def accelerometer(self, velocity, last_velocity, last_base_accel, base_accel):
+        """Mean payload acceleration over the interval ending now, from its two ends.
 
         (e_dot[n] - e_dot[n-1]) / dt plus the base's mean, T (a[n-1] + a[n]) / 2 (exact for
-        the first-order hold of the base acceleration).
+        the first-order hold of the base acceleration). Works on vectors and on columns,
+        so the lifted loop uses the same formula.
         """
-        return ((self.state[6:] - self.last_velocity) * self.sample_rate_hz
-                + self.model.T @ (0.5 * (self.last_base_accel + base_accel)))
+        return ((velocity - last_velocity) * self.sample_rate_hz
+                + self.model.T @ (0.5 * (last_base_accel + base_accel)))
 
-    def base_acceleration(self, base_accel: np.ndarray) -> np.ndarray:
-        """Base accelerometer reading, averaged like the payload's."""
-        return 0.5 * (self.last_base_accel + base_accel)
+    def payload_acceleration(self, base_accel: np.ndarray) -> np.ndarray:
+        """Accelerometer reading at its centre of mass [m/s^2 x3, rad/s^2 x3]."""
+        return self.accelerometer(self.state[6:], self.last_velocity, self.last_base_accel,
+                                  base_accel)
 
     def advance(self, applied: np.ndarray, base_accel: np.ndarray,
                 base_accel_next: np.ndarray) -> None:

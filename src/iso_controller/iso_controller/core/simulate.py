@@ -78,8 +78,7 @@ class ClosedLoop:
         xp, xc, hist, r_prev, last = (self._part(x, k) for k in range(5))
         h = [hist[6 * k:6 * k + 6] for k in range(self.history)]
         sensor = h[self.plant_delay] - p.r_matrix @ xp
-        accel = ((xp[6:12] - last[:6]) * p.sample_rate_hz
-                 + p.model.T @ (0.5 * (last[6:] + u[:6])))
+        accel = p.accelerometer(xp[6:12], last[:6], last[6:], u[:6])
         if self.controller is None:
             command = np.zeros_like(sensor)
             xc_next, r, r_hat = xc, np.zeros_like(sensor), np.zeros_like(sensor)
@@ -213,8 +212,10 @@ def _simulate_lifted(plant, controller, base_accel, plant_delay):
         controller._r_prev = x_end[loop._offsets[3]:loop._offsets[4]].copy()
         # Keep the controller's input history, which a later law change replays.
         history = controller._history
-        for r_hat in outputs[-history.shape[0]:, 18:24]:
-            history[controller._samples % history.shape[0]] = r_hat
-            controller._samples += 1
+        recent = outputs[-history.shape[0]:, 18:24]
+        slots = (controller._samples + np.arange(base_accel.shape[0] - recent.shape[0],
+                                                 base_accel.shape[0])) % history.shape[0]
+        history[slots] = recent
+        controller._samples += base_accel.shape[0]
     return SimulationResult(plant.sample_rate_hz, base_accel, outputs[:, 6:12],
                             outputs[:, 0:6], outputs[:, 12:18])
