@@ -9,6 +9,7 @@ find_package(geometry_msgs REQUIRED)
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/ActuatorCommand.msg"
   "msg/ControllerStatus.msg"
+  "msg/SensorFrame.msg"
   "srv/SetPayload.srv"
   DEPENDENCIES std_msgs geometry_msgs
 )

@@ -1,0 +1,68 @@
+"""The suite's topic contract: names, frames, message types and queue depth, in one place.
+
+The simulator (iso_plant_sim), the rig bridge (iso_daq_bridge) and the controller use these
+names, so the controller cannot tell the simulator from the rig. Names are relative: start
+a node in a namespace (``--ros-args -r __ns:=/rig2``) to run two rigs on one graph.
+
+Plain Python, no ROS import, so the names can be used by tools that do not load rclpy.
+
+Units and signs (SI, REP 103; the rig frame has its origin at the centre of the base joint
+circle and z up):
+  * ``legs/leg_<i>/force``: geometry_msgs/WrenchStamped, frame_id ``leg_<i>`` (z along the
+    leg, from the base joint to the payload joint); axial sensor force in ``force.z``, N,
+    positive pushes the payload away from the base; every other field zero.
+  * ``base/imu``, ``payload/imu``: sensor_msgs/Imu, frame_id ``base_plate`` (at the rig
+    origin) and ``payload_plate`` (at the payload's centre of mass), axes parallel to the
+    rig frame at rest. ``linear_acceleration`` is the plate's vibration acceleration in
+    m/s^2 without gravity (AC-coupled seismic accelerometers, as on the paper's rig).
+    Orientation and angular velocity are not measured: covariance[0] = -1 for both.
+  * ``sensor_frame``: iso_interfaces/SensorFrame, all channels of the sample in one
+    message (leg forces and the six-axis accelerations of both plates).
+  * ``actuator_command``: iso_interfaces/ActuatorCommand, stamped with the stamp of the
+    sample it answers.
+"""
+
+LEG_COUNT = 6
+
+#: One WrenchStamped per leg; index 0..5 for legs 1..6.
+LEG_FORCE_TOPICS = tuple(f'legs/leg_{i}/force' for i in range(1, LEG_COUNT + 1))
+LEG_FRAMES = tuple(f'leg_{i}' for i in range(1, LEG_COUNT + 1))
+
+BASE_IMU_TOPIC = 'base/imu'
+PAYLOAD_IMU_TOPIC = 'payload/imu'
+BASE_FRAME = 'base_plate'
+PAYLOAD_FRAME = 'payload_plate'
+RIG_FRAME = 'rig'
+
+SENSOR_FRAME_TOPIC = 'sensor_frame'
+ACTUATOR_COMMAND_TOPIC = 'actuator_command'
+CONTROLLER_STATUS_TOPIC = 'controller/status'
+DIAGNOSTICS_TOPIC = '/diagnostics'
+CLOCK_TOPIC = '/clock'
+
+#: Queue depth of the per-sample topics (reliable, keep-last). Deep enough for a second's
+#: worth of bursts at 1 kHz; lockstep never has more than one sample in flight.
+SAMPLE_QUEUE_DEPTH = 1000
+
+#: Message types, as rosbag2 and `ros2 topic` name them.
+MESSAGE_TYPES = {
+    **{topic: 'geometry_msgs/msg/WrenchStamped' for topic in LEG_FORCE_TOPICS},
+    BASE_IMU_TOPIC: 'sensor_msgs/msg/Imu',
+    PAYLOAD_IMU_TOPIC: 'sensor_msgs/msg/Imu',
+    SENSOR_FRAME_TOPIC: 'iso_interfaces/msg/SensorFrame',
+    ACTUATOR_COMMAND_TOPIC: 'iso_interfaces/msg/ActuatorCommand',
+    CONTROLLER_STATUS_TOPIC: 'iso_interfaces/msg/ControllerStatus',
+    DIAGNOSTICS_TOPIC: 'diagnostic_msgs/msg/DiagnosticArray',
+    CLOCK_TOPIC: 'rosgraph_msgs/msg/Clock',
+}
+
+#: The topics a rig session consists of (what the recorder takes by default).
+SESSION_TOPICS = tuple(MESSAGE_TYPES)
+
+
+def sample_stamp_ns(sample_index: int, sample_rate_hz: float, start_ns: int = 0) -> int:
+    """Stamp of sample n in integer nanoseconds: start + round(n * 1e9 / fs).
+
+    Integer arithmetic keeps stamps exact over long runs, so a stamp identifies its sample.
+    """
+    return int(start_ns) + int(round(int(sample_index) * 1e9 / float(sample_rate_hz)))
