@@ -1,0 +1,157 @@
+"""Controller settings: the controller node's parameters as one validated value.
+
+The node, the offline re-run of a bag and the demos all build their law from here, so the
+same parameter values give the same law everywhere.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+from .control_law import ControlLaw, DiscreteLaw, FilterSpec
+from .controller import DiscreteController
+from .design import DesignError, ModalGains, decentralized_gains, isotropic_gains
+from .mechanism import MechanismModel
+
+__all__ = ['MODES', 'ControllerSettings', 'SettingsError', 'build_gains', 'build_law',
+           'build_controller']
+
+#: Operating modes of the controller.
+MODES = ('isotropic', 'decentralized', 'off')
+
+
+class SettingsError(ValueError):
+    """Settings that cannot make a controller; the message says which value and why."""
+
+
+@dataclasses.dataclass(frozen=True)
+class ControllerSettings:
+    """Everything that defines the sampled law. SI units except where a name says Hz.
+
+    Attributes:
+        mode: 'isotropic' (the paper's eq. 20 with eq. 26 gains), 'decentralized' (g_I / s
+            in every leg, eq. 13, the paper's baseline) or 'off' (zero force).
+        eta: rate of low-frequency transmissibility, in (0, 1).
+        corner_frequency_hz: corner frequency f_c of eq. 27, Hz.
+        damping_ratio: active damping ratio zeta_a, > 0.
+        decentralized_gain_i: g_I of the decentralized baseline, 1/s (Sec. II.B: 300).
+        sample_rate_hz: the loop's sample rate, Hz.
+        highpass_hz, highpass_order, lowpass_hz, lowpass_order: the band-limiting filter L(s)
+            (0 Hz disables a filter).
+        delay_compensation: extrapolate the passive force over the hold and the loop delay.
+        loop_delay_samples: whole samples between a sensor sample and the moment its command
+            is applied, beyond the zero-order hold: 0 in lockstep, 1 when the command is
+            applied at the next sample (a free-running rig).
+        force_limit_n: symmetric actuator force limit, N; 0 for none.
+    """
+
+    mode: str = 'isotropic'
+    eta: float = 0.5
+    corner_frequency_hz: float = 5.0
+    damping_ratio: float = 1.0
+    decentralized_gain_i: float = 300.0
+    sample_rate_hz: float = 10000.0
+    highpass_hz: float = 1.0
+    highpass_order: int = 2
+    lowpass_hz: float = 600.0
+    lowpass_order: int = 2
+    delay_compensation: bool = True
+    loop_delay_samples: int = 0
+    force_limit_n: float = 0.0
+
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in dataclasses.fields(cls))
+
+    @classmethod
+    def from_dict(cls, values: dict) -> 'ControllerSettings':
+        """Settings from a mapping (a parameter YAML's ros__parameters); unknown keys refused."""
+        unknown = sorted(set(values) - set(cls.field_names()))
+        if unknown:
+            raise SettingsError(f'unknown controller setting(s) {unknown}; known: '
+                                f'{list(cls.field_names())}')
+        return cls(**values)
+
+    def replace(self, **changes) -> 'ControllerSettings':
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    def filters(self) -> FilterSpec:
+        try:
+            return FilterSpec(highpass_hz=float(self.highpass_hz),
+                              highpass_order=int(self.highpass_order),
+                              lowpass_hz=float(self.lowpass_hz),
+                              lowpass_order=int(self.lowpass_order))
+        except ValueError as error:
+            raise SettingsError(str(error)) from None
+
+    def check(self) -> None:
+        """Range checks that need no model. Raises SettingsError naming the value."""
+        if self.mode not in MODES:
+            raise SettingsError(f'mode must be one of {list(MODES)}, got {self.mode!r}')
+        if not (math.isfinite(self.sample_rate_hz) and self.sample_rate_hz > 0):
+            raise SettingsError(f'sample_rate_hz must be positive, got {self.sample_rate_hz}')
+        nyquist = self.sample_rate_hz / 2
+        for name in ('highpass_hz', 'lowpass_hz'):
+            value = getattr(self, name)
+            if math.isfinite(value) and value >= nyquist:
+                raise SettingsError(f'{name} = {value} Hz is not below the Nyquist frequency '
+                                    f'{nyquist:g} Hz of sample_rate_hz = {self.sample_rate_hz:g}')
+        if int(self.loop_delay_samples) != self.loop_delay_samples \
+                or not 0 <= self.loop_delay_samples <= 100:
+            raise SettingsError(f'loop_delay_samples must be a whole number from 0 to 100, '
+                                f'got {self.loop_delay_samples}')
+        if not (math.isfinite(self.force_limit_n) and self.force_limit_n >= 0):
+            raise SettingsError(f'force_limit_n must be >= 0 N (0: no limit), '
+                                f'got {self.force_limit_n}')
+        if not (math.isfinite(self.decentralized_gain_i) and self.decentralized_gain_i >= 0):
+            raise SettingsError(f'decentralized_gain_i must be finite and >= 0, '
+                                f'got {self.decentralized_gain_i}')
+        self.filters()
+
+
+def build_gains(model: MechanismModel, settings: ControllerSettings) -> ModalGains:
+    """The modal gains the settings ask for on this model (eq. 26, or eq. 13's g_I)."""
+    try:
+        if settings.mode == 'decentralized':
+            return decentralized_gains(settings.decentralized_gain_i)
+        return isotropic_gains(model.omega, model.c_over_k, float(settings.eta),
+                               2 * math.pi * float(settings.corner_frequency_hz),
+                               float(settings.damping_ratio))
+    except DesignError as error:
+        raise SettingsError(str(error)) from None
+
+
+def build_law(model: MechanismModel, settings: ControllerSettings) -> DiscreteLaw:
+    """Validate the settings against the model and discretise the law they define.
+
+    The isotropic gains are checked even in the other modes, so that a later switch to
+    'isotropic' cannot fail on values accepted earlier.
+
+    Raises:
+        SettingsError: with the reason, for any value that cannot make a stable law.
+    """
+    settings.check()
+    gains = build_gains(model, settings.replace(mode='isotropic'))
+    filters = settings.filters()
+    if settings.mode == 'off':
+        law = ControlLaw.off()
+    elif settings.mode == 'decentralized':
+        law = ControlLaw.decentralized(build_gains(model, settings), filters)
+    else:
+        law = ControlLaw.isotropic(model, gains, filters)
+    try:
+        return law.discretize(float(settings.sample_rate_hz))
+    except (DesignError, ValueError) as error:
+        raise SettingsError(str(error)) from None
+
+
+def build_controller(model: MechanismModel, settings: ControllerSettings) -> DiscreteController:
+    """A fresh DiscreteController for the settings (see build_law for the errors)."""
+    law = build_law(model, settings)
+    return DiscreteController(law, loop_delay_samples=int(settings.loop_delay_samples),
+                              delay_compensation=bool(settings.delay_compensation),
+                              force_limit=float(settings.force_limit_n) or None)
