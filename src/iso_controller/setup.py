@@ -27,6 +27,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
+            'iso_controller_node = iso_controller.controller_node:main',
             'iso_model = iso_controller.cli.iso_model:main',
             'iso_demo_offline = iso_controller.cli.demo_offline:main',
         ],

@@ -25,6 +25,9 @@ setup(
     description='Simulated 6-UPS Stewart isolation rig',
     license='Apache-2.0',
     entry_points={
-        'console_scripts': [],
+        'console_scripts': [
+            'iso_plant_sim = iso_plant_sim.sim_node:main',
+            'iso_sim_bringup = iso_plant_sim.bringup:main',
+        ],
     },
 )

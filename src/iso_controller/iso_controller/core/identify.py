@@ -18,7 +18,8 @@ import dataclasses
 
 import numpy as np
 
-__all__ = ['ModeIdentification', 'SecondOrderFit', 'fit_second_order', 'identify_mode']
+__all__ = ['ModeIdentification', 'SecondOrderFit', 'fit_second_order', 'identify_mode',
+           'periodic_modal_transmissibility']
 
 
 @dataclasses.dataclass(frozen=True)
@@ -108,3 +109,37 @@ def identify_mode(frequencies_hz, response, omega: float, c_over_k: float,
     return ModeIdentification(g_P=float(g_p), g_I=float(g_i), g_II=float(g_ii),
                               eta=float(eta), corner_hz=float(corner / (2 * np.pi)),
                               damping_ratio=float(damping), residual=residual)
+
+
+def periodic_modal_transmissibility(model, base_accel, payload_accel, sample_rate_hz: float,
+                                    period_samples: int):
+    """Modal transmissibility per mode from a steady periodic run (e.g. a repeating sweep).
+
+    The DFT over the last whole periods of the readings, mode by mode: T_i(f) =
+    (Phi^-1 a_payload)_i / (Phi^-1 T a_base)_i (the paper's q_Phi / d_Phi, eq. 7; readings of
+    acceleration give the displacement ratio). Exact for a linear loop in steady state, with
+    no window and no leakage, at the harmonics of the period.
+
+    Args:
+        model: the MechanismModel of the mechanism that is there (its Phi and T).
+        base_accel, payload_accel: (N, 6) plate readings, m/s^2 and rad/s^2.
+        sample_rate_hz: sample rate, Hz.
+        period_samples: the excitation's period in samples.
+
+    Returns:
+        (frequencies_hz (F,), response (F, 6)): the harmonics 1..N/2 of the record.
+    """
+    base_accel = np.asarray(base_accel, dtype=float)
+    payload_accel = np.asarray(payload_accel, dtype=float)
+    periods = base_accel.shape[0] // period_samples
+    if periods < 1:
+        raise ValueError(f'need at least one period ({period_samples} samples), '
+                         f'got {base_accel.shape[0]}')
+    count = periods * period_samples
+    phi_inv = np.linalg.inv(model.Phi)
+    base_modal = (phi_inv @ model.T @ base_accel[-count:].T).T
+    payload_modal = (phi_inv @ payload_accel[-count:].T).T
+    base_f = np.fft.rfft(base_modal, axis=0)[periods::periods]
+    payload_f = np.fft.rfft(payload_modal, axis=0)[periods::periods]
+    frequencies = np.arange(1, base_f.shape[0] + 1) * sample_rate_hz / period_samples
+    return frequencies, payload_f / base_f

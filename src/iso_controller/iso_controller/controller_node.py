@@ -1,0 +1,411 @@
+"""iso_controller node: the isotropic controller on the suite's topics.
+
+Thin: the law, the gains and the model come from iso_controller.core (settings.py builds
+everything from the parameters); joining the leg messages is sample_join.py. The node does
+the ROS side: parameters with descriptors and live validation, the payload services, the
+per-sample callback, status and diagnostics.
+
+Subscribes  legs/leg_<i>/force (WrenchStamped) x6, or sensor_frame (input: frame)
+Publishes   actuator_command (ActuatorCommand, stamped with the sample it answers),
+            controller/status (ControllerStatus), /diagnostics (DiagnosticArray)
+Services    ~/set_payload (iso_interfaces/SetPayload), ~/reload_rig (std_srvs/Trigger)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+import time
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import WrenchStamped
+from iso_interfaces.msg import ActuatorCommand, ControllerStatus, SensorFrame
+from iso_interfaces.srv import SetPayload
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                ParameterType, SetParametersResult)
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_srvs.srv import Trigger
+
+from . import topics
+from .core.mechanism import mechanism_model
+from .core.rig import RigError, default_rig_path, load_rig, validate_payload
+from .core.settings import MODES, ControllerSettings, SettingsError, build_gains, build_law
+from .core.controller import DiscreteController
+from .sample_join import SampleJoiner
+
+_DOUBLE = ParameterType.PARAMETER_DOUBLE
+_INTEGER = ParameterType.PARAMETER_INTEGER
+_BOOL = ParameterType.PARAMETER_BOOL
+_STRING = ParameterType.PARAMETER_STRING
+
+#: name -> (type, description, range or None, read only). Ranges are inclusive (ROS); the
+#: core's checks refine them (eta in the open interval, corner below the g_P limit, ...).
+SETTING_PARAMETERS = {
+    'mode': (_STRING, f'operating mode: one of {", ".join(MODES)}', None, False),
+    'eta': (_DOUBLE, 'rate of low-frequency transmissibility eta, in (0, 1)', (0.0, 1.0), False),
+    'corner_frequency_hz': (_DOUBLE, 'corner frequency f_c of eq. 27, Hz', (0.0, 1000.0), False),
+    'damping_ratio': (_DOUBLE, 'active damping ratio zeta_a, > 0', (0.0, 100.0), False),
+    'decentralized_gain_i': (_DOUBLE, 'g_I of the decentralized baseline (eq. 13), 1/s',
+                             (0.0, 1.0e5), False),
+    'sample_rate_hz': (_DOUBLE, 'loop sample rate, Hz (fixed at start)', (1.0, 1.0e5), True),
+    'highpass_hz': (_DOUBLE, 'loop high-pass corner, Hz (0 disables)', (0.0, 1.0e4), False),
+    'highpass_order': (_INTEGER, 'loop high-pass order (2 removes bias drift)', (1, 8), False),
+    'lowpass_hz': (_DOUBLE, 'loop low-pass corner, Hz (0 disables)', (0.0, 5.0e4), False),
+    'lowpass_order': (_INTEGER, 'loop low-pass order', (1, 8), False),
+    'delay_compensation': (_BOOL, 'extrapolate the passive force over hold and delay', None,
+                           False),
+    'loop_delay_samples': (_INTEGER, 'samples between a sensor sample and its command being '
+                           'applied, beyond the hold: 0 lockstep, 1 free-running', (0, 100),
+                           False),
+    'force_limit_n': (_DOUBLE, 'symmetric actuator force limit, N (0: none)', (0.0, 1.0e5),
+                      False),
+}
+
+
+def _descriptor(name, kind, description, bounds, read_only):
+    descriptor = ParameterDescriptor(name=name, type=kind, description=description,
+                                     read_only=read_only)
+    if name == 'mode':
+        # YAML 1.1 reads `mode: off` (and `-p mode:=off`) as the boolean false; take it as
+        # the word the user wrote rather than refuse the node's own documented value.
+        descriptor.dynamic_typing = True
+    if bounds is not None and kind == _DOUBLE:
+        descriptor.floating_point_range = [FloatingPointRange(from_value=float(bounds[0]),
+                                                              to_value=float(bounds[1]))]
+    elif bounds is not None and kind == _INTEGER:
+        descriptor.integer_range = [IntegerRange(from_value=bounds[0], to_value=bounds[1],
+                                                 step=1)]
+    return descriptor
+
+
+def mode_name(value) -> str:
+    """The mode parameter as a word: YAML's `off` arrives as False."""
+    if value is False:
+        return 'off'
+    if not isinstance(value, str):
+        raise SettingsError(f'mode must be one of {list(MODES)}, got {value!r}')
+    return value
+
+
+def stamp_to_ns(stamp) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+class ComputeTimes:
+    """Ring buffer of per-sample compute times, s."""
+
+    def __init__(self, size: int = 2000):
+        self._values = np.zeros(size)
+        self._count = 0
+        self.maximum = 0.0
+
+    def add(self, seconds: float) -> None:
+        self._values[self._count % self._values.size] = seconds
+        self._count += 1
+        if seconds > self.maximum:
+            self.maximum = seconds
+
+    def median(self) -> float:
+        n = min(self._count, self._values.size)
+        return float(np.median(self._values[:n])) if n else 0.0
+
+
+class ControllerNode(Node):
+
+    def __init__(self, **kwargs):
+        super().__init__('iso_controller', **kwargs)
+        defaults = ControllerSettings()
+        for name, (kind, text, bounds, read_only) in SETTING_PARAMETERS.items():
+            self.declare_parameter(name, getattr(defaults, name),
+                                   _descriptor(name, kind, text, bounds, read_only))
+        self.declare_parameter('rig_file', '', ParameterDescriptor(
+            type=_STRING, description='rig YAML (empty: the default rig shipped with '
+            'iso_controller); changing it reloads the model'))
+        self.declare_parameter('input', 'legs', ParameterDescriptor(
+            type=_STRING, read_only=True, description='legs: join the six WrenchStamped '
+            'topics by stamp; frame: the compact sensor_frame topic'))
+        self.declare_parameter('status_rate_hz', 10.0, _descriptor(
+            'status_rate_hz', _DOUBLE, 'rate of controller/status and /diagnostics, Hz',
+            (0.1, 100.0), True))
+
+        self._settings = self._settings_from_parameters()
+        self._rig = self._load_rig(self.get_parameter('rig_file').value)
+        self._model = mechanism_model(self._rig)
+        law = build_law(self._model, self._settings)         # SettingsError: refuse to start
+        self._controller = self._new_controller(law, self._settings)
+        self._pending = None        # (settings, rig, model, law) validated, not yet applied
+
+        period_ns = 1e9 / self._settings.sample_rate_hz
+        self._joiner = SampleJoiner(topics.LEG_COUNT, period_ns)
+        self._times = ComputeTimes()
+        self._late = 0
+        self._last_command = ActuatorCommand()
+        self._sample_index = 0
+        self._input = self.get_parameter('input').value
+        if self._input not in ('legs', 'frame'):
+            raise SettingsError(f"input must be 'legs' or 'frame', got {self._input!r}")
+
+        qos = QoSProfile(depth=topics.SAMPLE_QUEUE_DEPTH,
+                         reliability=ReliabilityPolicy.RELIABLE)
+        self._command_pub = self.create_publisher(ActuatorCommand,
+                                                  topics.ACTUATOR_COMMAND_TOPIC, qos)
+        if self._input == 'legs':
+            for leg, topic in enumerate(topics.LEG_FORCE_TOPICS):
+                self.create_subscription(WrenchStamped, topic,
+                                         self._leg_callback(leg), qos)
+        else:
+            self.create_subscription(SensorFrame, topics.SENSOR_FRAME_TOPIC,
+                                     self._on_frame, qos)
+        self._status_pub = self.create_publisher(ControllerStatus,
+                                                 topics.CONTROLLER_STATUS_TOPIC, 10)
+        self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS_TOPIC, 10)
+        self.create_service(SetPayload, '~/set_payload', self._on_set_payload)
+        self.create_service(Trigger, '~/reload_rig', self._on_reload_rig)
+        self.add_on_set_parameters_callback(self._validate_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
+        self.create_timer(1.0 / self.get_parameter('status_rate_hz').value, self._publish_status)
+        self.get_logger().info(
+            f'{self._settings.mode} control of rig {self._rig.name!r} at '
+            f'{self._settings.sample_rate_hz:g} Hz, input {self._input}; modes '
+            + ', '.join(f'{f:.2f}' for f in self._model.natural_frequencies_hz) + ' Hz')
+
+    # -- setup helpers ------------------------------------------------------------------
+    def _settings_from_parameters(self, overrides: dict | None = None) -> ControllerSettings:
+        values = {name: self.get_parameter(name).value for name in SETTING_PARAMETERS}
+        values.update(overrides or {})
+        values['mode'] = mode_name(values['mode'])
+        return ControllerSettings(**values)
+
+    @staticmethod
+    def _load_rig(path: str):
+        return load_rig(path or default_rig_path())
+
+    @staticmethod
+    def _new_controller(law, settings: ControllerSettings) -> DiscreteController:
+        return DiscreteController(law, loop_delay_samples=int(settings.loop_delay_samples),
+                                  delay_compensation=bool(settings.delay_compensation),
+                                  force_limit=float(settings.force_limit_n) or None)
+
+    # -- the per-sample path --------------------------------------------------------------
+    def _leg_callback(self, leg: int):
+        joiner = self._joiner
+
+        def on_leg(msg: WrenchStamped) -> None:
+            result = joiner.add(stamp_to_ns(msg.header.stamp), leg, msg.wrench.force.z)
+            if result is None:
+                return
+            if result is SampleJoiner.DUPLICATE:
+                if leg == 0:                       # answer a resent sample once, not 6 times
+                    self._command_pub.publish(self._last_command)
+                return
+            self._run_sample(msg.header.stamp, result[1])
+
+        return on_leg
+
+    def _on_frame(self, msg: SensorFrame) -> None:
+        result = self._joiner.add_frame(stamp_to_ns(msg.header.stamp), msg.leg_force)
+        if result is None:
+            return
+        if result is SampleJoiner.DUPLICATE:
+            self._command_pub.publish(self._last_command)
+            return
+        self._run_sample(msg.header.stamp, result[1])
+
+    def _run_sample(self, stamp, sensor_force: np.ndarray) -> None:
+        start = time.perf_counter()
+        force = self._controller.step(sensor_force)
+        command = ActuatorCommand()
+        command.header.stamp = stamp
+        command.header.frame_id = topics.RIG_FRAME
+        command.sample_index = self._sample_index
+        command.force = force
+        self._sample_index += 1
+        self._command_pub.publish(command)
+        self._last_command = command
+        self._times.add(time.perf_counter() - start)
+
+    # -- parameters -----------------------------------------------------------------------
+    def _validate_parameters(self, parameters) -> SetParametersResult:
+        """Accept a change only if the law it gives can be built; keep the old one otherwise."""
+        changes = {p.name: p.value for p in parameters}
+        setting_changes = {k: v for k, v in changes.items() if k in SETTING_PARAMETERS}
+        try:
+            for name, value in setting_changes.items():
+                if isinstance(value, float) and not math.isfinite(value):
+                    raise SettingsError(f'{name} must be a finite number, got {value}')
+            settings = self._settings_from_parameters(setting_changes)
+            rig = self._rig
+            if 'rig_file' in changes:
+                rig = self._load_rig(changes['rig_file'])
+            model = self._model if rig is self._rig else mechanism_model(rig)
+            law = build_law(model, settings)
+        except (SettingsError, RigError, OSError, ValueError) as error:
+            self.get_logger().warning(f'rejected {changes}: {error}')
+            return SetParametersResult(successful=False, reason=str(error))
+        self._pending = (settings, rig, model, law)
+        return SetParametersResult(successful=True)
+
+    def _apply_parameters(self, parameters) -> None:
+        if self._pending is None:
+            return
+        settings, rig, model, law = self._pending
+        self._pending = None
+        old = self._settings
+        self._install(settings, rig, model, law,
+                      restart=settings.loop_delay_samples != old.loop_delay_samples)
+        changed = {f.name: getattr(settings, f.name) for f in dataclasses.fields(settings)
+                   if getattr(settings, f.name) != getattr(old, f.name)}
+        self.get_logger().info(f'applied {changed or "rig file"}')
+
+    def _install(self, settings, rig, model, law, restart: bool = False) -> None:
+        """Switch to a new law without a bump (the core's swap_law), or restart if the
+        command pipeline itself changes length (loop_delay_samples)."""
+        if restart:
+            self._controller = self._new_controller(law, settings)
+        else:
+            self._controller.delay_compensation = bool(settings.delay_compensation)
+            self._controller.force_limit = float(settings.force_limit_n) or None
+            self._controller.swap_law(law)
+        self._settings, self._rig, self._model = settings, rig, model
+
+    # -- services ---------------------------------------------------------------------------
+    def _on_set_payload(self, request, response):
+        try:
+            com = np.array([request.center_of_mass.x, request.center_of_mass.y,
+                            request.center_of_mass.z])
+            inertia = np.asarray(request.inertia, dtype=float).reshape(3, 3)
+            validate_payload(request.mass, com, inertia, self._rig)
+            rig = self._rig.with_payload(request.mass, com, inertia)
+            model = mechanism_model(rig)
+            law = build_law(model, self._settings)
+        except (RigError, SettingsError, ValueError, np.linalg.LinAlgError) as error:
+            response.success = False
+            response.message = f'payload rejected, old payload kept: {error}'
+            self.get_logger().warning(response.message)
+            return response
+        self._install(self._settings, rig, model, law)
+        self._fill_model_fields(response)
+        response.success = True
+        response.message = (f'payload {request.mass:g} kg applied; modes '
+                            + ', '.join(f'{f:.2f}' for f in model.natural_frequencies_hz)
+                            + ' Hz')
+        self.get_logger().info(response.message)
+        return response
+
+    def _on_reload_rig(self, request, response):
+        path = self.get_parameter('rig_file').value
+        try:
+            rig = self._load_rig(path)
+            model = mechanism_model(rig)
+            law = build_law(model, self._settings)
+        except (RigError, SettingsError, OSError, ValueError) as error:
+            response.success = False
+            response.message = f'rig not reloaded, old model kept: {error}'
+            return response
+        self._install(self._settings, rig, model, law)
+        response.success = True
+        response.message = (f'rig {rig.name!r} reloaded from {path or "the default rig"}; '
+                            'modes ' + ', '.join(f'{f:.2f}' for f in model.natural_frequencies_hz)
+                            + ' Hz')
+        return response
+
+    def _fill_model_fields(self, msg) -> None:
+        gains = build_gains(self._model, self._settings)
+        msg.natural_frequencies_hz = np.asarray(self._model.natural_frequencies_hz, float)
+        msg.g_p = np.asarray(gains.g_P, float)
+        msg.g_i = np.asarray(gains.g_I, float)
+        msg.g_ii = np.asarray(gains.g_II, float)
+        msg.psi_condition_number = float(self._model.psi_condition_number)
+
+    # -- status -------------------------------------------------------------------------------
+    def _publish_status(self) -> None:
+        counters = self._joiner.counters
+        status = ControllerStatus()
+        status.header.stamp = self.get_clock().now().to_msg()
+        status.header.frame_id = topics.RIG_FRAME
+        s = self._settings
+        status.mode = s.mode
+        status.eta = float(s.eta)
+        status.corner_frequency_hz = float(s.corner_frequency_hz)
+        status.damping_ratio = float(s.damping_ratio)
+        status.sample_rate_hz = float(s.sample_rate_hz)
+        self._fill_model_fields(status)
+        status.samples = counters.completed
+        status.late_samples = self._late
+        status.missing_samples = counters.missing
+        status.dropped_messages = counters.dropped
+        status.compute_time_median_us = self._times.median() * 1e6
+        status.compute_time_max_us = self._times.maximum * 1e6
+        status.loop_delay_samples = float(s.loop_delay_samples)
+        self._status_pub.publish(status)
+
+        diag = DiagnosticStatus(name='iso_controller: loop', hardware_id=self._rig.name)
+        problems = []
+        if counters.dropped:
+            problems.append(f'{counters.dropped} sensor messages dropped')
+        if counters.missing:
+            problems.append(f'{counters.missing} samples missing')
+        diag.level = DiagnosticStatus.WARN if problems else DiagnosticStatus.OK
+        diag.message = '; '.join(problems) or f'{s.mode} control running'
+        diag.values = [KeyValue(key=k, value=str(v)) for k, v in (
+            ('mode', s.mode), ('samples', counters.completed),
+            ('duplicates', counters.duplicates), ('out_of_order', counters.out_of_order),
+            ('incomplete', counters.incomplete), ('rejected', counters.rejected),
+            ('missing', counters.missing),
+            ('compute_time_median_us', f'{status.compute_time_median_us:.1f}'))]
+        array = DiagnosticArray()
+        array.header.stamp = status.header.stamp
+        array.status = [diag]
+        self._diag_pub.publish(array)
+
+
+def spin(node: Node) -> None:
+    """Serve the node until shutdown with the EventsExecutor's spin_once loop.
+
+    The loop, not spin(): in the rclpy 7.1 wheels spin() starves other threads and a
+    spin_once loop is the fastest executor path measured here (docs/performance.md).
+    """
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.experimental import EventsExecutor
+    executor = EventsExecutor(context=node.context)
+    executor.add_node(node)
+    try:
+        while rclpy.ok(context=node.context):
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        executor.shutdown()
+
+
+def make_controller_node() -> ControllerNode | None:
+    """The node, or None after printing why it cannot start (no traceback for bad input)."""
+    try:
+        return ControllerNode()
+    except (SettingsError, RigError, OSError,
+            rclpy.exceptions.InvalidParameterValueException,
+            rclpy.exceptions.InvalidParameterTypeException) as error:
+        print(f'iso_controller: cannot start: {error}', file=sys.stderr)
+        return None
+
+
+def main(args=None) -> int:
+    rclpy.init(args=args)
+    node = make_controller_node()
+    if node is None:
+        rclpy.try_shutdown()
+        return 2
+    try:
+        spin(node)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

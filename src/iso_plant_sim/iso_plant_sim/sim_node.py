@@ -1,0 +1,443 @@
+"""iso_plant_sim node: the simulated rig on the suite's topics, in place of the hardware.
+
+Publishes per sample what the rig publishes (iso_controller/topics.py): six leg
+WrenchStamped, base and payload Imu, the compact SensorFrame, all stamped with the sample
+time; subscribes to actuator_command and zero-order holds it.
+
+Clock modes (parameter clock_mode, fixed at start):
+  lockstep  sample n+1 is computed only once the command answering sample n has arrived;
+            sample time is published on /clock. Deterministic at any rate and CPU load. A
+            sample with no answer within resend_timeout_s is published again (a controller
+            that starts late, or a lost message).
+  realtime  a loop at the sample rate against the wall clock, like hardware: at each tick
+            the latest command is applied; commands that come after their tick are `late`,
+            samples never answered in time `missing`. The command answering sample n acts
+            from sample n+1 on, so the controller's loop_delay_samples should be 1.
+
+Services: ~/set_true_payload (iso_interfaces/SetPayload) changes the simulated payload
+without telling the controller.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import WrenchStamped
+from iso_controller import topics
+from iso_controller.core.excitation import (AXES, KINDS, AxisExcitation, BaseExcitation,
+                                            ExcitationError)
+from iso_controller.core.rig import RigError, default_rig_path, load_rig
+from iso_interfaces.msg import ActuatorCommand, SensorFrame
+from iso_interfaces.srv import SetPayload
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                ParameterType, SetParametersResult)
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu
+
+from .simulated_rig import SensorErrors, SimulatedRig
+
+_DOUBLE = ParameterType.PARAMETER_DOUBLE
+_INTEGER = ParameterType.PARAMETER_INTEGER
+_BOOL = ParameterType.PARAMETER_BOOL
+_STRING = ParameterType.PARAMETER_STRING
+_DOUBLE_ARRAY = ParameterType.PARAMETER_DOUBLE_ARRAY
+
+_AXIS_FIELDS = {   # parameter excitation.<axis>.<field>: (type, description)
+    'kind': (_STRING, f'one of {", ".join(KINDS)}'),
+    'amplitude': (_DOUBLE, 'amplitude, m/s^2 (x, y, z) or rad/s^2 (rx, ry, rz)'),
+    'frequency_hz': (_DOUBLE, 'sine frequency, Hz'),
+    'start_hz': (_DOUBLE, 'sweep start / random band low edge, Hz'),
+    'end_hz': (_DOUBLE, 'sweep end / random band high edge, Hz'),
+    'duration_s': (_DOUBLE, 'sweep period, s'),
+    'step_time_s': (_DOUBLE, 'step time, s'),
+    'seed': (_INTEGER, 'random generator seed'),
+}
+_ERROR_PARAMETERS = ('force_noise_std_n', 'force_bias_n', 'accel_noise_std', 'noise_seed')
+
+
+def _range(low, high):
+    return [FloatingPointRange(from_value=float(low), to_value=float(high))]
+
+
+def _ns_to_time(ns: int, msg: Time) -> None:
+    msg.sec, msg.nanosec = divmod(int(ns), 1_000_000_000)
+
+
+class PlantSimNode(Node):
+
+    def __init__(self, **kwargs):
+        super().__init__('iso_plant_sim', **kwargs)
+        p = self.declare_parameter
+        p('rig_file', '', ParameterDescriptor(type=_STRING, read_only=True,
+          description='true rig YAML (empty: the default rig)'))
+        p('sample_rate_hz', 10000.0, ParameterDescriptor(
+          type=_DOUBLE, read_only=True, description='sample rate, Hz',
+          floating_point_range=_range(1.0, 1.0e5)))
+        p('clock_mode', 'lockstep', ParameterDescriptor(
+          type=_STRING, read_only=True, description='lockstep or realtime'))
+        p('duration_s', 0.0, ParameterDescriptor(
+          type=_DOUBLE, read_only=True, floating_point_range=_range(0.0, 1.0e7),
+          description='simulated time to run, s; 0 runs until stopped. At the end the '
+                      'node holds zero force and exits'))
+        p('resend_timeout_s', 0.25, ParameterDescriptor(
+          type=_DOUBLE, floating_point_range=_range(0.001, 60.0),
+          description='lockstep: publish an unanswered sample again after this wall time, s'))
+        p('actuator_force_limit_n', 0.0, ParameterDescriptor(
+          type=_DOUBLE, floating_point_range=_range(0.0, 1.0e5),
+          description='actuator saturation, N (0: none)'))
+        p('extra_delay_samples', 0, ParameterDescriptor(
+          type=_INTEGER, read_only=True, integer_range=[IntegerRange(from_value=0,
+                                                                      to_value=100, step=1)],
+          description='extra whole samples before a command reaches the actuators'))
+        p('force_noise_std_n', 0.0, ParameterDescriptor(
+          type=_DOUBLE, floating_point_range=_range(0.0, 1.0e3),
+          description='force sensor noise, standard deviation, N'))
+        p('force_bias_n', [0.0] * 6, ParameterDescriptor(
+          type=_DOUBLE_ARRAY, description='force sensor bias per leg, N (six values)'))
+        p('accel_noise_std', 0.0, ParameterDescriptor(
+          type=_DOUBLE, floating_point_range=_range(0.0, 1.0e3),
+          description='accelerometer noise, standard deviation, m/s^2 or rad/s^2'))
+        p('noise_seed', 0, ParameterDescriptor(type=_INTEGER, description='noise seed'))
+        for name, text in (('publish_legs', 'the six leg WrenchStamped topics'),
+                           ('publish_imu', 'the base and payload Imu topics'),
+                           ('publish_frame', 'the compact sensor_frame topic')):
+            p(name, True, ParameterDescriptor(type=_BOOL, read_only=True,
+                                              description=f'publish {text}'))
+        p('wait_for_subscribers', 0, ParameterDescriptor(
+          type=_INTEGER, read_only=True, integer_range=[IntegerRange(from_value=0,
+                                                                      to_value=100, step=1)],
+          description='lockstep: before the first sample, wait until sensor_frame has this '
+                      'many subscribers (a recorder that must not miss sample 0)'))
+        p('clock_every', 1, ParameterDescriptor(
+          type=_INTEGER, read_only=True, integer_range=[IntegerRange(from_value=0,
+                                                                      to_value=100000, step=1)],
+          description='lockstep: publish /clock every this many samples (0: never)'))
+        defaults = AxisExcitation()
+        for axis in AXES:
+            for field, (kind, text) in _AXIS_FIELDS.items():
+                p(f'excitation.{axis}.{field}', getattr(defaults, field),
+                  ParameterDescriptor(type=kind, description=f'{axis}: {text}'))
+
+        self.sample_rate_hz = self.get_parameter('sample_rate_hz').value
+        self.clock_mode = self.get_parameter('clock_mode').value
+        if self.clock_mode not in ('lockstep', 'realtime'):
+            raise ValueError(f"clock_mode must be 'lockstep' or 'realtime', "
+                             f"got {self.clock_mode!r}")
+        rig_file = self.get_parameter('rig_file').value
+        rig = load_rig(rig_file or default_rig_path())
+        limit = self.get_parameter('actuator_force_limit_n').value
+        self.rig = SimulatedRig(
+            rig, self.sample_rate_hz, self._excitation_from({}),
+            force_limit_n=limit or None,
+            extra_delay_samples=self.get_parameter('extra_delay_samples').value,
+            sensor_errors=self._sensor_errors_from({}))
+        duration = self.get_parameter('duration_s').value
+        self.max_samples = int(round(duration * self.sample_rate_hz)) if duration else None
+        self.done = False
+
+        qos = QoSProfile(depth=topics.SAMPLE_QUEUE_DEPTH,
+                         reliability=ReliabilityPolicy.RELIABLE)
+        gp = self.get_parameter
+        self._leg_pubs = [self.create_publisher(WrenchStamped, t, qos)
+                          for t in topics.LEG_FORCE_TOPICS] if gp('publish_legs').value else []
+        self._imu_pubs = [self.create_publisher(Imu, t, qos) for t in
+                          (topics.BASE_IMU_TOPIC, topics.PAYLOAD_IMU_TOPIC)] \
+            if gp('publish_imu').value else []
+        self._frame_pub = self.create_publisher(SensorFrame, topics.SENSOR_FRAME_TOPIC, qos) \
+            if gp('publish_frame').value else None
+        self._clock_every = gp('clock_every').value if self.clock_mode == 'lockstep' else 0
+        self._clock_pub = self.create_publisher(Clock, topics.CLOCK_TOPIC, 10) \
+            if self._clock_every else None
+        self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS_TOPIC, 10)
+        self.create_subscription(ActuatorCommand, topics.ACTUATOR_COMMAND_TOPIC,
+                                 self._on_command, qos)
+        self.create_service(SetPayload, '~/set_true_payload', self._on_set_true_payload)
+        self.add_on_set_parameters_callback(self._validate_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
+        self.create_timer(1.0, self._publish_diagnostics)
+        self._pending_changes = None
+
+        self._make_messages()
+        self.start_ns = 0 if self.clock_mode == 'lockstep' else time.time_ns()
+        self.latest_command = None       # the newest ActuatorCommand received
+        self.stats = dict(published=0, resent=0, late=0, missing=0, bad_commands=0,
+                          stale_commands=0)
+        self.get_logger().info(
+            f'{self.clock_mode} simulation of {rig.name!r} at {self.sample_rate_hz:g} Hz; '
+            'modes ' + ', '.join(f'{f:.2f}' for f in self.rig.plant.model.natural_frequencies_hz)
+            + ' Hz')
+
+    # -- parameters ---------------------------------------------------------------------
+    def _excitation_from(self, changes: dict) -> BaseExcitation:
+        axes = {}
+        for axis in AXES:
+            values = {}
+            for field in _AXIS_FIELDS:
+                name = f'excitation.{axis}.{field}'
+                values[field] = changes.get(name, self.get_parameter(name).value)
+            axes[axis] = AxisExcitation(**values)
+        return BaseExcitation(axes, self.sample_rate_hz)
+
+    def _sensor_errors_from(self, changes: dict) -> SensorErrors:
+        def value(name):
+            return changes.get(name, self.get_parameter(name).value)
+        return SensorErrors(force_noise_std_n=value('force_noise_std_n'),
+                            force_bias_n=tuple(value('force_bias_n')),
+                            accel_noise_std=value('accel_noise_std'),
+                            seed=value('noise_seed'))
+
+    def _validate_parameters(self, parameters) -> SetParametersResult:
+        changes = {p.name: p.value for p in parameters}
+        try:
+            for name, value in changes.items():
+                if isinstance(value, float) and not math.isfinite(value):
+                    raise ValueError(f'{name} must be finite, got {value}')
+            excitation = self._excitation_from(changes) \
+                if any(n.startswith('excitation.') for n in changes) else None
+            errors = self._sensor_errors_from(changes) \
+                if any(n in _ERROR_PARAMETERS for n in changes) else None
+        except (ExcitationError, ValueError, TypeError) as error:
+            return SetParametersResult(successful=False, reason=str(error))
+        self._pending_changes = (changes, excitation, errors)
+        return SetParametersResult(successful=True)
+
+    def _apply_parameters(self, parameters) -> None:
+        if self._pending_changes is None:
+            return
+        changes, excitation, errors = self._pending_changes
+        self._pending_changes = None
+        if excitation is not None:
+            self.rig.set_excitation(excitation)
+        if errors is not None:
+            self.rig.sensor_errors = errors
+        if 'actuator_force_limit_n' in changes:
+            self.rig.force_limit_n = changes['actuator_force_limit_n'] or None
+
+    # -- messages -----------------------------------------------------------------------------
+    def _make_messages(self) -> None:
+        """Message objects reused every sample (allocation is a large part of the cost)."""
+        self._leg_msgs = []
+        for frame in topics.LEG_FRAMES:
+            msg = WrenchStamped()
+            msg.header.frame_id = frame
+            self._leg_msgs.append(msg)
+        self._imu_msgs = []
+        for frame in (topics.BASE_FRAME, topics.PAYLOAD_FRAME):
+            msg = Imu()
+            msg.header.frame_id = frame
+            msg.orientation_covariance[0] = -1.0        # not measured (the message's rule)
+            msg.angular_velocity_covariance[0] = -1.0
+            self._imu_msgs.append(msg)
+        self._frame_msg = SensorFrame()
+        self._frame_msg.header.frame_id = topics.RIG_FRAME
+        self._clock_msg = Clock()
+
+    def stamp_ns(self, index: int) -> int:
+        return topics.sample_stamp_ns(index, self.sample_rate_hz, self.start_ns)
+
+    def publish_sample(self) -> int:
+        """Publish the current sample on every topic; return its stamp (ns)."""
+        reading = self.rig.reading()
+        stamp_ns = self.stamp_ns(reading.index)
+        stamp = Time()
+        _ns_to_time(stamp_ns, stamp)
+        # The control path first, so the controller starts while the rest goes out.
+        if self._frame_pub is not None:
+            frame = self._frame_msg
+            frame.header.stamp = stamp
+            frame.sample_index = reading.index
+            frame.leg_force = reading.leg_force
+            frame.base_accel = reading.base_accel
+            frame.payload_accel = reading.payload_accel
+            self._frame_pub.publish(frame)
+        for pub, msg, force in zip(self._leg_pubs, self._leg_msgs, reading.leg_force):
+            msg.header.stamp = stamp
+            msg.wrench.force.z = float(force)
+            pub.publish(msg)
+        for pub, msg, accel in zip(self._imu_pubs, self._imu_msgs,
+                                   (reading.base_accel, reading.payload_accel)):
+            msg.header.stamp = stamp
+            a = msg.linear_acceleration
+            a.x, a.y, a.z = float(accel[0]), float(accel[1]), float(accel[2])
+            pub.publish(msg)
+        if self._clock_pub is not None and reading.index % self._clock_every == 0:
+            self._clock_msg.clock = stamp
+            self._clock_pub.publish(self._clock_msg)
+        self.stats['published'] += 1
+        return stamp_ns
+
+    def _on_command(self, msg: ActuatorCommand) -> None:
+        self.latest_command = msg
+
+    def command_force(self, msg: ActuatorCommand) -> np.ndarray:
+        """The force to apply for a command: zero (the safe value) if it is not finite."""
+        force = np.asarray(msg.force, dtype=float)
+        if not np.all(np.isfinite(force)):
+            self.stats['bad_commands'] += 1
+            return np.zeros(6)
+        return force
+
+    # -- services and diagnostics -----------------------------------------------------------
+    def _on_set_true_payload(self, request, response):
+        c = request.center_of_mass
+        try:
+            rig = self.rig.set_payload(request.mass, [c.x, c.y, c.z],
+                                       np.asarray(request.inertia, float).reshape(3, 3))
+        except (RigError, ValueError, np.linalg.LinAlgError) as error:
+            response.success = False
+            response.message = f'true payload not changed: {error}'
+            return response
+        model = self.rig.plant.model
+        response.success = True
+        response.natural_frequencies_hz = np.asarray(model.natural_frequencies_hz, float)
+        response.psi_condition_number = float(model.psi_condition_number)
+        response.message = (f'simulated payload is now {rig.mass:g} kg (the controller was not '
+                            'told); modes ' + ', '.join(
+                                f'{f:.2f}' for f in model.natural_frequencies_hz) + ' Hz')
+        self.get_logger().info(response.message)
+        return response
+
+    def _publish_diagnostics(self) -> None:
+        s = self.stats
+        status = DiagnosticStatus(name='iso_plant_sim: loop', hardware_id=self.rig.rig.name)
+        problems = [f'{s[k]} {k.replace("_", " ")}' for k in
+                    ('late', 'missing', 'bad_commands') if s[k]]
+        status.level = DiagnosticStatus.WARN if problems else DiagnosticStatus.OK
+        status.message = '; '.join(problems) or f'{self.clock_mode} simulation running'
+        status.values = [KeyValue(key=k, value=str(v)) for k, v in
+                         [('sample', self.rig.index), ('clock_mode', self.clock_mode),
+                          ('saturated_samples', self.rig.saturated_samples), *s.items()]]
+        array = DiagnosticArray()
+        array.header.stamp = self.get_clock().now().to_msg()
+        array.status = [status]
+        self._diag_pub.publish(array)
+
+
+def run_lockstep(node: PlantSimNode, executor) -> None:
+    """Publish a sample, wait for its answer, apply it, repeat."""
+    timeout = node.get_parameter('resend_timeout_s').value
+    wanted = node.get_parameter('wait_for_subscribers').value
+    if wanted and node._frame_pub is not None:
+        while rclpy.ok(context=node.context) \
+                and node._frame_pub.get_subscription_count() < wanted:
+            executor.spin_once(timeout_sec=0.05)
+        settle = time.monotonic() + 0.3          # matching completes after the count
+        while time.monotonic() < settle:
+            executor.spin_once(timeout_sec=0.05)
+    stamp_ns = node.publish_sample()
+    sent_at = time.monotonic()
+    while rclpy.ok(context=node.context):
+        executor.spin_once(timeout_sec=timeout)
+        msg = node.latest_command
+        if msg is not None:
+            node.latest_command = None
+            answered = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            if answered == stamp_ns:
+                node.rig.apply(node.command_force(msg))
+                if node.max_samples is not None and node.rig.index >= node.max_samples:
+                    node.done = True
+                    return
+                stamp_ns = node.publish_sample()
+                sent_at = time.monotonic()
+                continue
+            node.stats['stale_commands'] += 1
+        if time.monotonic() - sent_at >= timeout:
+            node.publish_sample()                         # nobody answered: say it again
+            node.stats['resent'] += 1
+            sent_at = time.monotonic()
+
+
+def run_realtime(node: PlantSimNode, executor) -> None:
+    """Tick at the sample rate; apply whatever command is newest, like hardware does."""
+    period = 1.0 / node.sample_rate_hz
+    held = np.zeros(6)
+    expected_ns = None                  # stamp of the sample whose answer is due next tick
+    start = time.perf_counter()
+    tick = 0
+    while rclpy.ok(context=node.context):
+        deadline = start + tick * period
+        while True:                      # serve callbacks until the tick is due
+            remaining = deadline - time.perf_counter()
+            if remaining <= 0:
+                break
+            executor.spin_once(timeout_sec=min(remaining, 0.05))
+        msg = node.latest_command
+        if tick:
+            if msg is None:
+                node.stats['missing'] += 1          # nothing new: the output holds
+            else:
+                node.latest_command = None
+                answered = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+                if answered < expected_ns:
+                    node.stats['late'] += 1         # applied a sample later than planned
+                held = node.command_force(msg)
+            node.rig.apply(held)
+            if node.max_samples is not None and node.rig.index >= node.max_samples:
+                node.done = True
+                return
+        expected_ns = node.publish_sample()
+        tick += 1
+        if time.perf_counter() - deadline > 100 * period:   # fell far behind: do not burst
+            start = time.perf_counter() - tick * period
+
+
+def serve(node: PlantSimNode, executor) -> None:
+    """Run the simulation on `executor` (which may serve other nodes too) until it is done
+    or shut down; then hold still for a moment so the last messages leave."""
+    from rclpy.executors import ExternalShutdownException
+    try:
+        if node.clock_mode == 'lockstep':
+            run_lockstep(node, executor)
+        else:
+            run_realtime(node, executor)
+        if node.done:
+            node.get_logger().info(
+                f'done: {node.rig.index} samples ({node.rig.index / node.sample_rate_hz:g} s); '
+                + ', '.join(f'{k} {v}' for k, v in node.stats.items()))
+            node._publish_diagnostics()
+            end = time.monotonic() + 0.2
+            while time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.05)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+
+
+def make_sim_node() -> PlantSimNode | None:
+    """The node, or None after printing why it cannot start (no traceback for bad input)."""
+    try:
+        return PlantSimNode()
+    except (RigError, ExcitationError, ValueError,
+            rclpy.exceptions.InvalidParameterValueException,
+            rclpy.exceptions.InvalidParameterTypeException) as error:
+        print(f'iso_plant_sim: cannot start: {error}', file=sys.stderr)
+        return None
+
+
+def main(args=None) -> int:
+    from rclpy.experimental import EventsExecutor
+    rclpy.init(args=args)
+    node = make_sim_node()
+    if node is None:
+        rclpy.try_shutdown()
+        return 2
+    executor = EventsExecutor(context=node.context)
+    executor.add_node(node)
+    try:
+        serve(node, executor)
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,157 @@
+"""The simulated rig, sample by sample, without ROS: what the simulator node publishes.
+
+Wraps the core's DiscretePlant (the exact sampled 6-DOF model with base excitation) with
+what a real rig adds: an actuator force limit, sensor noise and bias, extra loop delay, and a
+"true" payload that may differ from what the controller believes.
+
+The timing is the core offline loop's (core/simulate.py, stepwise), so that a lockstep run
+over topics reproduces it exactly:
+
+    reading(n)   leg forces f_s[n] = f_applied[n-1] - r[n], plate accelerations over the
+                 interval ending at t_n
+    apply(u)     the actuators hold u (after delay and limit) over [t_n, t_n+1); n += 1
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+
+import numpy as np
+
+from iso_controller.core.excitation import BaseExcitation
+from iso_controller.core.mechanism import mechanism_model
+from iso_controller.core.plant import DiscretePlant
+from iso_controller.core.rig import Rig
+
+__all__ = ['SensorReading', 'SimulatedRig', 'SensorErrors']
+
+
+@dataclasses.dataclass(frozen=True)
+class SensorErrors:
+    """What the sensors add to the truth: Gaussian noise (seeded) and a constant bias.
+
+    force_noise_std_n: N per leg; force_bias_n: (6,) N; accel_noise_std: m/s^2 (rad/s^2).
+    """
+
+    force_noise_std_n: float = 0.0
+    force_bias_n: tuple = (0.0,) * 6
+    accel_noise_std: float = 0.0
+    seed: int = 0
+
+    def __post_init__(self):
+        bias = np.asarray(self.force_bias_n, dtype=float)
+        if bias.shape != (6,) or not np.all(np.isfinite(bias)):
+            raise ValueError(f'force_bias_n must be six finite numbers (N), got {self.force_bias_n}')
+        for name in ('force_noise_std_n', 'accel_noise_std'):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f'{name} must be finite and >= 0, got {value}')
+
+    @property
+    def active(self) -> bool:
+        return bool(self.force_noise_std_n or self.accel_noise_std
+                    or np.any(np.asarray(self.force_bias_n)))
+
+
+@dataclasses.dataclass
+class SensorReading:
+    """One sample: leg forces (6) in N; base and payload acceleration (6) in m/s^2, rad/s^2."""
+
+    index: int
+    leg_force: np.ndarray
+    base_accel: np.ndarray
+    payload_accel: np.ndarray
+
+
+class SimulatedRig:
+    """The plant of `rig` at sample_rate_hz driven by `excitation`.
+
+    Args:
+        rig: the true mechanism and payload.
+        sample_rate_hz: sample rate, Hz.
+        excitation: base excitation (its sample rate must match).
+        force_limit_n: actuator saturation, N (None: none).
+        extra_delay_samples: whole samples a command waits before the actuators apply it.
+        sensor_errors: noise and bias of the sensors.
+    """
+
+    def __init__(self, rig: Rig, sample_rate_hz: float, excitation: BaseExcitation,
+                 force_limit_n: float | None = None, extra_delay_samples: int = 0,
+                 sensor_errors: SensorErrors = SensorErrors()):
+        if excitation.sample_rate_hz != sample_rate_hz:
+            raise ValueError('excitation and rig sample rates differ')
+        self.sample_rate_hz = float(sample_rate_hz)
+        self.rig = rig
+        self.plant = DiscretePlant(mechanism_model(rig), sample_rate_hz)
+        self.excitation = excitation
+        self.force_limit_n = force_limit_n
+        self.sensor_errors = sensor_errors
+        self._rng = np.random.default_rng(sensor_errors.seed)
+        self.index = 0
+        self._applied = np.zeros(6)
+        self._in_flight = collections.deque([np.zeros(6)] * int(extra_delay_samples))
+        self._base = excitation.samples(0, 2)
+        self._reading = None
+        self.saturated_samples = 0
+
+    @property
+    def extra_delay_samples(self) -> int:
+        return len(self._in_flight)
+
+    @property
+    def applied_force(self) -> np.ndarray:
+        """Force the actuators applied over the last interval, N."""
+        return self._applied
+
+    def reading(self) -> SensorReading:
+        """The sensors at the current sample (computed once per sample)."""
+        if self._reading is None:
+            plant = self.plant
+            base_now = self._base[0]
+            leg_force = plant.sensor_force(self._applied)
+            payload = plant.payload_acceleration(base_now)
+            # mean over the interval ending now, like the payload's (exact for the FOH)
+            base = 0.5 * (plant.last_base_accel + base_now)
+            errors = self.sensor_errors
+            if errors.active:
+                leg_force = (leg_force + np.asarray(errors.force_bias_n)
+                             + errors.force_noise_std_n * self._rng.standard_normal(6))
+                payload = payload + errors.accel_noise_std * self._rng.standard_normal(6)
+                base = base + errors.accel_noise_std * self._rng.standard_normal(6)
+            self._reading = SensorReading(self.index, leg_force, base, payload)
+        return self._reading
+
+    def apply(self, command) -> None:
+        """The command answering the current sample; hold it over the next interval."""
+        command = np.asarray(command, dtype=float)
+        if self._in_flight:
+            self._in_flight.appendleft(command)
+            command = self._in_flight.pop()
+        if self.force_limit_n is not None:
+            clipped = np.clip(command, -self.force_limit_n, self.force_limit_n)
+            if np.any(clipped != command):
+                self.saturated_samples += 1
+            command = clipped
+        self.reading()                     # the sensors saw the state before this interval
+        self.plant.advance(command, self._base[0], self._base[1])
+        self._applied = command
+        self.index += 1
+        self._base = self.excitation.samples(self.index, 2)
+        self._reading = None
+
+    def set_excitation(self, excitation: BaseExcitation) -> None:
+        """Change the disturbance from the next sample on (its clock is absolute time)."""
+        self.excitation = excitation
+        self._base = np.vstack([self._base[0], excitation.samples(self.index + 1, 1)])
+
+    def set_payload(self, mass: float, center_of_mass, inertia) -> Rig:
+        """Change the true payload; the motion state carries over. Returns the new rig."""
+        rig = self.rig.with_payload(mass, center_of_mass, inertia)
+        plant = DiscretePlant(mechanism_model(rig), self.sample_rate_hz)
+        plant.state = self.plant.state.copy()
+        plant.last_velocity = self.plant.last_velocity.copy()
+        plant.last_base_accel = self.plant.last_base_accel.copy()
+        self.plant, self.rig = plant, rig
+        self._reading = None
+        return rig
