@@ -21,7 +21,10 @@ from iso_interfaces.msg import ActuatorCommand, ControllerStatus, SensorFrame
 
 
 class LoopProbe:
-    def __init__(self, context, capacity: int, name: str = 'loop_probe'):
+    def __init__(self, context, capacity: int, name: str = 'loop_probe',
+                 sample_rate_hz: float = 10000.0):
+        """Lockstep stamps start at 0, so a stamp gives its sample index."""
+        self.sample_rate_hz = sample_rate_hz
         self.node = rclpy.create_node(name, context=context)
         self.executor = EventsExecutor(context=context)
         self.executor.add_node(self.node)
@@ -42,7 +45,6 @@ class LoopProbe:
                                       self._on_command, qos)
         self.node.create_subscription(ControllerStatus, topics.CONTROLLER_STATUS_TOPIC,
                                       self._on_status, 10)
-        self._stamp_to_index = {}
 
     def _on_frame(self, msg: SensorFrame) -> None:
         i = msg.sample_index
@@ -53,14 +55,14 @@ class LoopProbe:
         self.payload_accel[i] = msg.payload_accel
         stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         self.frame_stamp_ns[i] = stamp
-        self._stamp_to_index[stamp] = i
         self.frames += 1
         self.last_index = max(self.last_index, i)
 
     def _on_command(self, msg: ActuatorCommand) -> None:
+        # By stamp, not by lookup: a command may overtake its frame (different topics).
         stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        i = self._stamp_to_index.get(stamp)
-        if i is not None:
+        i = round(stamp * self.sample_rate_hz / 1e9)
+        if 0 <= i < self.capacity:
             self.command[i] = msg.force
         self.commands += 1
 

@@ -142,4 +142,5 @@ def periodic_modal_transmissibility(model, base_accel, payload_accel, sample_rat
     base_f = np.fft.rfft(base_modal, axis=0)[periods::periods]
     payload_f = np.fft.rfft(payload_modal, axis=0)[periods::periods]
     frequencies = np.arange(1, base_f.shape[0] + 1) * sample_rate_hz / period_samples
-    return frequencies, payload_f / base_f
+    with np.errstate(divide='ignore', invalid='ignore'):   # harmonics the input lacks
+        return frequencies, payload_f / base_f
