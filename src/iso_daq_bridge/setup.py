@@ -8,6 +8,11 @@ data_files = [
     ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
     ('share/' + package_name, ['package.xml']),
 ]
+# The calibration and parameter files of the repository's config/ (setup.py runs in the
+# package directory, two levels below it).
+config_files = sorted(glob('../../config/calibration*.yaml') + glob('../../config/daq_bridge*.yaml'))
+if config_files:
+    data_files.append(('share/' + package_name + '/config', config_files))
 # Launch files, once there are any (setup.py runs in the package directory).
 launch_files = sorted(glob('launch/*'))
 if launch_files:
@@ -25,6 +30,8 @@ setup(
     description='Rig-side DAQ bridge for the isolation suite',
     license='Apache-2.0',
     entry_points={
-        'console_scripts': [],
+        'console_scripts': [
+            'iso_daq_bridge = iso_daq_bridge.bridge_node:main',
+        ],
     },
 )

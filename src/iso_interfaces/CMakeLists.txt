@@ -10,6 +10,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/ActuatorCommand.msg"
   "msg/ControllerStatus.msg"
   "msg/SensorFrame.msg"
+  "msg/BridgeStatus.msg"
   "srv/SetPayload.srv"
   DEPENDENCIES std_msgs geometry_msgs
 )

@@ -1,0 +1,114 @@
+"""UDP backend: sensor frames from a real-time target, command frames back (protocol.py).
+
+Binds bind_address:port (127.0.0.1 by default). Commands go to target_address:target_port
+if both are set, else to the address the last valid sensor frame came from. Arrival times
+are the kernel's receive stamps (SO_TIMESTAMPNS, CLOCK_REALTIME ns) where available.
+"""
+
+from __future__ import annotations
+
+import select
+import socket
+import struct
+import time
+
+from .. import protocol
+from . import BackendError
+
+__all__ = ['UdpBackend']
+
+_SO_TIMESTAMPNS = getattr(socket, 'SO_TIMESTAMPNS', 35)
+_SCM_TIMESTAMPNS = _SO_TIMESTAMPNS
+_TIMESPEC = struct.Struct('@ll')
+_MAX_DATAGRAM = 65535
+_MAX_BATCH = 256          # datagrams drained per poll before returning to the ROS side
+
+
+class UdpBackend:
+    def __init__(self, channel_count: int, bind_address: str = '127.0.0.1', port: int = 0,
+                 target_address: str = '', target_port: int = 0):
+        self.channel_count = int(channel_count)
+        self.bind_address = bind_address
+        self.port = int(port)
+        self.target = (target_address, int(target_port)) if target_address and target_port \
+            else None
+        self.reply_to = self.target
+        self.sock = None
+        self._timestamps = False
+
+    def open(self) -> None:
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 * 1024 * 1024)
+            sock.bind((self.bind_address, self.port))
+        except OSError as exc:
+            sock.close()
+            raise BackendError(f'udp: cannot bind {self.bind_address}:{self.port} '
+                               f'({exc.strerror}); is another bridge running on that port?') \
+                from None
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
+            self._timestamps = True
+        except OSError:
+            self._timestamps = False
+        sock.setblocking(False)
+        self.sock = sock
+        self.port = sock.getsockname()[1]
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def describe(self) -> str:
+        target = f'{self.target[0]}:{self.target[1]}' if self.target else 'the sender'
+        return f'udp {self.bind_address}:{self.port}, commands to {target}'
+
+    def _recv(self):
+        if self._timestamps:
+            data, ancdata, _flags, address = self.sock.recvmsg(_MAX_DATAGRAM, 64)
+            for level, kind, payload in ancdata:
+                if level == socket.SOL_SOCKET and kind == _SCM_TIMESTAMPNS:
+                    sec, nsec = _TIMESPEC.unpack_from(payload)
+                    return data, address, sec * 1_000_000_000 + nsec
+            return data, address, time.time_ns()
+        data, address = self.sock.recvfrom(_MAX_DATAGRAM)
+        return data, address, time.time_ns()
+
+    def poll(self, timeout_s: float):
+        """Frames that arrived, waiting up to timeout_s for the first."""
+        ready, _, _ = select.select([self.sock], [], [], max(0.0, timeout_s))
+        if not ready:
+            return []
+        items = []
+        for _ in range(_MAX_BATCH):
+            try:
+                data, address, arrival_ns = self._recv()
+            except BlockingIOError:
+                break
+            except OSError:      # e.g. ICMP port unreachable reported on a later recv
+                continue
+            try:
+                frame = protocol.decode_sensor(data, self.channel_count)
+            except protocol.ProtocolError as exc:
+                items.append((exc.reason, arrival_ns))
+                continue
+            if self.target is None:
+                self.reply_to = address
+            items.append((frame, arrival_ns))
+        return items
+
+    def write(self, output, counter: int) -> bool:
+        """Send one command frame; False if there is nowhere to send it yet."""
+        if self.reply_to is None:
+            return False
+        data = protocol.encode_command(output.answered_sequence, output.volts,
+                                       output.session, output.flags, counter)
+        try:
+            self.sock.sendto(data, self.reply_to)
+        except OSError:
+            return False
+        return True
+
+    def close(self) -> None:
+        if self.sock is not None:
+            self.sock.close()
+            self.sock = None

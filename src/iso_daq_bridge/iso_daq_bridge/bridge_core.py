@@ -1,0 +1,286 @@
+"""The bridge's logic without ROS: sensor frames in -> calibrated samples; commands -> volts.
+
+BridgeEngine is fed by the node (or a test) with
+  * on_sensor(frame, arrival_ns, now_s): a decoded sensor frame -> (Sample or None, outputs)
+  * on_command(stamp_ns, force, safe_state, now_s): a controller command -> outputs
+  * on_tick(now_s): the lockstep hold timeout -> outputs
+  * reject(reason): a datagram the protocol refused (counted, dropped)
+and returns Output tuples (answered sequence, session, volts, flags) for the backend to
+write. Every decision is counted in `counters` (see status()).
+
+Start-up: the first `bias_window` samples are averaged with the outputs held at zero (each
+answered at once with zeros and the BIAS flag); they are not published. Then the offsets
+are replaced by the window means and samples are published.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import math
+
+import numpy as np
+
+from iso_controller.topics import sample_stamp_ns
+
+from . import protocol
+from .calibration import BiasEstimator, Calibration
+from .safety import CommandRefused, OutputLimiter, StreamMonitor, Watchdog, check_command
+
+__all__ = ['BridgeConfig', 'BridgeEngine', 'Output', 'Sample', 'STATES']
+
+#: Bridge states, as reported on status and diagnostics.
+STATES = ('waiting', 'bias', 'running', 'watchdog')
+
+# Recent stamps kept to map a command's stamp back to its sample (s of samples).
+_STAMP_HISTORY = 4096
+_ANSWER_CACHE = 64
+
+
+@dataclasses.dataclass(frozen=True)
+class BridgeConfig:
+    """Bridge settings. sample_rate_hz: nominal sample rate, Hz (stamps in 'sequence' mode,
+    slew limit per sample); watchdog_samples: samples without a fresh command before the
+    outputs go to zero; slew_limit_v_per_s: output slew limit, V/s (0: none);
+    late_threshold_s: a frame arriving this much behind the target's clock is late (0: off);
+    command_timeout_s: lockstep frame unanswered this long -> answered with a HOLD frame;
+    stamp_source: 'target' (stamp = target timestamp + offset) or 'sequence' (stamp =
+    sample_stamp_ns(sequence, sample_rate_hz, offset)); stamp_offset_ns: ns."""
+
+    sample_rate_hz: float = 1000.0
+    watchdog_samples: int = 20
+    slew_limit_v_per_s: float = 0.0
+    late_threshold_s: float = 0.0
+    command_timeout_s: float = 0.05
+    stamp_source: str = 'target'
+    stamp_offset_ns: int = 0
+    bias_window: int | None = None      # None: the calibration file's
+
+    def check(self) -> None:
+        if not (math.isfinite(self.sample_rate_hz) and self.sample_rate_hz > 0):
+            raise ValueError(f'sample_rate_hz must be positive, got {self.sample_rate_hz}')
+        if self.watchdog_samples < 1:
+            raise ValueError(f'watchdog_samples must be >= 1, got {self.watchdog_samples}')
+        if self.stamp_source not in ('target', 'sequence'):
+            raise ValueError(f"stamp_source must be 'target' or 'sequence', got "
+                             f'{self.stamp_source!r}')
+        for name in ('slew_limit_v_per_s', 'late_threshold_s', 'command_timeout_s'):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f'{name} must be >= 0, got {value}')
+        if self.bias_window is not None and self.bias_window < 0:
+            raise ValueError(f'bias_window must be >= 0, got {self.bias_window}')
+
+
+@dataclasses.dataclass(frozen=True)
+class Sample:
+    """One calibrated sample: stamp ns, leg forces N, plate accelerations (m/s^2, rad/s^2)."""
+
+    sequence: int
+    stamp_ns: int
+    leg_force: np.ndarray
+    base_accel: np.ndarray
+    payload_accel: np.ndarray
+    saturated: bool
+
+
+Output = collections.namedtuple('Output', 'answered_sequence session volts flags')
+
+
+class BridgeEngine:
+    def __init__(self, calibration: Calibration, config: BridgeConfig = BridgeConfig()):
+        config.check()
+        self.config = config
+        self.file_calibration = calibration
+        self.calibration = calibration
+        self.bias = BiasEstimator(calibration, config.bias_window)
+        self.monitor = StreamMonitor(int(config.late_threshold_s * 1e9))
+        self.watchdog = Watchdog(config.watchdog_samples)
+        self.limiter = OutputLimiter(calibration.output_low, calibration.output_high,
+                                     config.sample_rate_hz, config.slew_limit_v_per_s)
+        self._stamps: collections.OrderedDict[int, tuple] = collections.OrderedDict()
+        self._answers: collections.OrderedDict[tuple, Output] = collections.OrderedDict()
+        self._awaiting = None          # (session, sequence, arrival s) of the unanswered frame
+        self.last_answered = None      # (session, sequence)
+        self.newest = None             # (session, sequence) of the newest accepted frame
+        self.saturated_channels = np.zeros(calibration.channel_count, dtype=np.int64)
+        self.counters = collections.Counter()
+        for reason in protocol.REJECT_REASONS:
+            self.counters['rejected_' + reason] = 0
+        self.last_refusal = ''
+
+    # -- state ----------------------------------------------------------------------------
+    @property
+    def bias_done(self) -> bool:
+        return self.bias.done
+
+    @property
+    def state(self) -> str:
+        if self.newest is None:
+            return 'waiting'
+        if not self.bias.done:
+            return 'bias'
+        return 'watchdog' if self.watchdog.tripped else 'running'
+
+    def reject(self, reason: str) -> None:
+        """A datagram the protocol refused: count it (by reason) and drop it."""
+        self.counters['frames_received'] += 1
+        self.counters['rejected'] += 1
+        self.counters['rejected_' + reason] += 1
+
+    # -- sensor path ----------------------------------------------------------------------
+    def _stamp(self, frame) -> int:
+        cfg = self.config
+        if cfg.stamp_source == 'target':
+            return int(frame.timestamp_ns) + int(cfg.stamp_offset_ns)
+        return sample_stamp_ns(frame.sequence, cfg.sample_rate_hz, cfg.stamp_offset_ns)
+
+    def on_sensor(self, frame: protocol.SensorFrame, arrival_ns: int, now_s: float):
+        """A decoded sensor frame -> (Sample to publish or None, [Output])."""
+        c = self.counters
+        c['frames_received'] += 1
+        if frame.values.size != self.calibration.channel_count:
+            self.reject('wrong_channel_count')
+            c['frames_received'] -= 1
+            return None, []
+        verdict = self.monitor.accept(frame.session, frame.sequence, frame.timestamp_ns,
+                                      arrival_ns, bool(frame.flags & protocol.FLAG_LOCKSTEP))
+        if not verdict.accepted:
+            c[verdict.reason] += 1
+            cached = self._answers.get((frame.session, frame.sequence))
+            if cached is not None:      # the target lost our answer: send it again
+                c['commands_resent'] += 1
+                return None, [cached]
+            return None, []
+        if verdict.restarted:
+            self._stamps.clear()
+            self._answers.clear()
+            self.last_answered = None
+            self._awaiting = None
+        c['frames_accepted'] += 1
+        self.newest = (frame.session, frame.sequence)
+        raw = frame.values
+        saturated = self.calibration.saturated(raw)
+        any_saturated = bool(saturated.any())
+        if any_saturated:
+            c['saturated_samples'] += 1
+            self.saturated_channels += saturated
+        if not self.bias.done:
+            self.bias.add(raw)
+            if self.bias.done:
+                self.calibration = self.file_calibration.with_offsets(self.bias.offsets())
+            return None, [self._answer(frame.session, frame.sequence, self.limiter.zero(),
+                                       protocol.FLAG_BIAS)]
+        physical = self.calibration.to_physical(raw)
+        stamp = self._stamp(frame)
+        self._stamps[stamp] = (frame.session, frame.sequence)
+        if len(self._stamps) > _STAMP_HISTORY:
+            self._stamps.popitem(last=False)
+        outputs = []
+        if self.watchdog.sample():
+            # No fresh command for watchdog_samples samples: zero, answered at once.
+            outputs.append(self._answer(frame.session, frame.sequence, self.limiter.zero(),
+                                        protocol.FLAG_WATCHDOG | protocol.FLAG_SAFE))
+            c['watchdog_zero_outputs'] += 1
+            self._awaiting = None
+        else:
+            self._awaiting = (frame.session, frame.sequence, now_s)
+        c['samples_published'] += 1
+        sample = Sample(frame.sequence, stamp, physical[0:6], physical[6:12], physical[12:18],
+                        any_saturated)
+        return sample, outputs
+
+    def on_tick(self, now_s: float):
+        """Answer a frame no command came for within command_timeout_s (lockstep would
+        stall): the previous output is held (HOLD). Returns [Output]."""
+        waiting = self._awaiting
+        if waiting is None or self.config.command_timeout_s <= 0:
+            return []
+        if now_s - waiting[2] < self.config.command_timeout_s:
+            return []
+        self._awaiting = None
+        self.counters['commands_missed'] += 1
+        return [self._answer(waiting[0], waiting[1], self.limiter.last.copy(),
+                             protocol.FLAG_HOLD)]
+
+    # -- command path ---------------------------------------------------------------------
+    def on_command(self, stamp_ns: int, force, safe_state: bool, now_s: float):
+        """A controller command (stamp of the sample it answers, leg forces N) -> [Output]."""
+        c = self.counters
+        c['commands_received'] += 1
+        key = self._stamps.get(int(stamp_ns))
+        if key is None:
+            c['commands_unmatched'] += 1
+            return []
+        try:
+            force = check_command(force, 6)
+        except CommandRefused as exc:
+            c['commands_refused'] += 1
+            self.last_refusal = str(exc)
+            return []
+        if key[0] != self.newest[0] or (self.last_answered is not None
+                                        and key[0] == self.last_answered[0]
+                                        and key[1] <= self.last_answered[1]):
+            c['commands_stale'] += 1      # answers a sample already answered, or older
+            return []
+        if key[1] != self.newest[1]:
+            c['commands_late'] += 1       # a newer sample is already in: still applied
+        self.watchdog.fresh()
+        if self._awaiting is not None and self._awaiting[1] <= key[1]:
+            self._awaiting = None
+        volts = self.limiter.apply(self.calibration.newtons_to_volts(force))
+        flags = protocol.FLAG_SAFE if safe_state else 0
+        c['commands_applied'] += 1
+        return [self._answer(key[0], key[1], volts, flags)]
+
+    def _answer(self, session, sequence, volts, flags) -> Output:
+        out = Output(sequence, session, volts, flags)
+        self.last_answered = (session, sequence)
+        self._answers[(session, sequence)] = out
+        if len(self._answers) > _ANSWER_CACHE:
+            self._answers.popitem(last=False)
+        self.counters['commands_sent'] += 1
+        return out
+
+    # -- reporting ------------------------------------------------------------------------
+    def status(self) -> dict:
+        """Counters and state as plain data (for BridgeStatus and /diagnostics)."""
+        c = self.counters
+        m = self.monitor
+        return {
+            'state': self.state,
+            'frames_received': c['frames_received'],
+            'frames_accepted': c['frames_accepted'],
+            'samples_published': c['samples_published'],
+            'rejected': c['rejected'],
+            **{'rejected_' + r: c['rejected_' + r] for r in protocol.REJECT_REASONS},
+            'duplicate_frames': m.duplicates,
+            'out_of_order_frames': m.out_of_order,
+            'missing_samples': m.gaps,
+            'sequence_gaps': m.gap_events,
+            'late_frames': m.late,
+            'session_restarts': m.restarts,
+            'saturated_samples': c['saturated_samples'],
+            'saturated_channels': [self.calibration.names[i]
+                                   for i in np.flatnonzero(self.saturated_channels)],
+            'commands_received': c['commands_received'],
+            'commands_applied': c['commands_applied'],
+            'commands_refused': c['commands_refused'],
+            'commands_unmatched': c['commands_unmatched'],
+            'commands_stale': c['commands_stale'],
+            'commands_late': c['commands_late'],
+            'commands_missed': c['commands_missed'],
+            'commands_resent': c['commands_resent'],
+            'commands_sent': c['commands_sent'],
+            'watchdog_active': self.watchdog.tripped,
+            'watchdog_trips': self.watchdog.trips,
+            'samples_since_command': self.watchdog.since_command,
+            'outputs_clipped': self.limiter.clipped,
+            'outputs_slew_limited': self.limiter.slew_limited,
+            'bias_done': self.bias.done,
+            'bias_samples': self.bias.count,
+            'channel_offsets_v': [float(v) for v in self.calibration.offsets],
+            'last_sequence': -1 if self.newest is None else int(self.newest[1]),
+            'last_output_v': [float(v) for v in self.limiter.last],
+            'last_refusal': self.last_refusal,
+        }
