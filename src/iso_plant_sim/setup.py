@@ -25,6 +25,8 @@ setup(
     description='Simulated 6-UPS Stewart isolation rig',
     license='Apache-2.0',
     entry_points={
-        'console_scripts': [],
+        'console_scripts': [
+            'iso_rig_emulator = iso_plant_sim.rig_emulator:main',
+        ],
     },
 )

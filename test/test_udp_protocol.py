@@ -1,0 +1,79 @@
+"""The bridge's UDP frame format (iso_daq_bridge.protocol, docs/udp_protocol.md), pure."""
+import math
+import struct
+
+import numpy as np
+import pytest
+
+from iso_daq_bridge import protocol
+
+
+def test_sensor_round_trip_and_byte_layout():
+    values = np.array([0.25, -1.5, 9.75])
+    data = protocol.encode_sensor(7, 123_456_789, values, session=0xA1B2C3D4,
+                                  flags=protocol.FLAG_LOCKSTEP)
+    assert len(data) == 32 + 4 * 3
+    # The documented layout, field by field (little-endian).
+    assert data[0:4] == b'ISOS'
+    assert struct.unpack_from('<H', data, 4)[0] == 1
+    assert struct.unpack_from('<H', data, 6)[0] == 1
+    assert struct.unpack_from('<I', data, 8)[0] == 0xA1B2C3D4
+    assert struct.unpack_from('<H', data, 12)[0] == 3
+    assert struct.unpack_from('<Q', data, 16)[0] == 7
+    assert struct.unpack_from('<Q', data, 24)[0] == 123_456_789
+    assert struct.unpack_from('<3f', data, 32) == (0.25, -1.5, 9.75)
+    frame = protocol.decode_sensor(data, 3)
+    assert (frame.sequence, frame.timestamp_ns, frame.session, frame.flags) == \
+        (7, 123_456_789, 0xA1B2C3D4, protocol.FLAG_LOCKSTEP)
+    np.testing.assert_array_equal(frame.values, values)
+
+
+def test_documented_example_bytes():
+    """The example in docs/udp_protocol.md, byte for byte."""
+    data = protocol.encode_command(5, [1.0, -0.5], session=1, flags=protocol.FLAG_WATCHDOG
+                                   | protocol.FLAG_SAFE, command_counter=9)
+    assert data.hex() == ('49534f43' '0100' '0300' '01000000' '0200' '0000'
+                          '0500000000000000' '0900000000000000' '0000803f' '000000bf')
+
+
+def test_command_round_trip_float32():
+    volts = np.array([0.1, 0.2, -0.3, 4.0, -5.0, 6.0])
+    frame = protocol.decode_command(protocol.encode_command(2**40, volts, 3, 0, 11), 6)
+    assert frame.answered_sequence == 2**40 and frame.command_counter == 11
+    np.testing.assert_allclose(frame.values, volts, rtol=1e-7)   # float32 on the wire
+    assert frame.values.dtype == np.float64
+
+
+@pytest.mark.parametrize('mutate, reason', [
+    (lambda d: d[:20], 'truncated'),
+    (lambda d: b'', 'truncated'),
+    (lambda d: b'XXXX' + d[4:], 'bad_magic'),
+    (lambda d: protocol.encode_command(1, [0.0] * 4), 'bad_magic'),    # a command, not a sensor frame
+    (lambda d: d[:4] + struct.pack('<H', 2) + d[6:], 'wrong_version'),
+    (lambda d: d[:-4], 'wrong_length'),
+    (lambda d: d + b'\0\0', 'wrong_length'),
+    (lambda d: protocol.encode_sensor(1, 0, [0.0] * 5), 'wrong_channel_count'),
+    (lambda d: protocol.encode_sensor(1, 0, [0.0, math.nan, 0.0, 0.0]), 'non_finite'),
+    (lambda d: protocol.encode_sensor(1, 0, [0.0, 0.0, math.inf, 0.0]), 'non_finite'),
+])
+def test_malformed_sensor_frames_are_refused_with_a_reason(mutate, reason):
+    good = protocol.encode_sensor(1, 1000, [0.0, 1.0, 2.0, 3.0])
+    assert protocol.decode_sensor(good, 4).sequence == 1
+    with pytest.raises(protocol.ProtocolError) as err:
+        protocol.decode_sensor(mutate(good), 4)
+    assert err.value.reason == reason
+    assert reason in protocol.REJECT_REASONS
+
+
+def test_random_garbage_never_decodes():
+    rng = np.random.default_rng(3)
+    for _ in range(2000):
+        data = rng.bytes(int(rng.integers(0, 120)))
+        with pytest.raises(protocol.ProtocolError):
+            protocol.decode_sensor(data, 18)
+
+
+def test_too_many_channels_refused_when_encoding():
+    with pytest.raises(ValueError):
+        protocol.encode_sensor(0, 0, np.zeros(protocol.MAX_CHANNELS + 1))
+    assert len(protocol.encode_sensor(0, 0, np.zeros(protocol.MAX_CHANNELS))) == 1472
