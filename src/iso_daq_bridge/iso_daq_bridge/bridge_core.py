@@ -101,7 +101,8 @@ class BridgeEngine:
         self._stamps: collections.OrderedDict[int, tuple] = collections.OrderedDict()
         self._answers: collections.OrderedDict[tuple, Output] = collections.OrderedDict()
         self._awaiting = None          # (session, sequence, arrival s) of the unanswered frame
-        self.last_answered = None      # (session, sequence)
+        self.last_answered = None      # (session, sequence) of the newest answer sent
+        self.last_applied = None       # (session, sequence) of the newest command applied
         self.newest = None             # (session, sequence) of the newest accepted frame
         self.saturated_channels = np.zeros(calibration.channel_count, dtype=np.int64)
         self.counters = collections.Counter()
@@ -156,6 +157,7 @@ class BridgeEngine:
             self._stamps.clear()
             self._answers.clear()
             self.last_answered = None
+            self.last_applied = None
             self._awaiting = None
         c['frames_accepted'] += 1
         self.newest = (frame.session, frame.sequence)
@@ -218,10 +220,12 @@ class BridgeEngine:
             c['commands_refused'] += 1
             self.last_refusal = str(exc)
             return []
-        if key[0] != self.newest[0] or (self.last_answered is not None
-                                        and key[0] == self.last_answered[0]
-                                        and key[1] <= self.last_answered[1]):
-            c['commands_stale'] += 1      # answers a sample already answered, or older
+        applied = self.last_applied
+        if key[0] != self.newest[0] or (applied is not None and key[0] == applied[0]
+                                        and key[1] <= applied[1]):
+            # answers a sample a command was already applied for, or an older one (the
+            # bridge's own WATCHDOG/HOLD answers do not count: a fresh command wins)
+            c['commands_stale'] += 1
             return []
         if key[1] != self.newest[1]:
             c['commands_late'] += 1       # a newer sample is already in: still applied
@@ -231,6 +235,7 @@ class BridgeEngine:
         volts = self.limiter.apply(self.calibration.newtons_to_volts(force))
         flags = protocol.FLAG_SAFE if safe_state else 0
         c['commands_applied'] += 1
+        self.last_applied = key
         return [self._answer(key[0], key[1], volts, flags)]
 
     def _answer(self, session, sequence, volts, flags) -> Output:
