@@ -8,7 +8,7 @@ at status_rate_hz. See docs/daq_bridge.md for the parameters.
 
 from __future__ import annotations
 
-import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -314,13 +314,15 @@ def main(argv=None):
         except (BackendError, CalibrationError) as exc:
             print(f'iso_daq_bridge: cannot start: {exc}', file=sys.stderr, flush=True)
             return 2
+        stop = []
+        signal.signal(signal.SIGTERM, lambda *_: stop.append(True))
         executor = EventsExecutor(context=context)
         executor.add_node(bridge.node)
         poll = float(bridge.params['poll_timeout_s'])
         period = 1.0 / max(float(bridge.params['status_rate_hz']), 0.1)
         next_report = time.monotonic() + period
         backend, engine = bridge.backend, bridge.engine
-        while context.ok():
+        while context.ok() and not stop:
             items = backend.poll(poll)
             if items:
                 bridge.handle(items)
