@@ -31,12 +31,13 @@ COLCON_BUILD_ARGS ?=
 PYTEST_ARGS ?=
 DEMO_ARGS ?=
 
-.PHONY: help setup test demo clean distclean
+.PHONY: help setup test demo demo-offline clean distclean
 
 help:
 	@echo "make setup      venv + pinned requirements + colcon build (idempotent)"
 	@echo "make test       setup, then pytest over test/"
-	@echo "make demo       setup, then run iso_demo_offline (DEMO_ARGS='...')"
+	@echo "make demo       setup, then the demo over real topics: iso_demo (DEMO_ARGS='...')"
+	@echo "make demo-offline  setup, then the same cases without ROS: iso_demo_offline"
 	@echo "make clean      remove build/ install/ log/"
 	@echo "make distclean  clean, and remove .venv/ and out/"
 
@@ -78,6 +79,9 @@ test: setup
 	exit $$rc
 
 demo: setup
+	@set +e; source ./env.sh || exit 1; set -e; iso_demo $(DEMO_ARGS)
+
+demo-offline: setup
 	@set +e; source ./env.sh || exit 1; set -e; iso_demo_offline $(DEMO_ARGS)
 
 clean:

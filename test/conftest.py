@@ -34,6 +34,8 @@ from pathlib import Path
 import pytest
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
+# Test helper modules (loop_probe, ...) import by name from test/helpers.
+sys.path.insert(0, str(Path(__file__).resolve().parent / 'helpers'))
 LOOPBACK_PROFILE = REPO_ROOT / 'config' / 'fastdds_loopback.xml'
 
 # Fast DDS ports: 7400 + 250 * domain + offsets (+ 2 per participant). Domains

@@ -2,18 +2,15 @@
 from __future__ import annotations
 
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
 import yaml
 
-sys.path.insert(0, str(Path(__file__).resolve().parent / 'helpers'))
-
-from iso_controller.core.control_law import filter_response  # noqa: E402
-from iso_controller.core.excitation import AXES, AxisExcitation, BaseExcitation  # noqa: E402
-from iso_controller.core.frequency import modal_excitation  # noqa: E402
-from iso_controller.core.identify import (identify_mode,  # noqa: E402
+from iso_controller.core.control_law import filter_response
+from iso_controller.core.excitation import AXES, AxisExcitation, BaseExcitation
+from iso_controller.core.frequency import modal_excitation
+from iso_controller.core.identify import (identify_mode,
                                           periodic_modal_transmissibility)
 
 SAMPLE_RATE_HZ = 10000.0

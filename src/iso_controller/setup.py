@@ -9,7 +9,7 @@ data_files = [
     ('share/' + package_name, ['package.xml']),
 ]
 # Launch files, once there are any (setup.py runs in the package directory).
-launch_files = sorted(glob('launch/*'))
+launch_files = sorted(glob('launch/*.launch.py'))
 if launch_files:
     data_files.append(('share/' + package_name + '/launch', launch_files))
 

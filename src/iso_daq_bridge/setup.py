@@ -14,7 +14,7 @@ config_files = sorted(glob('../../config/calibration*.yaml') + glob('../../confi
 if config_files:
     data_files.append(('share/' + package_name + '/config', config_files))
 # Launch files, once there are any (setup.py runs in the package directory).
-launch_files = sorted(glob('launch/*'))
+launch_files = sorted(glob('launch/*.launch.py'))
 if launch_files:
     data_files.append(('share/' + package_name + '/launch', launch_files))
 

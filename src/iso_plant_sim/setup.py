@@ -9,9 +9,10 @@ data_files = [
     ('share/' + package_name, ['package.xml']),
 ]
 # Launch files, once there are any (setup.py runs in the package directory).
-launch_files = sorted(glob('launch/*'))
+launch_files = sorted(glob('launch/*.launch.py'))
 if launch_files:
     data_files.append(('share/' + package_name + '/launch', launch_files))
+data_files.append(('share/' + package_name + '/config', sorted(glob('config/*.yaml'))))
 
 setup(
     name=package_name,
@@ -28,6 +29,7 @@ setup(
         'console_scripts': [
             'iso_plant_sim = iso_plant_sim.sim_node:main',
             'iso_sim_bringup = iso_plant_sim.bringup:main',
+            'iso_demo = iso_plant_sim.demo:main',
             'iso_rig_emulator = iso_plant_sim.rig_emulator:main',
         ],
     },

@@ -128,6 +128,10 @@ class ControllerNode(Node):
         self.declare_parameter('input', 'legs', ParameterDescriptor(
             type=_STRING, read_only=True, description='legs: join the six WrenchStamped '
             'topics by stamp; frame: the compact sensor_frame topic'))
+        self.declare_parameter('use_applied_force', True, ParameterDescriptor(
+            type=_BOOL, description='input frame: take the passive leg force from the '
+            "frame's applied_force (what the rig applied) rather than from this node's own "
+            'delayed command; robust to late, missed and clipped commands'))
         self.declare_parameter('status_rate_hz', 10.0, _descriptor(
             'status_rate_hz', _DOUBLE, 'rate of controller/status and /diagnostics, Hz',
             (0.1, 100.0), True))
@@ -146,6 +150,7 @@ class ControllerNode(Node):
         self._last_command = ActuatorCommand()
         self._sample_index = 0
         self._input = self.get_parameter('input').value
+        self._use_applied_force = self.get_parameter('use_applied_force').value
         if self._input not in ('legs', 'frame'):
             raise SettingsError(f"input must be 'legs' or 'frame', got {self._input!r}")
 
@@ -213,11 +218,12 @@ class ControllerNode(Node):
         if result is SampleJoiner.DUPLICATE:
             self._command_pub.publish(self._last_command)
             return
-        self._run_sample(msg.header.stamp, result[1])
+        applied = msg.applied_force if self._use_applied_force else None
+        self._run_sample(msg.header.stamp, result[1], applied)
 
-    def _run_sample(self, stamp, sensor_force: np.ndarray) -> None:
+    def _run_sample(self, stamp, sensor_force: np.ndarray, applied_force=None) -> None:
         start = time.perf_counter()
-        force = self._controller.step(sensor_force)
+        force = self._controller.step(sensor_force, applied_force)
         command = ActuatorCommand()
         command.header.stamp = stamp
         command.header.frame_id = topics.RIG_FRAME
@@ -250,6 +256,9 @@ class ControllerNode(Node):
         return SetParametersResult(successful=True)
 
     def _apply_parameters(self, parameters) -> None:
+        for parameter in parameters:
+            if parameter.name == 'use_applied_force':
+                self._use_applied_force = parameter.value
         if self._pending is None:
             return
         settings, rig, model, law = self._pending

@@ -13,6 +13,11 @@ uint64 sample_index
 # Positive: the leg pushes the payload away from the base (f_s of eq. 1).
 float64[6] leg_force
 
+# Force the actuators held over the sample interval that ends at this sample, N, legs
+# 1..6: what the DAQ actually wrote (after limits, watchdog, a late or missed command).
+# The controller needs it for the passive leg force r = f_applied - f_s (eq. 1).
+float64[6] applied_force
+
 # Base plate acceleration at the rig-frame origin: [ax, ay, az] m/s^2, then
 # [alpha_x, alpha_y, alpha_z] rad/s^2, rig-frame axes; vibration only (no gravity).
 float64[6] base_accel

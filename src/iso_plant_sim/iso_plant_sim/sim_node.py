@@ -114,8 +114,8 @@ class PlantSimNode(Node):
         p('wait_for_subscribers', 0, ParameterDescriptor(
           type=_INTEGER, read_only=True, integer_range=[IntegerRange(from_value=0,
                                                                       to_value=100, step=1)],
-          description='lockstep: before the first sample, wait until sensor_frame has this '
-                      'many subscribers (a recorder that must not miss sample 0)'))
+          description='before the first sample, wait until sensor_frame has this many '
+                      'subscribers (a recorder that must not miss sample 0)'))
         p('clock_every', 1, ParameterDescriptor(
           type=_INTEGER, read_only=True, integer_range=[IntegerRange(from_value=0,
                                                                       to_value=100000, step=1)],
@@ -255,6 +255,7 @@ class PlantSimNode(Node):
             frame.header.stamp = stamp
             frame.sample_index = reading.index
             frame.leg_force = reading.leg_force
+            frame.applied_force = reading.applied_force
             frame.base_accel = reading.base_accel
             frame.payload_accel = reading.payload_accel
             self._frame_pub.publish(frame)
@@ -321,17 +322,22 @@ class PlantSimNode(Node):
         self._diag_pub.publish(array)
 
 
+def wait_for_subscribers(node: PlantSimNode, executor) -> None:
+    """Hold the first sample until sensor_frame has wait_for_subscribers subscribers."""
+    wanted = node.get_parameter('wait_for_subscribers').value
+    if not wanted or node._frame_pub is None:
+        return
+    while rclpy.ok(context=node.context) and node._frame_pub.get_subscription_count() < wanted:
+        executor.spin_once(timeout_sec=0.05)
+    settle = time.monotonic() + 0.3              # matching completes after the count
+    while time.monotonic() < settle:
+        executor.spin_once(timeout_sec=0.05)
+
+
 def run_lockstep(node: PlantSimNode, executor) -> None:
     """Publish a sample, wait for its answer, apply it, repeat."""
     timeout = node.get_parameter('resend_timeout_s').value
-    wanted = node.get_parameter('wait_for_subscribers').value
-    if wanted and node._frame_pub is not None:
-        while rclpy.ok(context=node.context) \
-                and node._frame_pub.get_subscription_count() < wanted:
-            executor.spin_once(timeout_sec=0.05)
-        settle = time.monotonic() + 0.3          # matching completes after the count
-        while time.monotonic() < settle:
-            executor.spin_once(timeout_sec=0.05)
+    wait_for_subscribers(node, executor)
     stamp_ns = node.publish_sample()
     sent_at = time.monotonic()
     while rclpy.ok(context=node.context):
@@ -360,6 +366,8 @@ def run_realtime(node: PlantSimNode, executor) -> None:
     period = 1.0 / node.sample_rate_hz
     held = np.zeros(6)
     expected_ns = None                  # stamp of the sample whose answer is due next tick
+    wait_for_subscribers(node, executor)
+    node.start_ns = time.time_ns()
     start = time.perf_counter()
     tick = 0
     while rclpy.ok(context=node.context):

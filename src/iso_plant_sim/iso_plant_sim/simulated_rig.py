@@ -56,12 +56,14 @@ class SensorErrors:
 
 @dataclasses.dataclass
 class SensorReading:
-    """One sample: leg forces (6) in N; base and payload acceleration (6) in m/s^2, rad/s^2."""
+    """One sample: leg forces (6) in N; base and payload acceleration (6) in m/s^2, rad/s^2;
+    the force the actuators held over the interval that ends at this sample (6) in N."""
 
     index: int
     leg_force: np.ndarray
     base_accel: np.ndarray
     payload_accel: np.ndarray
+    applied_force: np.ndarray
 
 
 class SimulatedRig:
@@ -119,7 +121,8 @@ class SimulatedRig:
                              + errors.force_noise_std_n * self._rng.standard_normal(6))
                 payload = payload + errors.accel_noise_std * self._rng.standard_normal(6)
                 base = base + errors.accel_noise_std * self._rng.standard_normal(6)
-            self._reading = SensorReading(self.index, leg_force, base, payload)
+            self._reading = SensorReading(self.index, leg_force, base, payload,
+                                          self._applied.copy())
         return self._reading
 
     def apply(self, command) -> None:

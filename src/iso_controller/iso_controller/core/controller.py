@@ -94,16 +94,29 @@ class DiscreteController:
         return self._commands[-1]
 
     # -- the loop -------------------------------------------------------------------------
-    def step(self, sensor_force) -> np.ndarray:
+    def step(self, sensor_force, applied_force=None) -> np.ndarray:
         """One sample: the six leg sensor forces (N) in, the six commanded forces (N) out.
 
+        The passive leg force r = f_applied - f_s (eq. 1) needs the force the actuators held
+        over the interval that ends at this sample. By default that is this controller's own
+        command from loop_delay_samples + 1 samples ago, which is exact while every command
+        arrives on time and unclipped. A rig that reports what it applied (SensorFrame's
+        applied_force) gives it here instead, so that a late, missed or saturated command
+        does not corrupt r.
+
         Raises:
-            ValueError: a sensor force is NaN or infinite (nothing is changed).
+            ValueError: a sensor or applied force is NaN or infinite (nothing is changed).
         """
         sensor_force = np.asarray(sensor_force, dtype=float)
         if not np.all(np.isfinite(sensor_force)):
             raise ValueError('sensor force is NaN or infinite')
-        r = self._commands[-1] - sensor_force
+        if applied_force is None:
+            applied_force = self._commands[-1]
+        else:
+            applied_force = np.asarray(applied_force, dtype=float)
+            if not np.all(np.isfinite(applied_force)):
+                raise ValueError('applied force is NaN or infinite')
+        r = applied_force - sensor_force
         r_prev = r if self._r_prev is None else self._r_prev
         self._r_prev = r
         r_hat = r + self.extrapolation * (r - r_prev)

@@ -1,0 +1,1 @@
+../src/iso_plant_sim/config/sim_realtime.yaml

@@ -1,0 +1,88 @@
+"""A node that keeps every SensorFrame and ActuatorCommand of a run, indexed by sample.
+
+For the demo and the tests: it runs on its own EventsExecutor in the caller's process and
+fills preallocated arrays; lockstep stamps start at 0, so a stamp gives its sample index
+(a command may arrive before its frame: they travel on different topics).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import rclpy
+from iso_controller import topics
+from iso_interfaces.msg import ActuatorCommand, SensorFrame
+from rclpy.experimental import EventsExecutor
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+
+class FrameCollector:
+    """Arrays leg_force, base_accel, payload_accel, command: (capacity, 6), NaN until seen."""
+
+    def __init__(self, context, capacity: int, sample_rate_hz: float,
+                 name: str = 'iso_frame_collector'):
+        self.node = rclpy.create_node(name, context=context)
+        self.executor = EventsExecutor(context=context)
+        self.executor.add_node(self.node)
+        self.capacity = int(capacity)
+        self.sample_rate_hz = float(sample_rate_hz)
+        shape = (self.capacity, 6)
+        self.leg_force = np.full(shape, np.nan)
+        self.base_accel = np.full(shape, np.nan)
+        self.payload_accel = np.full(shape, np.nan)
+        self.command = np.full(shape, np.nan)
+        self.frame_stamp_ns = np.zeros(self.capacity, dtype=np.int64)
+        self.frames = 0
+        self.commands = 0
+        self.last_index = -1
+        qos = QoSProfile(depth=topics.SAMPLE_QUEUE_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
+        self.node.create_subscription(SensorFrame, topics.SENSOR_FRAME_TOPIC, self._on_frame,
+                                      qos)
+        self.node.create_subscription(ActuatorCommand, topics.ACTUATOR_COMMAND_TOPIC,
+                                      self._on_command, qos)
+
+    def _on_frame(self, msg: SensorFrame) -> None:
+        i = msg.sample_index
+        if i >= self.capacity:
+            return
+        self.leg_force[i] = msg.leg_force
+        self.base_accel[i] = msg.base_accel
+        self.payload_accel[i] = msg.payload_accel
+        self.frame_stamp_ns[i] = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        self.frames += 1
+        if i > self.last_index:
+            self.last_index = i
+
+    def _on_command(self, msg: ActuatorCommand) -> None:
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        i = round(stamp * self.sample_rate_hz / 1e9)
+        if 0 <= i < self.capacity:
+            self.command[i] = msg.force
+        self.commands += 1
+
+    def spin_for(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def spin_until(self, predicate, timeout: float, what: str) -> None:
+        """Spin until predicate() holds; TimeoutError naming `what` otherwise."""
+        end = time.monotonic() + timeout
+        while not predicate():
+            if time.monotonic() > end:
+                raise TimeoutError(f'timed out after {timeout:g} s waiting for {what}')
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def wait_for_sample(self, index: int, timeout: float = 120.0) -> None:
+        self.spin_until(lambda: self.last_index >= index, timeout,
+                        f'sample {index} (last seen {self.last_index})')
+
+    def wait_for_publisher(self, topic: str, timeout: float = 20.0) -> None:
+        self.spin_until(lambda: self.node.count_publishers(topic) > 0, timeout,
+                        f'a publisher on {topic}')
+        self.spin_for(0.5)          # matching completes a little after discovery
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
