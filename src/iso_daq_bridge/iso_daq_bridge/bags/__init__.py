@@ -1,0 +1,21 @@
+"""Bag library of the suite: typestore, writer, reader and array helpers (no rclpy).
+
+    from iso_daq_bridge.bags import open_bag, read_sensor_frames, BagWriter
+"""
+
+from .arrays import (ACTUATOR_COMMAND_TYPE, SENSOR_FRAME_TYPE, ActuatorCommands, SensorFrames,
+                     encode_actuator_command, encode_sensor_frame, read_actuator_commands,
+                     read_sensor_frames)
+from .errors import (BagCorruptError, BagError, BagNotFoundError, BagWriteError,
+                     SuiteTypesError, TopicNotFoundError)
+from .reader import Bag, BagInfo, open_bag, resolve_topic
+from .typestore import suite_type_names, suite_typestore
+from .writer import STORAGES, BagWriter, write_messages
+
+__all__ = [
+    'ACTUATOR_COMMAND_TYPE', 'SENSOR_FRAME_TYPE', 'ActuatorCommands', 'SensorFrames',
+    'encode_actuator_command', 'encode_sensor_frame', 'read_actuator_commands',
+    'read_sensor_frames', 'BagCorruptError', 'BagError', 'BagNotFoundError', 'BagWriteError',
+    'SuiteTypesError', 'TopicNotFoundError', 'Bag', 'BagInfo', 'open_bag', 'resolve_topic',
+    'suite_type_names', 'suite_typestore', 'STORAGES', 'BagWriter', 'write_messages',
+]
