@@ -25,6 +25,11 @@ setup(
     description='Rig-side DAQ bridge for the isolation suite',
     license='Apache-2.0',
     entry_points={
-        'console_scripts': [],
+        'console_scripts': [
+            'iso_record = iso_daq_bridge.cli.record:entry',
+            'iso_replay = iso_daq_bridge.cli.replay:entry',
+            'iso_rerun = iso_daq_bridge.cli.rerun:entry',
+            'iso_analyze = iso_daq_bridge.cli.analyze:entry',
+        ],
     },
 )

@@ -10,12 +10,12 @@ from .errors import (BagCorruptError, BagError, BagNotFoundError, BagWriteError,
                      SuiteTypesError, TopicNotFoundError)
 from .reader import Bag, BagInfo, open_bag, resolve_topic
 from .typestore import suite_type_names, suite_typestore
-from .writer import STORAGES, BagWriter, write_messages
+from .writer import STORAGES, BagWriter, append_file, write_messages
 
 __all__ = [
     'ACTUATOR_COMMAND_TYPE', 'SENSOR_FRAME_TYPE', 'ActuatorCommands', 'SensorFrames',
     'encode_actuator_command', 'encode_sensor_frame', 'read_actuator_commands',
     'read_sensor_frames', 'BagCorruptError', 'BagError', 'BagNotFoundError', 'BagWriteError',
     'SuiteTypesError', 'TopicNotFoundError', 'Bag', 'BagInfo', 'open_bag', 'resolve_topic',
-    'suite_type_names', 'suite_typestore', 'STORAGES', 'BagWriter', 'write_messages',
+    'suite_type_names', 'suite_typestore', 'STORAGES', 'BagWriter', 'append_file', 'write_messages',
 ]

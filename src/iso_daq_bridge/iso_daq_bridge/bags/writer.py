@@ -25,7 +25,7 @@ from ruamel.yaml import YAML
 from .errors import BagWriteError
 from .typestore import suite_typestore
 
-__all__ = ['STORAGES', 'BagWriter', 'write_messages']
+__all__ = ['STORAGES', 'BagWriter', 'append_file', 'write_messages']
 
 #: Storage plugins by the name the tools take; mcap is the default.
 STORAGES = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
@@ -231,3 +231,60 @@ def write_messages(path, messages, topics: dict[str, str], storage: str = 'mcap'
         for topic, stamp, message in messages:
             writer.write_message(topic, stamp, message)
     return Path(path)
+
+
+def append_file(bag_path, topics: dict[str, str], messages, typestore=None) -> Path:
+    """Add a storage file with new topics to an existing bag (rosbag2 bags may hold several
+    files) and rewrite its metadata.yaml to list it.
+
+    Args:
+        bag_path: an existing bag directory (closed, with metadata.yaml).
+        topics: topic -> message type of the new file; must not be in the bag yet.
+        messages: iterable of (topic, timestamp_ns, CDR bytes).
+    Returns:
+        Path of the new storage file.
+    """
+    bag_path = Path(bag_path)
+    meta_path = bag_path / 'metadata.yaml'
+    yaml = YAML(typ='safe')
+    yaml.default_flow_style = False
+    try:
+        info = yaml.load(meta_path.read_text())['rosbag2_bagfile_information']
+    except (OSError, KeyError, TypeError) as error:
+        raise BagWriteError(f'{bag_path}: cannot append, metadata.yaml unreadable: {error}') \
+            from None
+    existing = {e['topic_metadata']['name'] for e in info['topics_with_message_count']}
+    clash = sorted(set(topics) & existing)
+    if clash:
+        raise BagWriteError(f'{bag_path}: cannot append topics {clash}: already in the bag')
+    storage = info['storage_identifier']
+    index = 0
+    while any((bag_path / f'{bag_path.name}_append{index}{ext}').exists()
+              for ext in _EXTENSIONS.values()) or (bag_path / f'{bag_path.name}_append{index}').exists():
+        index += 1
+    staging = bag_path / f'{bag_path.name}_append{index}'
+    with BagWriter(staging, storage=storage, typestore=typestore) as writer:
+        for topic, msgtype in topics.items():
+            writer.add_topic(topic, msgtype)
+        for topic, stamp, data in messages:
+            writer.write(topic, stamp, data)
+    new = yaml.load((staging / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    name = new['relative_file_paths'][0]
+    os.replace(staging / name, bag_path / name)
+    shutil.rmtree(staging)
+    start = min(info['starting_time']['nanoseconds_since_epoch'],
+                new['starting_time']['nanoseconds_since_epoch'])
+    end = max(info['starting_time']['nanoseconds_since_epoch'] + info['duration']['nanoseconds'],
+              new['starting_time']['nanoseconds_since_epoch'] + new['duration']['nanoseconds'])
+    info['relative_file_paths'] = list(info['relative_file_paths']) + [name]
+    info['files'] = list(info.get('files') or []) + new['files']
+    info['topics_with_message_count'] = (list(info['topics_with_message_count'])
+                                         + new['topics_with_message_count'])
+    info['message_count'] = info['message_count'] + new['message_count']
+    info['starting_time'] = {'nanoseconds_since_epoch': start}
+    info['duration'] = {'nanoseconds': end - start}
+    tmp = bag_path / 'metadata.yaml.tmp'
+    with tmp.open('w') as stream:
+        yaml.dump({'rosbag2_bagfile_information': info}, stream)
+    os.replace(tmp, meta_path)
+    return bag_path / name

@@ -1,0 +1,235 @@
+"""iso_record: record the suite's session topics into a rosbag2 bag (mcap or sqlite3).
+
+Node ``iso_recorder``. Subscribes raw (serialized bytes go straight to the writer, nothing is
+deserialized) to the session topics (``topics.SESSION_TOPICS``) or --topics, as they appear:
+the graph is re-scanned every --rescan-s. QoS keep-last, depth topics.SAMPLE_QUEUE_DEPTH,
+reliable (best effort for a topic whose every publisher is best effort). Bag time of a
+message is its receive time (ns since epoch), as rosbag2 records it.
+
+SIGINT or SIGTERM: stop, write the pending messages, close the bag (complete and readable).
+SIGKILL: see docs/bags.md. Loss accounting: gaps in SensorFrame/ActuatorCommand sample_index,
+DDS 'message lost' events where the middleware reports them, and the largest writer backlog
+(messages received but not yet written).
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import sys
+import time
+
+from iso_controller import topics as contract
+
+from ..bags import BagWriter, suite_typestore
+from ..bags.monitor import IndexGapCounter, raw_sample_index
+from .common import run
+
+PROG = 'iso_record'
+INDEXED_TYPES = (contract.MESSAGE_TYPES[contract.SENSOR_FRAME_TOPIC],
+                 contract.MESSAGE_TYPES[contract.ACTUATOR_COMMAND_TOPIC])
+
+
+def parse_args(argv=None):
+    parser = argparse.ArgumentParser(prog=PROG, description=__doc__.split('\n')[0])
+    parser.add_argument('output', help='bag directory to create (must not exist)')
+    parser.add_argument('--topics', nargs='+', default=None,
+                        help='topics to record (default: the session topics of topics.py)')
+    parser.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap')
+    parser.add_argument('--split-size', type=float, default=None, metavar='MB',
+                        help='start a new file every MB megabytes (1e6 bytes) of messages')
+    parser.add_argument('--split-duration', type=float, default=None, metavar='S',
+                        help='start a new file every S seconds')
+    parser.add_argument('--rescan-s', type=float, default=0.5,
+                        help='interval of the graph re-scan for new topics, s')
+    parser.add_argument('--flush-s', type=float, default=1.0,
+                        help='interval of writing pending data to disk, s (what survives '
+                             'a SIGKILL)')
+    parser.add_argument('--progress-s', type=float, default=1.0,
+                        help='interval of the progress line, s (0: none)')
+    parser.add_argument('--duration', type=float, default=None, metavar='S',
+                        help='stop after S seconds')
+    args, ros_args = parser.parse_known_args(argv)
+    args.ros_args = ros_args
+    return args
+
+
+class Recorder:
+    """The recorder's subscriptions and bookkeeping; writing happens in ``drain``."""
+
+    def __init__(self, node, writer: BagWriter, wanted, log=print):
+        self.node = node
+        self.writer = writer
+        self.wanted = list(wanted)
+        self.log = log
+        self.subscriptions = {}
+        self.pending = collections.deque()
+        self.gaps = {}
+        self.counts = collections.Counter()
+        self.lost_events = collections.Counter()
+        self.max_backlog = 0
+        self.written = 0
+        self.skipped_types = {}
+
+    def _resolve(self, name: str) -> str:
+        try:
+            return self.node.resolve_topic_name(name)
+        except Exception:  # older rclpy: relative names live in the node's namespace
+            ns = self.node.get_namespace().rstrip('/')
+            return name if name.startswith('/') else f'{ns}/{name}'
+
+    def rescan(self) -> None:
+        """Subscribe to every wanted topic that has appeared in the graph since last time."""
+        from rclpy.qos import ReliabilityPolicy
+        from rclpy.qos_event import SubscriptionEventCallbacks
+
+        from .ros_common import message_class, sample_qos
+
+        graph = dict(self.node.get_topic_names_and_types())
+        for name in self.wanted:
+            topic = self._resolve(name)
+            if topic in self.subscriptions or topic not in graph:
+                continue
+            types = graph[topic]
+            msgtype = contract.MESSAGE_TYPES.get(name.lstrip('/'), types[0])
+            if msgtype not in types:
+                if self.skipped_types.get(topic) != types:
+                    self.log(f'warning: {topic} has type {types}, the contract says {msgtype}; '
+                             'not recorded')
+                    self.skipped_types[topic] = types
+                continue
+            cls = message_class(msgtype)
+            if cls is None or msgtype not in suite_typestore().fielddefs:
+                if self.skipped_types.get(topic) != types:
+                    self.log(f'warning: type {msgtype} of {topic} is unknown here; not recorded')
+                    self.skipped_types[topic] = types
+                continue
+            publishers = self.node.get_publishers_info_by_topic(topic)
+            reliable = not publishers or any(
+                p.qos_profile.reliability == ReliabilityPolicy.RELIABLE for p in publishers)
+            self.writer.add_topic(topic, msgtype)
+            if msgtype in INDEXED_TYPES:
+                self.gaps[topic] = IndexGapCounter()
+            callback = self._callback(topic)
+            events = SubscriptionEventCallbacks(message_lost=self._lost(topic))
+            try:
+                sub = self.node.create_subscription(cls, topic, callback, sample_qos(reliable),
+                                                    raw=True, event_callbacks=events)
+            except Exception:   # middleware without the message-lost event
+                sub = self.node.create_subscription(cls, topic, callback, sample_qos(reliable),
+                                                    raw=True)
+            self.subscriptions[topic] = sub
+            self.log(f'subscribed {topic} [{msgtype}]'
+                     + ('' if reliable else ' (best effort, as its publishers)'))
+
+    def _callback(self, topic):
+        pending = self.pending
+        clock = time.time_ns
+
+        def receive(data):
+            pending.append((topic, clock(), data))
+        return receive
+
+    def _lost(self, topic):
+        def lost(info):
+            self.lost_events[topic] += int(getattr(info, 'total_count_change', 1))
+        return lost
+
+    def drain(self) -> None:
+        """Write every pending message (and update the loss accounting)."""
+        pending = self.pending
+        self.max_backlog = max(self.max_backlog, len(pending))
+        write = self.writer.write
+        gaps = self.gaps
+        counts = self.counts
+        while pending:
+            topic, stamp, data = pending.popleft()
+            write(topic, stamp, data)
+            counts[topic] += 1
+            counter = gaps.get(topic)
+            if counter is not None:
+                counter.add(raw_sample_index(data))
+        self.written = sum(counts.values())
+
+    def missing(self) -> int:
+        return sum(g.missing for g in self.gaps.values())
+
+    def report(self) -> dict:
+        return {'messages': self.written, 'per_topic': dict(self.counts),
+                'missing_samples': {t: g.missing for t, g in self.gaps.items()},
+                'source_restarts': {t: g.restarts for t, g in self.gaps.items()},
+                'dds_lost': dict(self.lost_events), 'max_writer_backlog': self.max_backlog}
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    writer = BagWriter(args.output, storage=args.storage,
+                       split_size_bytes=None if args.split_size is None
+                       else int(args.split_size * 1e6),
+                       split_duration_s=args.split_duration)
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    from .ros_common import StopFlag
+
+    stop = StopFlag()
+    rclpy.init(args=['--ros-args', *args.ros_args] if args.ros_args else None,
+               signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node('iso_recorder')
+    executor = EventsExecutor()
+    executor.add_node(node)
+
+    def log(text):
+        print(text, flush=True)
+
+    recorder = Recorder(node, writer, args.topics or contract.SESSION_TOPICS, log)
+    log(f'{PROG}: recording to {args.output} ({args.storage}); topics: '
+        f'{" ".join(recorder.wanted)}')
+    start = time.monotonic()
+    next_scan = next_flush = start
+    next_progress = start + (args.progress_s or float('inf'))
+    last_count, last_time = 0, start
+    try:
+        recorder.rescan()
+        while not stop:
+            executor.spin_once(timeout_sec=0.01)
+            if recorder.pending:
+                recorder.drain()
+            now = time.monotonic()
+            if now >= next_scan:
+                recorder.rescan()
+                next_scan = now + args.rescan_s
+            if now >= next_flush:
+                writer.flush()
+                next_flush = now + args.flush_s
+            if now >= next_progress:
+                rate = (recorder.written - last_count) / (now - last_time)
+                last_count, last_time = recorder.written, now
+                log(f'recording: {recorder.written} messages ({rate:.0f}/s), '
+                    f'{len(recorder.subscriptions)} topics, missing samples '
+                    f'{recorder.missing()}, writer backlog max {recorder.max_backlog}')
+                next_progress = now + args.progress_s
+            if args.duration is not None and now - start >= args.duration:
+                break
+    finally:
+        # Take what is still queued in the middleware, then close the bag.
+        for _ in range(100):
+            before = len(recorder.pending)
+            executor.spin_once(timeout_sec=0.0)
+            if len(recorder.pending) == before:
+                break
+        recorder.drain()
+        writer.close()
+        report = recorder.report()
+        log(f'{PROG}: closed {args.output}: {report["messages"]} messages; per topic '
+            f'{report["per_topic"]}; missing samples {report["missing_samples"]}; '
+            f'DDS lost {report["dds_lost"]}; writer backlog max {report["max_writer_backlog"]}')
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+def entry(argv=None) -> int:
+    sys.exit(run(PROG, main, argv))

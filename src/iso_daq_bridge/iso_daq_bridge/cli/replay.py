@@ -1,0 +1,119 @@
+"""iso_replay: publish a bag's messages with their original timing.
+
+Node ``iso_replay``. Message n is published at start + (t_n - t_0) / rate, t_n being its bag
+time (receive time at recording); each wait is a sleep to --spin-wait-s before the
+deadline, then a busy wait, so the publish instant is within tens of microseconds of the
+deadline on an idle machine. Messages are published as the recorded bytes (no
+deserialization), on the recorded topic names, QoS reliable, depth topics.SAMPLE_QUEUE_DEPTH.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+from ..bags import BagError, open_bag
+from .common import run
+
+PROG = 'iso_replay'
+
+
+def parse_args(argv=None):
+    parser = argparse.ArgumentParser(prog=PROG, description=__doc__.split('\n')[0])
+    parser.add_argument('bag', help='bag directory')
+    parser.add_argument('--rate', type=float, default=1.0, help='speed factor (2: twice as fast)')
+    parser.add_argument('--loop', action='store_true', help='start over at the end')
+    parser.add_argument('--topics', nargs='+', default=None, help='topics to publish (default all)')
+    parser.add_argument('--start-offset', type=float, default=0.0, metavar='S',
+                        help='skip the first S seconds of the bag')
+    parser.add_argument('--wait-s', type=float, default=1.0,
+                        help='time to let subscribers discover the publishers first, s')
+    parser.add_argument('--spin-wait-s', type=float, default=0.002,
+                        help='busy-wait this long before each deadline, s')
+    parser.add_argument('--progress-s', type=float, default=1.0, help='0: no progress line')
+    args, ros_args = parser.parse_known_args(argv)
+    if not args.rate > 0:
+        parser.error('--rate must be positive')
+    args.ros_args = ros_args
+    return args
+
+
+def wait_until(deadline_ns: int, spin_wait_ns: int) -> None:
+    """Sleep until spin_wait_ns before deadline_ns (perf_counter_ns), then busy-wait."""
+    remaining = deadline_ns - time.perf_counter_ns()
+    if remaining > spin_wait_ns:
+        time.sleep((remaining - spin_wait_ns) / 1e9)
+    while time.perf_counter_ns() < deadline_ns:
+        pass
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    bag = open_bag(args.bag)
+    topics = list(bag.info.topics) if args.topics is None else \
+        [bag.topic(t) for t in args.topics]
+    start_ns = bag.info.start_ns + int(args.start_offset * 1e9)
+    if start_ns > bag.info.end_ns:
+        raise BagError(f'{args.bag}: --start-offset {args.start_offset} s is past the bag\'s end '
+                       f'({bag.info.duration_s:.3f} s)')
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    from .ros_common import StopFlag, message_class, sample_qos
+
+    stop = StopFlag()
+    rclpy.init(args=['--ros-args', *args.ros_args] if args.ros_args else None,
+               signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node('iso_replay')
+    publishers = {}
+    for topic in topics:
+        cls = message_class(bag.info.topics[topic])
+        if cls is None:
+            print(f'warning: no message package for {bag.info.topics[topic]}; {topic} skipped',
+                  file=sys.stderr)
+            continue
+        publishers[topic] = node.create_publisher(cls, topic, sample_qos())
+    total = sum(bag.info.counts[t] for t in publishers)
+    print(f'{PROG}: {args.bag}: {total} messages on {len(publishers)} topics, '
+          f'{bag.info.duration_s:.3f} s, rate {args.rate:g}', flush=True)
+    time.sleep(args.wait_s)
+    spin_wait_ns = int(args.spin_wait_s * 1e9)
+    published = 0
+    lateness_max = 0
+    passes = 0
+    try:
+        while not stop:
+            passes += 1
+            t0_bag = None
+            t0_wall = time.perf_counter_ns()
+            next_progress = time.monotonic() + (args.progress_s or float('inf'))
+            for topic, _, stamp, data in bag.raw_messages(list(publishers), start_ns=start_ns):
+                if stop:
+                    break
+                if t0_bag is None:
+                    t0_bag = stamp
+                deadline = t0_wall + int((stamp - t0_bag) / args.rate)
+                wait_until(deadline, spin_wait_ns)
+                publishers[topic].publish(bytes(data))
+                lateness_max = max(lateness_max, time.perf_counter_ns() - deadline)
+                published += 1
+                if time.monotonic() >= next_progress:
+                    print(f'replay: {published} messages, bag time '
+                          f'{(stamp - bag.info.start_ns) / 1e9:.2f} s, '
+                          f'max lateness {lateness_max / 1e6:.3f} ms', flush=True)
+                    next_progress = time.monotonic() + args.progress_s
+            if not args.loop:
+                break
+    finally:
+        print(f'{PROG}: done: {published} messages in {passes} pass(es), max lateness '
+              f'{lateness_max / 1e6:.3f} ms', flush=True)
+        time.sleep(0.2)      # let reliable writers deliver the last messages
+        node.destroy_node()
+        rclpy.try_shutdown()
+        bag.close()
+    return 0
+
+
+def entry(argv=None) -> int:
+    sys.exit(run(PROG, main, argv))
