@@ -10,6 +10,7 @@ from .errors import (BagCorruptError, BagError, BagNotFoundError, BagWriteError,
                      SuiteTypesError, TopicNotFoundError)
 from .reader import Bag, BagInfo, open_bag, resolve_topic
 from .typestore import suite_type_names, suite_typestore
+from .sessions import write_session
 from .writer import STORAGES, BagWriter, append_file, write_messages
 
 __all__ = [
@@ -17,5 +18,5 @@ __all__ = [
     'encode_actuator_command', 'encode_sensor_frame', 'read_actuator_commands',
     'read_sensor_frames', 'BagCorruptError', 'BagError', 'BagNotFoundError', 'BagWriteError',
     'SuiteTypesError', 'TopicNotFoundError', 'Bag', 'BagInfo', 'open_bag', 'resolve_topic',
-    'suite_type_names', 'suite_typestore', 'STORAGES', 'BagWriter', 'append_file', 'write_messages',
+    'suite_type_names', 'suite_typestore', 'STORAGES', 'BagWriter', 'append_file', 'write_messages', 'write_session',
 ]

@@ -67,7 +67,8 @@ class Bag:
             self._reader = Reader(self.path)
             self._reader.open()
         except ReaderError as error:
-            raise BagCorruptError(f'{self.path}: cannot open bag: {error}') from None
+            raise BagCorruptError(f'{self.path}: cannot open bag, it is truncated or corrupt: '
+                                  f'{error}') from None
         except FileNotFoundError as error:
             raise BagNotFoundError(f'{self.path}: {error}') from None
         except Exception as error:  # storage parsers raise struct/value/index errors

@@ -81,7 +81,7 @@ class Recorder:
     def rescan(self) -> None:
         """Subscribe to every wanted topic that has appeared in the graph since last time."""
         from rclpy.qos import ReliabilityPolicy
-        from rclpy.qos_event import SubscriptionEventCallbacks
+        from rclpy.event_handler import SubscriptionEventCallbacks
 
         from .ros_common import message_class, sample_qos
 
