@@ -26,6 +26,8 @@ from ..bags.monitor import IndexGapCounter, raw_sample_index
 from .common import run
 
 PROG = 'iso_record'
+QUIET_S = 0.3        # at stop: the middleware is drained until this long without a message
+DRAIN_MAX_S = 10.0   # ... but no longer than this
 INDEXED_TYPES = (contract.MESSAGE_TYPES[contract.SENSOR_FRAME_TOPIC],
                  contract.MESSAGE_TYPES[contract.ACTUATOR_COMMAND_TOPIC])
 
@@ -213,12 +215,16 @@ def main(argv=None) -> int:
             if args.duration is not None and now - start >= args.duration:
                 break
     finally:
-        # Take what is still queued in the middleware, then close the bag.
-        for _ in range(100):
-            before = len(recorder.pending)
-            executor.spin_once(timeout_sec=0.0)
-            if len(recorder.pending) == before:
-                break
+        # Take what the middleware has already received: spin until nothing new has come
+        # for QUIET_S (at most DRAIN_MAX_S), so the bag ends with the last message sent.
+        quiet_until = time.monotonic() + QUIET_S
+        give_up = time.monotonic() + DRAIN_MAX_S
+        while time.monotonic() < min(quiet_until, give_up):
+            before = recorder.written + len(recorder.pending)
+            executor.spin_once(timeout_sec=0.01)
+            recorder.drain()
+            if recorder.written > before:
+                quiet_until = time.monotonic() + QUIET_S
         recorder.drain()
         writer.close()
         report = recorder.report()
