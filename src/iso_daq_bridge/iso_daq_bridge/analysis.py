@@ -35,9 +35,13 @@ __all__ = ['ModalProjection', 'FrequencyResponse', 'ModeResult', 'SessionAnalysi
            'compare_sessions', 'DOF_NAMES', 'CLOSED_LOOP_BAND_HZ', 'OPEN_LOOP_BAND_HZ']
 
 DOF_NAMES = ('x', 'y', 'z', 'rx', 'ry', 'rz')
-#: Default fit bands, Hz: the closed loop's eq.-27 shape holds well below the loop filter's
-#: low-pass; the open loop's resonances (42-115 Hz on the default rig) need a wider band.
-CLOSED_LOOP_BAND_HZ = (2.0, 50.0)
+#: Default fit bands, Hz. Closed loop: up to 30 Hz, because the payload accelerometer (an
+#: interval mean) also carries the ripple of the held actuator force, which grows with
+#: frequency and with the mode's stiffness (at 10 kHz, against the exact sampled response at
+#: the sample instants: ~1 % to 20 Hz, ~6 % at 40 Hz for the 115 Hz modes), and that biases
+#: eta when the band reaches 50 Hz. Open loop: its resonances (42-115 Hz on the default rig)
+#: need a wider band.
+CLOSED_LOOP_BAND_HZ = (2.0, 30.0)
 OPEN_LOOP_BAND_HZ = (2.0, 250.0)
 
 
