@@ -29,7 +29,10 @@ def parse_args(argv=None):
                         help='skip the first S seconds of the bag')
     parser.add_argument('--wait-s', type=float, default=1.0,
                         help='time to let subscribers discover the publishers first, s')
-    parser.add_argument('--spin-wait-s', type=float, default=0.002,
+    parser.add_argument('--wait-for-subscribers', action='store_true',
+                        help='after --wait-s, also wait (up to 30 s) until every topic has a '
+                             'matched subscriber')
+    parser.add_argument('--spin-wait-s', type=float, default=0.0003,
                         help='busy-wait this long before each deadline, s')
     parser.add_argument('--progress-s', type=float, default=1.0, help='0: no progress line')
     args, ros_args = parser.parse_known_args(argv)
@@ -78,9 +81,16 @@ def main(argv=None) -> int:
     print(f'{PROG}: {args.bag}: {total} messages on {len(publishers)} topics, '
           f'{bag.info.duration_s:.3f} s, rate {args.rate:g}', flush=True)
     time.sleep(args.wait_s)
+    if args.wait_for_subscribers:
+        give_up = time.monotonic() + 30.0
+        while not stop and time.monotonic() < give_up and any(
+                p.get_subscription_count() < 1 for p in publishers.values()):
+            time.sleep(0.05)
+        time.sleep(0.2)     # the count can come before the last of the matching
     spin_wait_ns = int(args.spin_wait_s * 1e9)
     published = 0
     lateness_max = 0
+    lateness = []          # ns, publish instant after the deadline (up to 1e6 kept)
     passes = 0
     try:
         while not stop:
@@ -96,7 +106,10 @@ def main(argv=None) -> int:
                 deadline = t0_wall + int((stamp - t0_bag) / args.rate)
                 wait_until(deadline, spin_wait_ns)
                 publishers[topic].publish(bytes(data))
-                lateness_max = max(lateness_max, time.perf_counter_ns() - deadline)
+                late = time.perf_counter_ns() - deadline
+                lateness_max = max(lateness_max, late)
+                if len(lateness) < 1_000_000:
+                    lateness.append(late)
                 published += 1
                 if time.monotonic() >= next_progress:
                     print(f'replay: {published} messages, bag time '
@@ -106,8 +119,11 @@ def main(argv=None) -> int:
             if not args.loop:
                 break
     finally:
-        print(f'{PROG}: done: {published} messages in {passes} pass(es), max lateness '
-              f'{lateness_max / 1e6:.3f} ms', flush=True)
+        ordered = sorted(lateness) or [0]
+        p50, p99 = ordered[len(ordered) // 2], ordered[int(0.99 * (len(ordered) - 1))]
+        print(f'{PROG}: done: {published} messages in {passes} pass(es), publish lateness '
+              f'median {p50 / 1e6:.3f} ms, p99 {p99 / 1e6:.3f} ms, max {lateness_max / 1e6:.3f} ms',
+              flush=True)
         time.sleep(0.2)      # let reliable writers deliver the last messages
         node.destroy_node()
         rclpy.try_shutdown()

@@ -1,0 +1,130 @@
+"""iso_replay over real DDS: original timing at --rate 1 and 2, --topics, --start-offset.
+
+The subscriber runs in this process (EventsExecutor, spin_once loop) and takes the receive
+time of each message; the replay is an installed executable in a subprocess.
+"""
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from geometry_msgs.msg import WrenchStamped
+from rclpy.experimental import EventsExecutor
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from iso_controller import topics as contract
+from iso_interfaces.msg import SensorFrame
+
+from conftest import installed_executable
+from iso_daq_bridge.bags import (BagWriter, SENSOR_FRAME_TYPE, encode_sensor_frame)
+from iso_daq_bridge.bags.monitor import raw_sample_index
+
+RATE_HZ = 1000.0
+COUNT = 2000
+QOS = QoSProfile(depth=contract.SAMPLE_QUEUE_DEPTH, history=HistoryPolicy.KEEP_LAST,
+                 reliability=ReliabilityPolicy.RELIABLE)
+
+
+@pytest.fixture(scope='module')
+def bag(tmp_path_factory):
+    path = tmp_path_factory.mktemp('replay') / 'bag'
+    start = 1_765_000_000 * 10**9
+    with BagWriter(path) as writer:
+        writer.add_topic('/sensor_frame', SENSOR_FRAME_TYPE)
+        writer.add_topic('/legs/leg_1/force', 'geometry_msgs/msg/WrenchStamped')
+        store = writer.typestore
+        for n in range(COUNT):
+            stamp = contract.sample_stamp_ns(n, RATE_HZ, start)
+            writer.write('/sensor_frame', stamp, encode_sensor_frame(stamp, n, [n] * 6,
+                                                                      [0] * 6, [0] * 6))
+            if n % 10 == 0:
+                writer.write('/legs/leg_1/force', stamp + 1, _wrench(store))
+    return path
+
+
+def _wrench(store):
+    """A WrenchStamped serialized by rosbags."""
+    from rosbags.typesys.stores.ros2_jazzy import (builtin_interfaces__msg__Time as Time,
+                                                   geometry_msgs__msg__Vector3 as V,
+                                                   geometry_msgs__msg__Wrench as W,
+                                                   geometry_msgs__msg__WrenchStamped as WS,
+                                                   std_msgs__msg__Header as H)
+    msg = WS(header=H(stamp=Time(sec=1, nanosec=2), frame_id='leg_1'),
+             wrench=W(force=V(x=0.0, y=0.0, z=5.0), torque=V(x=0.0, y=0.0, z=0.0)))
+    return store.serialize_cdr(msg, 'geometry_msgs/msg/WrenchStamped')
+
+
+def _replay_and_receive(ros_process, context, bag, expected, *options, timeout=30.0):
+    node = rclpy.create_node('replay_test_sink', context=context)
+    received = {'frames': [], 'wrench': 0}
+
+    def on_frame(data):
+        received['frames'].append((time.perf_counter_ns(), raw_sample_index(data)))
+
+    def on_wrench(data):
+        received['wrench'] += 1
+
+    node.create_subscription(SensorFrame, contract.SENSOR_FRAME_TOPIC, on_frame, QOS, raw=True)
+    node.create_subscription(WrenchStamped, contract.LEG_FORCE_TOPICS[0], on_wrench, QOS,
+                             raw=True)
+    executor = EventsExecutor(context=context)
+    executor.add_node(node)
+    proc = ros_process([installed_executable('iso_daq_bridge', 'iso_replay'), str(bag),
+                        '--wait-s', '0.5', '--wait-for-subscribers', *options])
+    deadline = time.monotonic() + timeout
+    while len(received['frames']) < expected and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.05)
+    end = time.monotonic() + 0.3
+    while time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.05)
+    proc.popen.wait(timeout=20)
+    out = proc.output()
+    executor.shutdown()
+    node.destroy_node()
+    assert proc.returncode == 0, out
+    return received, out
+
+
+@pytest.mark.parametrize('rate', [1.0, 2.0])
+def test_replay_keeps_the_original_timing(ros_process, rclpy_context, bag, rate):
+    received, out = _replay_and_receive(ros_process, rclpy_context, bag, COUNT,
+                                        '--rate', str(rate), '--topics', 'sensor_frame')
+    frames = received['frames']
+    assert [i for _, i in frames] == list(range(COUNT)), out
+    assert received['wrench'] == 0                    # --topics: only sensor_frame
+    times = np.array([t for t, _ in frames], dtype=float) / 1e6       # ms
+    nominal = 1e3 / RATE_HZ / rate                                   # ms between messages
+    k = np.arange(COUNT)
+    # The machine is shared (2 cores): a subscriber that is not scheduled for a while gets a
+    # burst, so single intervals are not the measure. The replay's pace is the slope of
+    # receive time over index; its precision is how late each message arrives against the
+    # schedule that the earliest arrivals (the transport's latency floor) define.
+    slope = np.polyfit(k, times, 1)[0]
+    offsets = times - k * nominal
+    lateness = offsets - np.percentile(offsets, 5)
+    intervals = np.diff(times)
+    print(out.strip().splitlines()[-1])
+    print(f'rate {rate}: slope {slope:.4f} ms, lateness p50/p90/p99 '
+          f'{np.percentile(lateness, [50, 90, 99])} ms, interval p50 {np.median(intervals):.4f}')
+    assert slope == pytest.approx(nominal, rel=0.01)
+    assert np.median(lateness) < 0.5
+    assert np.median(np.abs(intervals - nominal)) < 0.5
+    assert f'done: {COUNT} messages' in out
+
+
+def test_replay_start_offset_and_all_topics(ros_process, rclpy_context, bag):
+    received, out = _replay_and_receive(ros_process, rclpy_context, bag, COUNT // 2,
+                                        '--rate', '4', '--start-offset', '1.0')
+    indices = [i for _, i in received['frames']]
+    assert indices == list(range(COUNT // 2, COUNT))
+    assert received['wrench'] == COUNT // 2 // 10
+
+
+def test_replay_unknown_topic_is_an_error(ros_env, bag):
+    import subprocess
+
+    proc = subprocess.run([installed_executable('iso_daq_bridge', 'iso_replay'), str(bag),
+                           '--topics', 'base/imu'], env=ros_env, capture_output=True,
+                          text=True, timeout=60)
+    assert proc.returncode == 2 and "no topic 'base/imu'" in proc.stderr
+    assert 'Traceback' not in proc.stderr
