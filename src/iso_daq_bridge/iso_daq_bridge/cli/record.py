@@ -8,8 +8,8 @@ message is its receive time (ns since epoch), as rosbag2 records it.
 
 SIGINT or SIGTERM: stop, write the pending messages, close the bag (complete and readable).
 SIGKILL: see docs/bags.md. Loss accounting: gaps in SensorFrame/ActuatorCommand sample_index,
-DDS 'message lost' events where the middleware reports them, and the largest writer backlog
-(messages received but not yet written).
+the largest writer backlog (messages received but not yet written), and with
+--executor single the middleware's 'message lost' events (they hang the EventsExecutor).
 """
 
 from __future__ import annotations
@@ -49,6 +49,8 @@ def parse_args(argv=None):
                              'a SIGKILL)')
     parser.add_argument('--progress-s', type=float, default=1.0,
                         help='interval of the progress line, s (0: none)')
+    parser.add_argument('--executor', choices=('events', 'single'), default='events',
+                        help='rclpy executor of the spin_once loop (default: EventsExecutor)')
     parser.add_argument('--duration', type=float, default=None, metavar='S',
                         help='stop after S seconds')
     args, ros_args = parser.parse_known_args(argv)
@@ -72,6 +74,7 @@ class Recorder:
         self.max_backlog = 0
         self.written = 0
         self.skipped_types = {}
+        self.lost_events_wanted = True
 
     def _resolve(self, name: str) -> str:
         try:
@@ -113,11 +116,16 @@ class Recorder:
             if msgtype in INDEXED_TYPES:
                 self.gaps[topic] = IndexGapCounter()
             callback = self._callback(topic)
-            events = SubscriptionEventCallbacks(message_lost=self._lost(topic))
-            try:
-                sub = self.node.create_subscription(cls, topic, callback, sample_qos(reliable),
-                                                    raw=True, event_callbacks=events)
-            except Exception:   # middleware without the message-lost event
+            sub = None
+            if self.lost_events_wanted:
+                events = SubscriptionEventCallbacks(message_lost=self._lost(topic))
+                try:
+                    sub = self.node.create_subscription(cls, topic, callback,
+                                                        sample_qos(reliable), raw=True,
+                                                        event_callbacks=events)
+                except Exception:   # middleware without the message-lost event
+                    sub = None
+            if sub is None:
                 sub = self.node.create_subscription(cls, topic, callback, sample_qos(reliable),
                                                     raw=True)
             self.subscriptions[topic] = sub
@@ -179,13 +187,20 @@ def main(argv=None) -> int:
     rclpy.init(args=['--ros-args', *args.ros_args] if args.ros_args else None,
                signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node('iso_recorder')
-    executor = EventsExecutor()
+    if args.executor == 'events':
+        executor = EventsExecutor()
+    else:
+        from rclpy.executors import SingleThreadedExecutor
+        executor = SingleThreadedExecutor()
     executor.add_node(node)
 
     def log(text):
         print(text, flush=True)
 
     recorder = Recorder(node, writer, args.topics or contract.SESSION_TOPICS, log)
+    # The middleware's 'message lost' event hangs rclpy's EventsExecutor (this wheel) in
+    # spin_once once messages are lost in a burst: only the SingleThreadedExecutor gets it.
+    recorder.lost_events_wanted = args.executor == 'single'
     log(f'{PROG}: recording to {args.output} ({args.storage}); topics: '
         f'{" ".join(recorder.wanted)}')
     start = time.monotonic()
