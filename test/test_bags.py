@@ -134,13 +134,13 @@ def test_mcap_readable_by_rclpy_and_mcap_ros2(tmp_path):
     header = store.types['std_msgs/msg/Header']
     time_cls = store.types['builtin_interfaces/msg/Time']
     rng = np.random.default_rng(2)
-    rows = rng.standard_normal((50, 18))
+    rows = rng.standard_normal((50, 24))
     with BagWriter(tmp_path / 'bag') as writer:
         writer.add_topic('/sensor_frame', 'iso_interfaces/msg/SensorFrame')
         for n, row in enumerate(rows):
             msg = cls(header=header(stamp=time_cls(sec=n, nanosec=7), frame_id='rig'),
                       sample_index=n, leg_force=row[:6], base_accel=row[6:12],
-                      payload_accel=row[12:])
+                      payload_accel=row[12:18], applied_force=row[18:])
             writer.write_message('/sensor_frame', START_NS + n, msg)
     mcap_file = next((tmp_path / 'bag').glob('*.mcap'))
     with open(mcap_file, 'rb') as stream:
@@ -153,7 +153,8 @@ def test_mcap_readable_by_rclpy_and_mcap_ros2(tmp_path):
         assert message.log_time == START_NS + n
         assert ros_msg.sample_index == n
         assert ros_msg.header.stamp.sec == n
-        np.testing.assert_array_equal(ros_msg.payload_accel, rows[n, 12:])
+        np.testing.assert_array_equal(ros_msg.payload_accel, rows[n, 12:18])
+        np.testing.assert_array_equal(ros_msg.applied_force, rows[n, 18:])
     with open_bag(tmp_path / 'bag') as bag:
         for n, (_, _, _, raw) in enumerate(bag.raw_messages()):
             msg = deserialize_message(bytes(raw), SensorFrame)
@@ -164,11 +165,11 @@ def test_mcap_readable_by_rclpy_and_mcap_ros2(tmp_path):
 def test_fast_codec_matches_rclpy(tmp_path):
     rng = np.random.default_rng(3)
     for frame_id in ('', 'rig', 'payload_plate', 'x' * 13):
-        values = rng.standard_normal(18)
-        raw = encode_sensor_frame(START_NS, 42, values[:6], values[6:12], values[12:],
-                                  frame_id=frame_id)
+        values = rng.standard_normal(24)
+        raw = encode_sensor_frame(START_NS, 42, values[:6], values[6:12], values[12:18],
+                                  applied_force=values[18:], frame_id=frame_id)
         ref = SensorFrame(sample_index=42, leg_force=values[:6], base_accel=values[6:12],
-                          payload_accel=values[12:])
+                          payload_accel=values[12:18], applied_force=values[18:])
         ref.header.stamp.sec, ref.header.stamp.nanosec = divmod(START_NS, 1_000_000_000)
         ref.header.frame_id = frame_id
         # rclpy leaves padding bytes uninitialised: compare decoded, and with rosbags' bytes

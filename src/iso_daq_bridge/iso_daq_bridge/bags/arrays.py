@@ -26,7 +26,7 @@ __all__ = ['SensorFrames', 'ActuatorCommands', 'read_sensor_frames', 'read_actua
 SENSOR_FRAME_TYPE = contract.MESSAGE_TYPES[contract.SENSOR_FRAME_TOPIC]
 ACTUATOR_COMMAND_TYPE = contract.MESSAGE_TYPES[contract.ACTUATOR_COMMAND_TOPIC]
 _CDR_LE = b'\x00\x01\x00\x00'
-_SENSOR_BODY = struct.Struct('<Q18d')
+_SENSOR_BODY = struct.Struct('<Q24d')      # index; leg, applied, base, payload
 _COMMAND_BODY = struct.Struct('<Q6d?')
 _HEADER = struct.Struct('<iII')
 
@@ -40,6 +40,7 @@ class SensorFrames:
         bag_time_ns: bag (receive/write) timestamps, int64 ns.
         sample_index: source sample index, uint64.
         leg_force: (N, 6) axial leg forces, N.
+        applied_force: (N, 6) force the actuators held over the interval ending there, N.
         base_accel: (N, 6) base acceleration [m/s^2 x3, rad/s^2 x3].
         payload_accel: (N, 6) payload acceleration, same layout.
     """
@@ -48,6 +49,7 @@ class SensorFrames:
     bag_time_ns: np.ndarray
     sample_index: np.ndarray
     leg_force: np.ndarray
+    applied_force: np.ndarray
     base_accel: np.ndarray
     payload_accel: np.ndarray
 
@@ -109,11 +111,12 @@ def read_sensor_frames(bag: Bag, topic: str = contract.SENSOR_FRAME_TOPIC) -> Se
     """All SensorFrame messages of `topic` as arrays (see SensorFrames for units)."""
     stamps, bag_times, rows = _collect(
         bag, topic, SENSOR_FRAME_TYPE, _SENSOR_BODY,
-        lambda m: (m.sample_index, *m.leg_force, *m.base_accel, *m.payload_accel))
+        lambda m: (m.sample_index, *m.leg_force, *m.applied_force, *m.base_accel,
+                   *m.payload_accel))
     index = np.array([r[0] for r in rows], dtype=np.uint64)
-    values = np.array([r[1:] for r in rows], dtype=float).reshape(-1, 18)
-    return SensorFrames(stamps, bag_times, index, values[:, 0:6].copy(), values[:, 6:12].copy(),
-                        values[:, 12:18].copy())
+    values = np.array([r[1:] for r in rows], dtype=float).reshape(-1, 24)
+    return SensorFrames(stamps, bag_times, index, *(values[:, k:k + 6].copy()
+                                                     for k in range(0, 24, 6)))
 
 
 def read_actuator_commands(bag: Bag, topic: str = contract.ACTUATOR_COMMAND_TOPIC) \
@@ -136,11 +139,12 @@ def _header_bytes(stamp_ns: int, frame_id: str) -> bytes:
 
 
 def encode_sensor_frame(stamp_ns: int, sample_index: int, leg_force, base_accel,
-                        payload_accel, frame_id: str = contract.RIG_FRAME) -> bytes:
+                        payload_accel, applied_force=(0.0,) * 6,
+                        frame_id: str = contract.RIG_FRAME) -> bytes:
     """CDR bytes of an iso_interfaces/msg/SensorFrame (forces N, accelerations SI)."""
     return _header_bytes(stamp_ns, frame_id) + _SENSOR_BODY.pack(
-        int(sample_index), *map(float, leg_force), *map(float, base_accel),
-        *map(float, payload_accel))
+        int(sample_index), *map(float, leg_force), *map(float, applied_force),
+        *map(float, base_accel), *map(float, payload_accel))
 
 
 def encode_actuator_command(stamp_ns: int, sample_index: int, force, safe_state: bool = False,

@@ -41,8 +41,10 @@ def write_session(path, sample_rate_hz: float, leg_force, base_accel, payload_ac
             writer.add_topic(command_topic, ACTUATOR_COMMAND_TYPE)
         for n in range(leg_force.shape[0]):
             stamp = contract.sample_stamp_ns(n, sample_rate_hz, start_ns)
+            # the force held over the interval ending at n: the previous command (lockstep)
+            applied = command[n - 1] if (command is not None and n) else np.zeros(6)
             writer.write(sensor_topic, stamp, encode_sensor_frame(
-                stamp, n, leg_force[n], base_accel[n], payload_accel[n]))
+                stamp, n, leg_force[n], base_accel[n], payload_accel[n], applied))
             if command is not None:
                 writer.write(command_topic, stamp, encode_actuator_command(stamp, n, command[n]))
     return Path(path)
