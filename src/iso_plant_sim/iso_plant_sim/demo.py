@@ -4,8 +4,9 @@ decentralized baseline. Prints the per-mode table, writes the figures and a JSON
 
 Each run starts a fresh controller (iso_controller_node, its mode set by parameter) and a
 fresh simulator (iso_plant_sim, a periodic sweep exciting every mode equally, for settle +
-window seconds of simulated time); this process watches sensor_frame and actuator_command
-and analyses the last whole sweep period (iso_plant_sim/demo_report.py).
+window seconds of simulated time) and a recorder (iso_record) writing the run's bag to
+<out>/bags/<run>; the analysis reads the bags, last whole sweep period of each
+(iso_plant_sim/demo_report.py).
 
 DDS: the environment's (source env.sh: loopback-only profile, ROS_DOMAIN_ID as set).
 """
@@ -15,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -34,7 +36,7 @@ from . import demo_report
 
 #: (name, controller mode, settle time s): the open loop rings for seconds (passive damping
 #: ~0.4 % at 42 Hz), the closed loops settle in well under a second.
-RUNS = (('open loop', 'off', 3.0), ('isotropic', 'isotropic', 1.0),
+RUNS = (('open loop', 'off', 2.0), ('isotropic', 'isotropic', 1.0),
         ('decentralized', 'decentralized', 0.5))
 
 
@@ -76,9 +78,10 @@ class Process:
         return '\n'.join(self.log_path.read_text(errors='replace').splitlines()[-lines:])
 
 
-def run_case(context, name: str, mode: str, settle_s: float, args, model, workdir: Path,
-             progress) -> demo_report.RunRecord:
-    from .frame_collector import FrameCollector
+def run_case(name: str, mode: str, settle_s: float, args, model, workdir: Path,
+             bag_dir: Path, progress) -> demo_report.RunRecord:
+    """One run: controller, recorder and simulator as processes; the bag is the result."""
+    from iso_daq_bridge.bags import BagError, open_bag, read_sensor_frames
 
     fs = args.sample_rate_hz
     period = int(round(args.period_s * fs))
@@ -88,8 +91,10 @@ def run_case(context, name: str, mode: str, settle_s: float, args, model, workdi
     controller_params = {'iso_controller': {'ros__parameters': {
         'mode': mode, 'sample_rate_hz': fs, 'input': args.input,
         'rig_file': str(args.rig or '')}}}
-    sim_values = {'sample_rate_hz': fs, 'duration_s': total / fs, 'wait_for_subscribers': 1,
-                  'rig_file': str(args.rig or '')}
+    # sensor_frame subscribers before sample 0: the recorder, and the controller on 'frame'
+    frame_readers = 1 + (args.input == 'frame')
+    sim_values = {'sample_rate_hz': fs, 'duration_s': total / fs,
+                  'wait_for_subscribers': frame_readers, 'rig_file': str(args.rig or '')}
     for axis, spec in demo_report.modal_sweep(model, args.period_s).items():
         for field in ('kind', 'amplitude', 'start_hz', 'end_hz', 'duration_s'):
             sim_values[f'excitation.{axis}.{field}'] = getattr(spec, field)
@@ -97,49 +102,59 @@ def run_case(context, name: str, mode: str, settle_s: float, args, model, workdi
     (workdir / f'{tag}_sim.yaml').write_text(
         yaml.safe_dump({'iso_plant_sim': {'ros__parameters': sim_values}}))
 
-    collector = FrameCollector(context, total, fs, name=f'iso_demo_{tag}')
-    controller = Process([executable('iso_controller', 'iso_controller_node'), '--ros-args',
-                          '--params-file', str(workdir / f'{tag}_controller.yaml')],
-                         workdir / f'{tag}_controller.log')
-    sim = None
+    bag = bag_dir / tag
+    if bag.exists():
+        shutil.rmtree(bag)
+    processes = []
     try:
-        collector.wait_for_publisher(topics.ACTUATOR_COMMAND_TOPIC, timeout=30.0)
+        processes.append(Process([executable('iso_controller', 'iso_controller_node'),
+                                  '--ros-args', '--params-file',
+                                  str(workdir / f'{tag}_controller.yaml')],
+                                 workdir / f'{tag}_controller.log'))
+        recorder = Process([executable('iso_daq_bridge', 'iso_record'), str(bag),
+                            '--storage', args.storage, '--progress-s', '2'],
+                           workdir / f'{tag}_recorder.log')
+        processes.append(recorder)
         sim = Process([executable('iso_plant_sim', 'iso_plant_sim'), '--ros-args',
                        '--params-file', str(workdir / f'{tag}_sim.yaml')],
                       workdir / f'{tag}_sim.log')
+        processes.append(sim)
         start = time.monotonic()
-        last_report = 0.0
-        while collector.last_index < total - 1:
-            collector.spin_for(0.2)
-            if sim.popen.poll() is not None and collector.last_index < total - 1:
-                collector.spin_for(1.0)
-                if collector.last_index < total - 1:
-                    raise RuntimeError(f'the simulator stopped at sample '
-                                       f'{collector.last_index}:\n{sim.tail()}')
-            if controller.popen.poll() is not None:
-                raise RuntimeError(f'the controller stopped:\n{controller.tail()}')
-            now = time.monotonic()
-            if now - last_report > 5.0:
-                last_report = now
-                done = collector.last_index + 1
-                rate = done / max(now - start, 1e-9)
-                progress(f'  {name}: {done}/{total} samples, {rate:.0f} steps/s')
+        last_report = start
+        while sim.popen.poll() is None:
+            time.sleep(0.2)
+            for proc in processes[:2]:
+                if proc.popen.poll() is not None:
+                    raise RuntimeError(f'{proc.log_path.stem} stopped:\n{proc.tail()}')
+            if time.monotonic() - last_report > 5.0:
+                last_report = time.monotonic()
+                progress(f'  {name}: {last_report - start:.0f} s; recorder: '
+                         f'{recorder.tail(1).strip()}')
         wall = time.monotonic() - start
-        collector.spin_until(lambda: not np.isnan(collector.command[total - 2, 0]), 10.0,
-                             'the last commands')
+        if sim.popen.returncode != 0:
+            raise RuntimeError(f'the simulator failed:\n{sim.tail()}')
+        sim_summary = next((line for line in sim.tail(40).splitlines() if 'done:' in line), '')
+        recorder.stop(timeout=30.0)          # SIGINT: drains, then closes a complete bag
     finally:
-        if sim is not None:
-            sim.stop()
-        controller.stop()
-        collector.close()
+        for proc in reversed(processes):
+            proc.stop()
+    try:
+        with open_bag(bag) as reader:
+            frames = read_sensor_frames(reader)
+    except BagError as error:
+        raise RuntimeError(f'{name}: {error}') from None
+    index = frames.sample_index.astype(np.int64)
+    if frames.sample_index.size < total or not np.array_equal(np.unique(index),
+                                                              np.arange(total)):
+        raise RuntimeError(f'{name}: the bag holds {np.unique(index).size} of {total} samples')
+    order = np.unique(index, return_index=True)[1]          # a resent sample appears twice
+    base, payload = frames.base_accel[order], frames.payload_accel[order]
     window = slice(total - period, total)
-    if np.isnan(collector.payload_accel[window]).any():
-        raise RuntimeError(f'{name}: samples were lost in the analysis window')
-    progress(f'  {name}: {total} samples in {wall:.1f} s ({total / wall:.0f} steps/s)')
-    return demo_report.RunRecord(name, settings, fs, period, collector.base_accel[window].copy(),
-                                 collector.payload_accel[window].copy(),
-                                 collector.command[window].copy(), wall,
-                                 max_frequency_hz=0.9 * demo_report.SWEEP_END_HZ)
+    progress(f'  {name}: {total} samples in {wall:.1f} s ({total / wall:.0f} steps/s), '
+             f'bag {bag} ({len(frames)} frames); sim {sim_summary.split("done: ")[-1]}')
+    return demo_report.RunRecord(name, settings, fs, period, base[window].copy(),
+                                 payload[window].copy(), frames.applied_force[order][window],
+                                 wall, max_frequency_hz=0.9 * demo_report.SWEEP_END_HZ)
 
 
 def main(argv=None) -> int:
@@ -153,6 +168,8 @@ def main(argv=None) -> int:
     parser.add_argument('--input', choices=('legs', 'frame'), default='legs',
                         help="the controller's input: the six leg topics (default) or the "
                              'compact sensor_frame')
+    parser.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap',
+                        help='bag storage (default mcap)')
     parser.add_argument('--runs', default='open loop,isotropic,decentralized',
                         help='comma-separated subset of: ' + ', '.join(r[0] for r in RUNS))
     args = parser.parse_args(argv)
@@ -173,27 +190,24 @@ def main(argv=None) -> int:
     def progress(text):
         print(text, flush=True)
 
-    import rclpy
-    from rclpy.context import Context
-    context = Context()
-    rclpy.init(context=context)
     records = []
+    bag_dir = args.out / 'bags'
+    bag_dir.mkdir(parents=True, exist_ok=True)
+    started = time.monotonic()
     try:
         with tempfile.TemporaryDirectory(prefix='iso_demo_') as tmp:
             for name, mode, settle in RUNS:
                 if name in wanted:
                     progress(f'run {len(records) + 1}/{len(wanted)}: {name} '
                              f'({settle + args.period_s:g} s at {args.sample_rate_hz:g} Hz, '
-                             'lockstep)')
-                    records.append(run_case(context, name, mode, settle, args, model,
-                                            Path(tmp), progress))
-    except (RuntimeError, TimeoutError) as error:
+                             'lockstep, recorded)')
+                    records.append(run_case(name, mode, settle, args, model, Path(tmp),
+                                            bag_dir, progress))
+    except RuntimeError as error:
         print(f'iso_demo: {error}', file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         return 130
-    finally:
-        rclpy.try_shutdown(context=context)
 
     analyses = [demo_report.analyse_run(model, r) for r in records]
     print()
@@ -202,7 +216,10 @@ def main(argv=None) -> int:
                      args.out / 'payload_acceleration.png')
     (args.out / 'demo.json').write_text(json.dumps(demo_report.summary(model, analyses),
                                                    indent=2))
-    print(f'\nwrote {args.out}/transmissibility.png, payload_acceleration.png, demo.json')
+    print(f'\nwrote {args.out}/transmissibility.png, payload_acceleration.png, demo.json; '
+          f'bags in {bag_dir}/; {time.monotonic() - started:.0f} s in all')
+    print(f'analyse a bag again with: iso_analyze {bag_dir}/isotropic '
+          f'--open-loop {bag_dir}/open_loop --out {args.out}/analysis')
     return 0
 
 
