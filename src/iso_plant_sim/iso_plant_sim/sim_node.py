@@ -63,6 +63,31 @@ _AXIS_FIELDS = {   # parameter excitation.<axis>.<field>: (type, description)
 _ERROR_PARAMETERS = ('force_noise_std_n', 'force_bias_n', 'accel_noise_std', 'noise_seed')
 
 
+class LatencyStats:
+    """Sample-to-command latency: publish of a sample to arrival of its answer, s."""
+
+    def __init__(self, size: int = 20000):
+        self._values = np.zeros(size)
+        self.count = 0
+        self.maximum = 0.0
+
+    def add(self, seconds: float) -> None:
+        self._values[self.count % self._values.size] = seconds
+        self.count += 1
+        self.maximum = max(self.maximum, seconds)
+
+    def recent(self) -> np.ndarray:
+        return self._values[:min(self.count, self._values.size)]
+
+    def summary(self) -> dict:
+        values = self.recent()
+        if not values.size:
+            return {'latency_count': 0}
+        p50, p99 = np.percentile(values, [50, 99]) * 1e3
+        return {'latency_count': self.count, 'latency_p50_ms': f'{p50:.3f}',
+                'latency_p99_ms': f'{p99:.3f}', 'latency_max_ms': f'{self.maximum * 1e3:.3f}'}
+
+
 def _range(low, high):
     return [FloatingPointRange(from_value=float(low), to_value=float(high))]
 
@@ -116,6 +141,14 @@ class PlantSimNode(Node):
                                                                       to_value=100, step=1)],
           description='before the first sample, wait until sensor_frame has this many '
                       'subscribers (a recorder that must not miss sample 0)'))
+        p('command_watchdog_samples', 20, ParameterDescriptor(
+          type=_INTEGER, integer_range=[IntegerRange(from_value=0, to_value=1000000, step=1)],
+          description='realtime: no fresh command for this many samples drives the '
+                      'actuators to zero (0: never), as the rig bridge does'))
+        p('drop_legs', [0], ParameterDescriptor(
+          type=ParameterType.PARAMETER_INTEGER_ARRAY,
+          description='legs (1..6) whose force sensor is cut: their topic stops and their '
+                      'sensor_frame value is NaN; [0] = none. Settable live (fault tests)'))
         p('clock_every', 1, ParameterDescriptor(
           type=_INTEGER, read_only=True, integer_range=[IntegerRange(from_value=0,
                                                                       to_value=100000, step=1)],
@@ -168,8 +201,12 @@ class PlantSimNode(Node):
         self._make_messages()
         self.start_ns = 0 if self.clock_mode == 'lockstep' else time.time_ns()
         self.latest_command = None       # the newest ActuatorCommand received
+        self.latency = LatencyStats()
+        self._sent_at = {}               # stamp ns -> perf_counter when published
+        self.watchdog_tripped = False
+        self._dropped_legs = self._legs_to_drop(self.get_parameter('drop_legs').value)
         self.stats = dict(published=0, resent=0, late=0, missing=0, bad_commands=0,
-                          stale_commands=0)
+                          stale_commands=0, watchdog_trips=0)
         self.get_logger().info(
             f'{self.clock_mode} simulation of {rig.name!r} at {self.sample_rate_hz:g} Hz; '
             'modes ' + ', '.join(f'{f:.2f}' for f in self.rig.plant.model.natural_frequencies_hz)
@@ -200,6 +237,8 @@ class PlantSimNode(Node):
             for name, value in changes.items():
                 if isinstance(value, float) and not math.isfinite(value):
                     raise ValueError(f'{name} must be finite, got {value}')
+            if 'drop_legs' in changes:
+                self._legs_to_drop(changes['drop_legs'])
             excitation = self._excitation_from(changes) \
                 if any(n.startswith('excitation.') for n in changes) else None
             errors = self._sensor_errors_from(changes) \
@@ -220,6 +259,15 @@ class PlantSimNode(Node):
             self.rig.sensor_errors = errors
         if 'actuator_force_limit_n' in changes:
             self.rig.force_limit_n = changes['actuator_force_limit_n'] or None
+        if 'drop_legs' in changes:
+            self._dropped_legs = self._legs_to_drop(changes['drop_legs'])
+
+    @staticmethod
+    def _legs_to_drop(values) -> frozenset:
+        legs = frozenset(int(v) for v in values if int(v) != 0)
+        if not legs <= set(range(1, 7)):
+            raise ValueError(f'drop_legs must name legs 1..6 (or [0] for none), got {list(values)}')
+        return frozenset(leg - 1 for leg in legs)
 
     # -- messages -----------------------------------------------------------------------------
     def _make_messages(self) -> None:
@@ -250,16 +298,22 @@ class PlantSimNode(Node):
         stamp = Time()
         _ns_to_time(stamp_ns, stamp)
         # The control path first, so the controller starts while the rest goes out.
+        leg_force = reading.leg_force
+        if self._dropped_legs:
+            leg_force = leg_force.copy()
+            leg_force[list(self._dropped_legs)] = np.nan
         if self._frame_pub is not None:
             frame = self._frame_msg
             frame.header.stamp = stamp
             frame.sample_index = reading.index
-            frame.leg_force = reading.leg_force
+            frame.leg_force = leg_force
             frame.applied_force = reading.applied_force
             frame.base_accel = reading.base_accel
             frame.payload_accel = reading.payload_accel
             self._frame_pub.publish(frame)
-        for pub, msg, force in zip(self._leg_pubs, self._leg_msgs, reading.leg_force):
+        for leg, (pub, msg, force) in enumerate(zip(self._leg_pubs, self._leg_msgs, leg_force)):
+            if leg in self._dropped_legs:
+                continue
             msg.header.stamp = stamp
             msg.wrench.force.z = float(force)
             pub.publish(msg)
@@ -273,9 +327,17 @@ class PlantSimNode(Node):
             self._clock_msg.clock = stamp
             self._clock_pub.publish(self._clock_msg)
         self.stats['published'] += 1
+        if stamp_ns not in self._sent_at:
+            self._sent_at[stamp_ns] = time.perf_counter()
+            if len(self._sent_at) > 64:                 # keep the recent samples only
+                self._sent_at.pop(next(iter(self._sent_at)))
         return stamp_ns
 
     def _on_command(self, msg: ActuatorCommand) -> None:
+        sent = self._sent_at.pop(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec,
+                                 None)
+        if sent is not None:
+            self.latency.add(time.perf_counter() - sent)
         self.latest_command = msg
 
     def command_force(self, msg: ActuatorCommand) -> np.ndarray:
@@ -312,10 +374,17 @@ class PlantSimNode(Node):
         problems = [f'{s[k]} {k.replace("_", " ")}' for k in
                     ('late', 'missing', 'bad_commands') if s[k]]
         status.level = DiagnosticStatus.WARN if problems else DiagnosticStatus.OK
+        if self.watchdog_tripped:
+            status.level = DiagnosticStatus.ERROR
+            problems.insert(0, 'no fresh actuator command: actuators held at zero (watchdog)')
+        if self._dropped_legs:
+            problems.append('force sensor cut on leg(s) '
+                            + ', '.join(str(leg + 1) for leg in sorted(self._dropped_legs)))
         status.message = '; '.join(problems) or f'{self.clock_mode} simulation running'
         status.values = [KeyValue(key=k, value=str(v)) for k, v in
                          [('sample', self.rig.index), ('clock_mode', self.clock_mode),
-                          ('saturated_samples', self.rig.saturated_samples), *s.items()]]
+                          ('saturated_samples', self.rig.saturated_samples), *s.items(),
+                          *self.latency.summary().items()]]
         array = DiagnosticArray()
         array.header.stamp = self.get_clock().now().to_msg()
         array.status = [status]
@@ -366,6 +435,7 @@ def run_realtime(node: PlantSimNode, executor) -> None:
     period = 1.0 / node.sample_rate_hz
     held = np.zeros(6)
     expected_ns = None                  # stamp of the sample whose answer is due next tick
+    since_fresh = 0                     # ticks since the last fresh command
     wait_for_subscribers(node, executor)
     node.start_ns = time.time_ns()
     start = time.perf_counter()
@@ -381,13 +451,25 @@ def run_realtime(node: PlantSimNode, executor) -> None:
         if tick:
             if msg is None:
                 node.stats['missing'] += 1          # nothing new: the output holds
+                since_fresh += 1
             else:
                 node.latest_command = None
                 answered = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
                 if answered < expected_ns:
                     node.stats['late'] += 1         # applied a sample later than planned
                 held = node.command_force(msg)
-            node.rig.apply(held)
+                since_fresh = 0
+                if node.watchdog_tripped:
+                    node.watchdog_tripped = False
+                    node.get_logger().info('commands are back: actuators follow them again')
+            limit = node.get_parameter('command_watchdog_samples').value
+            if limit and since_fresh >= limit and not node.watchdog_tripped:
+                node.watchdog_tripped = True
+                node.stats['watchdog_trips'] += 1
+                node.get_logger().error(f'no fresh command for {since_fresh} samples: '
+                                        'actuators to zero')
+                node._publish_diagnostics()
+            node.rig.apply(np.zeros(6) if node.watchdog_tripped else held)
             if node.max_samples is not None and node.rig.index >= node.max_samples:
                 node.done = True
                 return
@@ -409,7 +491,8 @@ def serve(node: PlantSimNode, executor) -> None:
         if node.done:
             node.get_logger().info(
                 f'done: {node.rig.index} samples ({node.rig.index / node.sample_rate_hz:g} s); '
-                + ', '.join(f'{k} {v}' for k, v in node.stats.items()))
+                + ', '.join(f'{k} {v}' for k, v in node.stats.items()) + '; '
+                + ', '.join(f'{k} {v}' for k, v in node.latency.summary().items()))
             node._publish_diagnostics()
             end = time.monotonic() + 0.2
             while time.monotonic() < end:
