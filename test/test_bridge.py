@@ -221,3 +221,40 @@ def test_command_path_volts_refusals_and_clipping(bridge):
                and st.level == DiagnosticStatus.ERROR and 'non-finite' in st.message]
     assert refused, 'the refused command is not on /diagnostics'
     assert proc.poll() is None
+
+
+def test_unanswered_lockstep_frame_resent_is_published_again(bridge):
+    """A lockstep target resends a frame it got no answer to. If the controller never saw
+    the sample (DDS not matched yet when it was published), only publishing it again lets
+    the loop go on; before, the resend was dropped as a duplicate and lockstep stalled
+    (or, with command_timeout_s > 0, went on with the bridge's HOLD answers instead of the
+    controller's). A non-lockstep duplicate is still only counted (the malformed test)."""
+    proc, h = bridge
+    w = h.warm_up()
+    h.commands(0.2)
+    lockstep = protocol.FLAG_LOCKSTEP
+    raw = np.zeros(CHANNELS)
+    raw[0] = 0.2                                              # leg 1: 10 N
+    data = protocol.encode_sensor(w + 1, (w + 1) * 1_000_000, raw, 1, lockstep)
+    h.send(data)
+    assert h.spin_until(lambda: len(h.frames) >= 1)
+    h.send(data)                                              # unanswered: resent
+    h.send(data)
+    assert h.spin_until(lambda: len(h.frames) >= 3)
+    assert [f.sample_index for f in h.frames] == [w + 1] * 3
+    for f in h.frames:
+        np.testing.assert_allclose(f.leg_force, [10, 0, 0, 0, 0, 0], atol=1e-5)
+    assert h.commands(0.3) == []                              # the bridge made no answer
+    h.command((w + 1) * 1_000_000, [24.0] * 6)
+    got = h.commands(0.5)
+    assert [c.answered_sequence for c in got] == [w + 1]
+    # once answered, a resend gets the same answer again and is not published
+    h.frames.clear()
+    h.send(data)
+    again = h.commands(0.5)
+    assert [c.answered_sequence for c in again] == [w + 1]
+    np.testing.assert_allclose(again[0].values, got[0].values)
+    assert h.frames == []
+    s = latest_status(h, lambda s: s.commands_applied >= 1)
+    assert s.duplicate_frames == 3 and s.samples_published == w + 2
+    assert proc.poll() is None

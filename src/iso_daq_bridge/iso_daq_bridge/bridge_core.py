@@ -104,6 +104,7 @@ class BridgeEngine:
         self.last_answered = None      # (session, sequence) of the newest answer sent
         self.last_applied = None       # (session, sequence) of the newest command applied
         self.newest = None             # (session, sequence) of the newest accepted frame
+        self._last_sample = None       # ((session, sequence), Sample) last published
         self.saturated_channels = np.zeros(calibration.channel_count, dtype=np.int64)
         self.counters = collections.Counter()
         for reason in protocol.REJECT_REASONS:
@@ -152,6 +153,15 @@ class BridgeEngine:
             if cached is not None:      # the target lost our answer: send it again
                 c['commands_resent'] += 1
                 return None, [cached]
+            last = self._last_sample
+            if (verdict.reason == 'duplicate' and frame.flags & protocol.FLAG_LOCKSTEP
+                    and last is not None and last[0] == (frame.session, frame.sequence)):
+                # A lockstep target resends a frame nobody answered: the controller may
+                # have missed the sample (not yet matched on DDS), and the target waits
+                # for it, so publish it again (the controller answers a repeat of a
+                # sample it already has with the same command).
+                c['samples_republished'] += 1
+                return last[1], []
             return None, []
         if verdict.restarted:
             self._stamps.clear()
@@ -159,6 +169,7 @@ class BridgeEngine:
             self.last_answered = None
             self.last_applied = None
             self._awaiting = None
+            self._last_sample = None
         c['frames_accepted'] += 1
         self.newest = (frame.session, frame.sequence)
         raw = frame.values
@@ -190,6 +201,7 @@ class BridgeEngine:
         c['samples_published'] += 1
         sample = Sample(frame.sequence, stamp, physical[0:6], physical[6:12], physical[12:18],
                         any_saturated)
+        self._last_sample = ((frame.session, frame.sequence), sample)
         return sample, outputs
 
     def on_tick(self, now_s: float):
@@ -268,6 +280,7 @@ class BridgeEngine:
             'saturated_samples': c['saturated_samples'],
             'saturated_channels': [self.calibration.names[i]
                                    for i in np.flatnonzero(self.saturated_channels)],
+            'samples_republished': c['samples_republished'],
             'commands_received': c['commands_received'],
             'commands_applied': c['commands_applied'],
             'commands_refused': c['commands_refused'],

@@ -245,7 +245,8 @@ class BridgeNode:
         stream_keys = ['state', 'frames_received', 'samples_published', 'rejected',
                        *[k for k in s if k.startswith('rejected_')], 'duplicate_frames',
                        'out_of_order_frames', 'missing_samples', 'sequence_gaps',
-                       'late_frames', 'session_restarts', 'last_sequence']
+                       'late_frames', 'session_restarts', 'samples_republished',
+                       'last_sequence']
         bad = {k: delta.get(k, 0) for k in ('rejected', 'duplicate_frames',
                                              'out_of_order_frames', 'missing_samples',
                                              'late_frames', 'session_restarts')}
