@@ -69,6 +69,10 @@ def parse_args(argv=None):
     p.add_argument('--duration-s', type=float, default=1.0, help='sweep period')
     p.add_argument('--step-time-s', type=float, default=0.0)
     p.add_argument('--seed', type=int, default=0, help='random excitation seed')
+    p.add_argument('--excitation-file', help='YAML mapping axis (x y z rx ry rz) -> '
+                   'AxisExcitation fields (kind, amplitude, frequency_hz, start_hz, end_hz, '
+                   'duration_s, step_time_s, seed), for several axes at once; replaces '
+                   '--excitation/--axis/...')
     p.add_argument('--noise-v', type=float, default=0.0,
                    help='std of Gaussian noise added to every input channel, V')
     p.add_argument('--noise-seed', type=int, default=1)
@@ -83,6 +87,30 @@ def parse_args(argv=None):
     if args.noise_v < 0 or args.resend_timeout_s <= 0 or args.samples < 0:
         p.error('--noise-v >= 0, --resend-timeout-s > 0, --samples >= 0')
     return args
+
+
+def excitation_axes(args) -> dict:
+    """{axis: AxisExcitation} from --excitation-file, or from --excitation/--axis/..."""
+    if args.excitation_file:
+        import yaml
+        try:
+            with open(args.excitation_file) as f:
+                data = yaml.safe_load(f) or {}
+        except yaml.YAMLError as exc:
+            raise ValueError(f'--excitation-file {args.excitation_file}: {exc}') from None
+        if not isinstance(data, dict) or not set(data) <= set(AXES):
+            raise ValueError(f'--excitation-file {args.excitation_file}: a mapping with keys '
+                             f'among {list(AXES)} expected')
+        try:
+            return {axis: AxisExcitation(**fields) for axis, fields in data.items()}
+        except TypeError as exc:
+            raise ValueError(f'--excitation-file {args.excitation_file}: {exc}') from None
+    if args.excitation == 'none':
+        return {args.axis: AxisExcitation()}
+    return {args.axis: AxisExcitation(
+        args.excitation, args.amplitude, frequency_hz=args.frequency_hz,
+        start_hz=args.start_hz, end_hz=args.end_hz, duration_s=args.duration_s,
+        step_time_s=args.step_time_s, seed=args.seed)}
 
 
 class _Log:
@@ -115,11 +143,7 @@ class Emulator:
         self.model = mechanism_model(rig)
         self.plant = DiscretePlant(self.model, args.rate_hz)
         self.calibration = load_calibration(args.calibration or _default_calibration())
-        axis = {'none': AxisExcitation()}.get(args.excitation) or AxisExcitation(
-            args.excitation, args.amplitude, frequency_hz=args.frequency_hz,
-            start_hz=args.start_hz, end_hz=args.end_hz, duration_s=args.duration_s,
-            step_time_s=args.step_time_s, seed=args.seed)
-        self.excitation = BaseExcitation({args.axis: axis}, args.rate_hz)
+        self.excitation = BaseExcitation(excitation_axes(args), args.rate_hz)
         self.rng = np.random.default_rng(args.noise_seed)
         self.session = args.session if args.session is not None else \
             int.from_bytes(os.urandom(4), 'little')
