@@ -1,138 +1,279 @@
-"""Bridge throughput and added latency at 1, 2, 5 kHz (run after `source env.sh`).
+"""Bridge added latency and throughput at 1, 2, 5 kHz (run after `source env.sh`).
 
-Starts iso_daq_bridge (udp backend, loopback, sensor_frame only unless --standard), then
-this process is both the target and the controller: it sends sensor frames at the rate,
-answers each sensor_frame message with an ActuatorCommand and receives the command frames.
+Three processes besides this one, so that no peer shares the bridge's interpreter:
+  * iso_daq_bridge (udp backend on 127.0.0.1, publish_standard_topics as --standard says,
+    latency_log_file: per-sample timestamps, written at shutdown);
+  * a target (this file, --role target): sends sensor frames at the rate on its own
+    absolute schedule (not lockstep, like a real-time target), receives the command
+    frames with the kernel's receive stamps;
+  * a controller stand-in (this file, --role echo): answers every sensor_frame with an
+    ActuatorCommand at once.
+All stamps are CLOCK_REALTIME ns (the kernel's SO_TIMESTAMPNS clock), so they compare
+across the processes. Per sample n (only samples of the measured window):
+  bridge, sensor   kernel arrival of frame n at the bridge -> sensor_frame published
+                   (and -> every topic published, with --standard); split into the wait
+                   until the bridge starts on the frame and the handling itself
+  bridge, command  command callback entry in the bridge -> UDP frame sent
+  echo -> UDP out  the echo's publish of command n returned -> the bridge's UDP frame sent:
+                   DDS delivery + the bridge's wait to pick the command up + the command path
+  DDS one-way      sensor_frame published by the bridge -> echo callback entry
+  round trip       target send -> command frame arrival at the target (kernel stamp)
+Medians and p99 in microseconds, and the fraction of frames answered. The machine is
+shared: run it more than once (--repeats) and compare medians. Nothing asserted.
 
-Reports per rate: samples published / sent, and
-  * bridge-internal added latency (from bridge/status): datagram arrival (kernel stamp) ->
-    topics published, and command callback entry -> UDP frame sent;
-  * end to end as seen here: UDP frame sent -> sensor_frame received (includes DDS), and
-    ActuatorCommand published -> command frame received (includes DDS).
-Medians and p99 in microseconds. Nothing asserted: a benchmark, not a test.
-
-    python bench/bench_bridge.py [--rates 1000 2000 5000] [--seconds 3] [--standard]
+    python bench/bench_bridge.py [--rates 1000 2000 5000] [--seconds 5] [--standard]
+                                 [--repeats 1]
 """
 import argparse
 import os
 import select
+import signal
 import socket
+import struct
 import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
+_SO_TIMESTAMPNS = getattr(socket, 'SO_TIMESTAMPNS', 35)
+_TIMESPEC = struct.Struct('@ll')
 
-def main():
-    p = argparse.ArgumentParser()
-    p.add_argument('--rates', type=float, nargs='+', default=[1000.0, 2000.0, 5000.0])
-    p.add_argument('--seconds', type=float, default=3.0)
-    p.add_argument('--standard', action='store_true', help='also the 8 standard topics')
-    args = p.parse_args()
-    os.environ.setdefault('ROS_DOMAIN_ID', '41')
+
+# -- the target: frames out on a schedule, command frames in ------------------------------
+def run_target(args):
+    from iso_daq_bridge import protocol
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(('127.0.0.1', 0))
+    sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
+    sock.setblocking(False)
+    bridge = ('127.0.0.1', args.port)
+    period_ns = int(round(1e9 / args.rate))
+    total = int(round((args.warmup + args.seconds) * args.rate))
+    sent = np.zeros(total, dtype=np.int64)
+    back = np.zeros(total, dtype=np.int64)
+    raw = np.zeros(18)
+    session = 7
+    frames = [protocol.encode_sensor(n, n * period_ns, raw, session) for n in range(total)]
+    start = time.time_ns() + 50_000_000
+    n = 0
+    late = 0
+    while n < total or time.time_ns() < start + (total + 200) * period_ns:
+        due = start + n * period_ns
+        now = time.time_ns()
+        if n < total and now >= due:
+            if now - due > period_ns:
+                late += 1
+            sent[n] = time.time_ns()
+            sock.sendto(frames[n], bridge)
+            n += 1
+            continue
+        wait = (due - now) / 1e9 if n < total else 0.01
+        ready, _, _ = select.select([sock], [], [], max(0.0, wait))
+        if not ready:
+            continue
+        while True:
+            try:
+                data, anc, _flags, _addr = sock.recvmsg(2048, 64)
+            except BlockingIOError:
+                break
+            stamp = time.time_ns()
+            for level, kind, payload in anc:
+                if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS:
+                    sec, nsec = _TIMESPEC.unpack_from(payload)
+                    stamp = sec * 1_000_000_000 + nsec
+            k = struct.unpack_from('<Q', data, 16)[0]
+            if 0 <= k < total and not back[k]:
+                back[k] = stamp
+    np.savez(args.log, sent_ns=sent, back_ns=back, late_sends=late)
+
+
+# -- the controller stand-in ----------------------------------------------------------------
+def run_echo(args):
     import rclpy
     from rclpy.context import Context
     from rclpy.experimental import EventsExecutor
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
     from iso_controller import topics
-    from iso_daq_bridge import protocol
-    from iso_interfaces.msg import ActuatorCommand, BridgeStatus, SensorFrame
+    from iso_interfaces.msg import ActuatorCommand, SensorFrame
 
+    context = Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node('bench_echo', context=context)
     qos = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
                      reliability=ReliabilityPolicy.RELIABLE)
-    print(f'ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, standard topics: {args.standard}')
-    for rate in args.rates:
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            s.bind(('127.0.0.1', 0))
-            port = s.getsockname()[1]
+    pub = node.create_publisher(ActuatorCommand, topics.ACTUATOR_COMMAND_TOPIC, qos)
+    capacity = 1_000_000
+    rows = np.zeros((capacity, 3), dtype=np.int64)   # sequence, callback entry, published
+    count = [0]
+    cmd = ActuatorCommand()
+    cmd.force = [1.0] * 6
+
+    def on_frame(msg):
+        entry = time.time_ns()
+        cmd.header.stamp = msg.header.stamp
+        pub.publish(cmd)
+        if count[0] < capacity:
+            rows[count[0]] = (msg.sample_index, entry, time.time_ns())
+            count[0] += 1
+
+    node.create_subscription(SensorFrame, topics.SENSOR_FRAME_TOPIC, on_frame, qos)
+    stop = []
+    signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
+    signal.signal(signal.SIGINT, lambda *_: stop.append(1))
+    executor = EventsExecutor(context=context)
+    executor.add_node(node)
+    ready = False
+    while not stop:
+        executor.spin_once(timeout_sec=0.01)
+        if not ready and pub.get_subscription_count() and \
+                node.count_publishers(topics.SENSOR_FRAME_TOPIC):
+            ready = True
+            print('echo ready', flush=True)
+    r = rows[:count[0]]
+    np.savez(args.log, sequence=r[:, 0], callback_ns=r[:, 1], published_ns=r[:, 2])
+    executor.shutdown()
+    node.destroy_node()
+    rclpy.try_shutdown(context=context)
+
+
+# -- orchestration and figures ------------------------------------------------------------
+def free_port():
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(('127.0.0.1', 0))
+        return s.getsockname()[1]
+
+
+def wait_for(path, text, proc, timeout=30.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if text in Path(path).read_text(errors='replace'):
+            return
+        if proc.poll() is not None:
+            break
+        time.sleep(0.05)
+    raise RuntimeError(f'{text!r} not in {path}:\n{Path(path).read_text(errors="replace")}')
+
+
+def stop(proc):
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def one_run(rate, args, tmp):
+    me = [sys.executable, os.path.abspath(__file__)]
+    port = free_port()
+    files = {k: tmp / f'{k}-{rate:g}.{ext}' for k, ext in
+             (('bridge', 'npz'), ('echo', 'npz'), ('target', 'npz'), ('bridge_out', 'log'),
+              ('echo_out', 'log'))}
+    with open(files['bridge_out'], 'w') as out:
         bridge = subprocess.Popen(
             ['iso_daq_bridge', '--ros-args', '-p', f'udp_port:={port}',
              '-p', 'bias_window_samples:=0', '-p', f'sample_rate_hz:={rate}',
              '-p', f'watchdog_samples:={int(rate)}', '-p', 'command_timeout_s:=0.0',
              '-p', f'publish_standard_topics:={str(args.standard).lower()}',
-             '-p', 'status_rate_hz:=0.5'],
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
-        context = Context()
-        rclpy.init(context=context)
-        node = rclpy.create_node('bench_bridge', context=context)
-        executor = EventsExecutor(context=context)
-        executor.add_node(node)
-        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        sock.bind(('127.0.0.1', 0))
-        sock.setblocking(False)
-        sent_at, frame_lat, cmd_at, cmd_lat, statuses = {}, [], {}, [], []
-        pub = node.create_publisher(ActuatorCommand, topics.ACTUATOR_COMMAND_TOPIC, qos)
+             '-p', f'latency_log_file:={files["bridge"]}'],
+            stdout=out, stderr=subprocess.STDOUT)
+    with open(files['echo_out'], 'w') as out:
+        echo = subprocess.Popen(me + ['--role', 'echo', '--log', str(files['echo'])],
+                                stdout=out, stderr=subprocess.STDOUT)
+    try:
+        wait_for(files['bridge_out'], 'iso_daq_bridge ready', bridge)
+        wait_for(files['echo_out'], 'echo ready', echo)
+        time.sleep(1.0)                                # matching completes after the count
+        subprocess.run(me + ['--role', 'target', '--port', str(port), '--rate', str(rate),
+                             '--seconds', str(args.seconds), '--warmup', str(args.warmup),
+                             '--log', str(files['target'])], check=True,
+                       timeout=args.warmup + args.seconds + 30)
+    finally:
+        stop(echo)
+        stop(bridge)
+    return ({k: v for k, v in np.load(files['bridge']).items()},
+            {k: v for k, v in np.load(files['echo']).items()},
+            {k: v for k, v in np.load(files['target']).items()})
 
-        def on_frame(msg):
-            now = time.perf_counter_ns()
-            t = sent_at.pop(msg.sample_index, None)
-            if t is not None:
-                frame_lat.append((now - t) / 1000.0)
-            cmd = ActuatorCommand()
-            cmd.header.stamp = msg.header.stamp
-            cmd.force = [1.0] * 6
-            cmd_at[msg.sample_index] = time.perf_counter_ns()
-            pub.publish(cmd)
 
-        node.create_subscription(SensorFrame, topics.SENSOR_FRAME_TOPIC, on_frame, qos)
-        node.create_subscription(BridgeStatus, 'bridge/status', statuses.append, 10)
-        raw = np.zeros(18)
-        period_ns = int(1e9 / rate)
+def figures(rate, bridge, echo, target, warmup):
+    first = int(round(warmup * rate))          # samples before this are warm-up
+    total = len(target['sent_ns'])
+    measured = np.arange(first, total)
+    out = {}
 
-        def run(seconds, measure):
-            start = time.perf_counter_ns()
-            n0 = run.n
-            while time.perf_counter_ns() - start < seconds * 1e9:
-                now = time.perf_counter_ns()
-                if now >= start + (run.n - n0) * period_ns:
-                    n = run.n
-                    data = protocol.encode_sensor(n, n * period_ns, raw, 7)
-                    if measure:
-                        sent_at[n] = time.perf_counter_ns()
-                    sock.sendto(data, ('127.0.0.1', port))
-                    run.n += 1
-                ready, _, _ = select.select([sock], [], [], 0)
-                if ready:
-                    while True:
-                        try:
-                            f = protocol.decode_command(sock.recv(65535), 6)
-                        except BlockingIOError:
-                            break
-                        t = cmd_at.pop(f.answered_sequence, None)
-                        if t is not None and measure:
-                            cmd_lat.append((time.perf_counter_ns() - t) / 1000.0)
-                executor.spin_once(timeout_sec=0)
-        run.n = 0
-        run(1.5, False)                               # discovery, warm-up
-        frame_lat.clear(), cmd_lat.clear(), statuses.clear()
-        first = run.n
-        run(args.seconds, True)
-        sent = run.n - first
-        got = len(frame_lat)
-        deadline = time.monotonic() + 3.0
-        while time.monotonic() < deadline and len(statuses) < 2:
-            executor.spin_once(timeout_sec=0.01)
-        bridge.terminate()
-        bridge.wait(timeout=10)
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
+    def by_sequence(seq, values):
+        table = np.zeros(total, dtype=np.int64)
+        ok = (seq >= 0) & (seq < total)
+        table[seq[ok]] = values[ok]
+        return table
 
-        def q(v):
-            return (f'{np.median(v):7.0f} / {np.percentile(v, 99):7.0f}' if len(v)
-                    else '      - /       -')
-        st = statuses[-1] if statuses else None
-        print(f'{rate:6.0f} Hz: published {got}/{sent} ({100.0 * got / max(sent, 1):.1f} %), '
-              f'commands back {len(cmd_lat)}')
-        if st is not None:
-            print(f'   bridge added, sensor (arrival -> published)   median/p99 us '
-                  f'{st.sensor_latency_median_us:7.0f} / {st.sensor_latency_p99_us:7.0f}')
-            print(f'   bridge added, command (callback -> UDP sent)  median/p99 us '
-                  f'{st.command_latency_median_us:7.0f} / {st.command_latency_p99_us:7.0f}')
-        print(f'   end to end, UDP frame -> sensor_frame here    median/p99 us {q(frame_lat)}')
-        print(f'   end to end, command published -> UDP frame    median/p99 us {q(cmd_lat)}')
-        sys.stdout.flush()
+    arrival = by_sequence(bridge['sensor_sequence'], bridge['sensor_arrival_ns'])
+    start = by_sequence(bridge['sensor_sequence'], bridge['sensor_start_ns'])
+    frame = by_sequence(bridge['sensor_sequence'], bridge['sensor_frame_ns'])
+    done = by_sequence(bridge['sensor_sequence'], bridge['sensor_done_ns'])
+    cb = by_sequence(bridge['command_sequence'], bridge['command_callback_ns'])
+    sent = by_sequence(bridge['command_sequence'], bridge['command_sent_ns'])
+    echo_entry = by_sequence(echo['sequence'], echo['callback_ns'])
+    echo_pub = by_sequence(echo['sequence'], echo['published_ns'])
+    m = measured
+
+    def lat(a, b):
+        ok = (a[m] > 0) & (b[m] > 0)
+        return (b[m][ok] - a[m][ok]) / 1000.0
+
+    out['bridge, sensor: arrival -> handling starts'] = lat(arrival, start)
+    out['bridge, sensor: handling -> sensor_frame out'] = lat(start, frame)
+    out['bridge, sensor: arrival -> sensor_frame out'] = lat(arrival, frame)
+    out['bridge, sensor: arrival -> all topics out'] = lat(arrival, done)
+    out['bridge, command: callback -> UDP sent'] = lat(cb, sent)
+    out['echo publish -> bridge UDP sent'] = lat(echo_pub, sent)
+    out['DDS one-way: sensor_frame out -> echo callback'] = lat(frame, echo_entry)
+    out['round trip at the target'] = lat(target['sent_ns'], target['back_ns'])
+    published = np.count_nonzero(frame[m])
+    answered = np.count_nonzero(target['back_ns'][m])
+    return out, published / len(m), answered / len(m), int(target['late_sends'])
+
+
+def main():
+    p = argparse.ArgumentParser()
+    p.add_argument('--role', choices=('main', 'target', 'echo'), default='main')
+    p.add_argument('--rates', type=float, nargs='+', default=[1000.0, 2000.0, 5000.0])
+    p.add_argument('--seconds', type=float, default=5.0, help='measured time per rate')
+    p.add_argument('--warmup', type=float, default=1.0, help='unmeasured time first')
+    p.add_argument('--repeats', type=int, default=1)
+    p.add_argument('--standard', action='store_true', help='also the 8 standard topics')
+    p.add_argument('--port', type=int)
+    p.add_argument('--rate', type=float)
+    p.add_argument('--log')
+    args = p.parse_args()
+    if args.role == 'target':
+        return run_target(args)
+    if args.role == 'echo':
+        return run_echo(args)
+    if 'ROS_DOMAIN_ID' not in os.environ:
+        sys.exit('bench_bridge: set ROS_DOMAIN_ID (a domain nobody else uses)')
+    print(f'ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, standard topics: {args.standard}, '
+          f'{args.seconds:g} s per run, {args.repeats} run(s) per rate; '
+          'median / p99 us (worst run of the repeats for p99)')
+    with tempfile.TemporaryDirectory(prefix='bench_bridge_') as tmp:
+        for rate in args.rates:
+            runs = [figures(rate, *one_run(rate, args, Path(tmp)), args.warmup)
+                    for _ in range(args.repeats)]
+            print(f'{rate:6.0f} Hz: published ' + ', '.join(f'{r[1] * 100:.1f} %' for r in runs)
+                  + '; answered ' + ', '.join(f'{r[2] * 100:.1f} %' for r in runs)
+                  + '; target sends > 1 period late ' + ', '.join(str(r[3]) for r in runs))
+            for name in runs[0][0]:
+                med = [np.median(r[0][name]) if len(r[0][name]) else np.nan for r in runs]
+                p99 = [np.percentile(r[0][name], 99) if len(r[0][name]) else np.nan
+                       for r in runs]
+                print(f'   {name:48s} {np.median(med):8.0f} / {np.max(p99):8.0f}   '
+                      f'(medians {", ".join(f"{v:.0f}" for v in med)})')
+            sys.stdout.flush()
 
 
 if __name__ == '__main__':

@@ -14,7 +14,7 @@ iso_daq_bridge:
     bias_window_samples: -1       # start-up bias window, samples; -1 = the calibration's
     publish_standard_topics: true # the six WrenchStamped and two Imu beside sensor_frame
     status_rate_hz: 5.0           # bridge/status and /diagnostics, Hz
-    poll_timeout_s: 0.0002        # s the loop waits on the socket before spinning ROS
+    poll_timeout_s: 0.05          # s the acquisition thread waits on the backend per call (shutdown check)
     udp_bind_address: 127.0.0.1
     udp_port: 47100
     udp_target_address: ''        # '' = reply to the sender of the sensor frames

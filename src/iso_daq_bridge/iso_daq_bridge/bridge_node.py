@@ -1,15 +1,25 @@
 """iso_daq_bridge node: the DAQ backend <-> the suite's sensor and actuator topics.
 
-One loop in the main thread: wait on the backend (select on the UDP socket) for at most
-poll_timeout_s, hand what arrived to the BridgeEngine, publish the samples, write the
-outputs, then spin the ROS side once (EventsExecutor, timeout 0). Status and /diagnostics
-at status_rate_hz. See docs/daq_bridge.md for the parameters.
+Two threads, one lock around the BridgeEngine and the backend's writes:
+  * acquisition (a thread): blocks on the backend (select on the UDP socket, or the DAQ's
+    sample clock), hands every frame to the engine, writes its immediate answers and
+    publishes the sample (sensor_frame first, then the standard topics). It wakes on the
+    datagram itself, so a sample waits for nothing else the bridge does.
+  * ROS (the main thread; the EventsExecutor only works from a spin_once loop there):
+    spin_once with a timeout of at most 10 ms, so a command is handled as soon as the
+    executor has it (callback: engine -> backend write), then the lockstep hold timeout and
+    status and /diagnostics at status_rate_hz.
+The previous single loop (select for poll_timeout_s, then spin_once(0)) added one select
+timeout to a command and one spin_once (~0.1 ms even when idle) to a sample, and handled
+one command per iteration, so commands queued up from 2 kHz on (docs/performance.md).
+See docs/daq_bridge.md for the parameters.
 """
 
 from __future__ import annotations
 
 import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -35,7 +45,8 @@ PARAMETERS = {
     'bias_window_samples': -1,
     'publish_standard_topics': True,
     'status_rate_hz': 5.0,
-    'poll_timeout_s': 0.0002,
+    'poll_timeout_s': 0.05,
+    'latency_log_file': '',
     'udp_bind_address': '127.0.0.1',
     'udp_port': 47100,
     'udp_target_address': '',
@@ -67,6 +78,37 @@ class _Latency:
         arr = np.asarray(self.values)
         self.values = []
         return float(np.median(arr)), float(np.percentile(arr, 99))
+
+
+class _LatencyLog:
+    """Per-sample timestamps (CLOCK_REALTIME ns, the clock of the kernel's receive stamps)
+    for latency_log_file, written at shutdown (.npz): sensor_sequence, sensor_arrival_ns
+    (kernel stamp), sensor_start_ns (the bridge starts on the frame), sensor_frame_ns
+    (sensor_frame published), sensor_done_ns (every topic published); command_sequence (answered), command_callback_ns (callback entry),
+    command_sent_ns (UDP frame sent). At most `capacity` of each."""
+
+    def __init__(self, capacity: int = 500_000):
+        self.sensor = np.zeros((capacity, 5), dtype=np.int64)
+        self.command = np.zeros((capacity, 3), dtype=np.int64)
+        self.sensors = 0
+        self.commands = 0
+
+    def add_sensor(self, sequence, arrival_ns, start_ns, frame_ns, done_ns):
+        if self.sensors < len(self.sensor):
+            self.sensor[self.sensors] = (sequence, arrival_ns, start_ns, frame_ns, done_ns)
+            self.sensors += 1
+
+    def add_command(self, sequence, callback_ns, sent_ns):
+        if self.commands < len(self.command):
+            self.command[self.commands] = (sequence, callback_ns, sent_ns)
+            self.commands += 1
+
+    def save(self, path):
+        s, c = self.sensor[:self.sensors], self.command[:self.commands]
+        np.savez(path, sensor_sequence=s[:, 0], sensor_arrival_ns=s[:, 1],
+                 sensor_start_ns=s[:, 2], sensor_frame_ns=s[:, 3], sensor_done_ns=s[:, 4],
+                 command_sequence=c[:, 0],
+                 command_callback_ns=c[:, 1], command_sent_ns=c[:, 2])
 
 
 class BridgeNode:
@@ -134,8 +176,10 @@ class BridgeNode:
             self._imus.append(msg)
         self._status_cls = BridgeStatus
         self._counter = 0
+        self.lock = threading.Lock()
         self.sensor_latency = _Latency()
         self.command_latency = _Latency()
+        self.latency_log = _LatencyLog() if p['latency_log_file'] else None
         self._last_report = {}
         self._last_state = None
         node.get_logger().info(
@@ -157,17 +201,24 @@ class BridgeNode:
 
     # -- paths ----------------------------------------------------------------------------
     def _write(self, outputs):
+        """Send outputs to the backend; call with self.lock held."""
         for out in outputs:
             if self.backend.write(out, self._counter):
                 self._counter += 1
 
     def _on_command(self, msg):
-        start = time.perf_counter_ns()
+        start = time.time_ns()
         stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        outputs = self.engine.on_command(stamp, msg.force, msg.safe_state, time.monotonic())
+        with self.lock:
+            outputs = self.engine.on_command(stamp, msg.force, msg.safe_state,
+                                             time.monotonic())
+            if outputs:
+                self._write(outputs)
         if outputs:
-            self._write(outputs)
-            self.command_latency.add((time.perf_counter_ns() - start) / 1000.0)
+            sent = time.time_ns()
+            self.command_latency.add((sent - start) / 1000.0)
+            if self.latency_log is not None:
+                self.latency_log.add_command(outputs[-1].answered_sequence, start, sent)
 
     def _publish(self, sample):
         sec, nsec = divmod(sample.stamp_ns, 1_000_000_000)
@@ -178,8 +229,9 @@ class BridgeNode:
         msg.base_accel = sample.base_accel
         msg.payload_accel = sample.payload_accel
         self.frame_pub.publish(msg)
+        frame_ns = time.time_ns()
         if not self.publish_standard:
-            return
+            return frame_ns
         for i, (pub, w) in enumerate(zip(self.leg_pubs, self._wrenches)):
             w.header.stamp.sec, w.header.stamp.nanosec = sec, nsec
             w.wrench.force.z = float(sample.leg_force[i])
@@ -190,27 +242,36 @@ class BridgeNode:
             a = imu.linear_acceleration
             a.x, a.y, a.z = float(acc[0]), float(acc[1]), float(acc[2])
             pub.publish(imu)
+        return frame_ns
 
     def handle(self, items):
+        """Frames from the backend: engine, immediate answers, then publish (no lock held)."""
         now = time.monotonic()
         engine = self.engine
         for item, arrival_ns in items:
-            if isinstance(item, str):
-                engine.reject(item)
-                continue
-            sample, outputs = engine.on_sensor(item, arrival_ns, now)
-            if outputs:
-                self._write(outputs)
+            start = time.time_ns()
+            with self.lock:
+                if isinstance(item, str):
+                    engine.reject(item)
+                    continue
+                sample, outputs = engine.on_sensor(item, arrival_ns, now)
+                if outputs:
+                    self._write(outputs)
             if sample is not None:
-                self._publish(sample)
-                self.sensor_latency.add((time.time_ns() - arrival_ns) / 1000.0)
+                frame_ns = self._publish(sample)
+                done = time.time_ns()
+                self.sensor_latency.add((done - arrival_ns) / 1000.0)
+                if self.latency_log is not None:
+                    self.latency_log.add_sensor(sample.sequence, arrival_ns, start, frame_ns,
+                                                done)
 
     # -- reporting ------------------------------------------------------------------------
     def report(self):
         from builtin_interfaces.msg import Time
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
-        s = self.engine.status()
+        with self.lock:
+            s = self.engine.status()
         now = self.node.get_clock().now().to_msg()
         msg = self._status_cls()
         msg.header.stamp = now
@@ -224,8 +285,10 @@ class BridgeNode:
             value = s[key]
             setattr(msg, field, value if not isinstance(value, (int, np.integer))
                     or isinstance(value, bool) else max(0, int(value)))
-        msg.sensor_latency_median_us, msg.sensor_latency_p99_us = self.sensor_latency.take()
-        msg.command_latency_median_us, msg.command_latency_p99_us = self.command_latency.take()
+        with self.lock:
+            sensor, command = self.sensor_latency.take(), self.command_latency.take()
+        msg.sensor_latency_median_us, msg.sensor_latency_p99_us = sensor
+        msg.command_latency_median_us, msg.command_latency_p99_us = command
         self.status_pub.publish(msg)
 
         prev = self._last_report
@@ -287,6 +350,17 @@ class BridgeNode:
                ['bias_done', 'bias_samples', 'channel_offsets_v'])
         self.diag_pub.publish(DiagnosticArray(header=msg.header, status=statuses))
 
+    def spin_timeout(self, next_report: float) -> float:
+        """How long the main thread may wait in spin_once: until the next report, the hold
+        deadline of an unanswered lockstep frame, at most 10 ms (shutdown, watchdog)."""
+        now = time.monotonic()
+        wait = min(0.01, next_report - now)
+        awaiting = self.engine._awaiting
+        timeout = self.engine.config.command_timeout_s
+        if awaiting is not None and timeout > 0:
+            wait = min(wait, awaiting[2] + timeout - now)
+        return max(wait, 0.0)
+
     def close(self):
         # Leave the outputs at zero if there is a target to tell.
         try:
@@ -297,12 +371,18 @@ class BridgeNode:
         except Exception:
             pass
         self.backend.close()
+        if self.latency_log is not None:
+            try:
+                self.latency_log.save(self.params['latency_log_file'])
+            except OSError as exc:
+                print(f'iso_daq_bridge: latency log not written: {exc}', file=sys.stderr)
         self.node.destroy_node()
 
 
 def main(argv=None):
     import rclpy
     from rclpy.context import Context
+    from rclpy.executors import ExternalShutdownException
     from rclpy.experimental import EventsExecutor
 
     argv = sys.argv if argv is None else argv
@@ -319,24 +399,28 @@ def main(argv=None):
         signal.signal(signal.SIGTERM, lambda *_: stop.append(True))
         executor = EventsExecutor(context=context)
         executor.add_node(bridge.node)
-        poll = float(bridge.params['poll_timeout_s'])
+        acquisition = Acquisition(bridge, float(bridge.params['poll_timeout_s']))
+        acquisition.start()
         period = 1.0 / max(float(bridge.params['status_rate_hz']), 0.1)
         next_report = time.monotonic() + period
-        backend, engine = bridge.backend, bridge.engine
-        while context.ok() and not stop:
-            items = backend.poll(poll)
-            if items:
-                bridge.handle(items)
-            executor.spin_once(timeout_sec=0)
-            now = time.monotonic()
-            ticks = engine.on_tick(now)
-            if ticks:
-                bridge._write(ticks)
-            if now >= next_report or engine.watchdog.tripped != bridge._last_state:
-                bridge._last_state = engine.watchdog.tripped
-                next_report = now + period
-                bridge.report()
-    except KeyboardInterrupt:
+        engine = bridge.engine
+        try:
+            while context.ok() and not stop and acquisition.is_alive():
+                executor.spin_once(timeout_sec=bridge.spin_timeout(next_report))
+                now = time.monotonic()
+                with bridge.lock:
+                    ticks = engine.on_tick(now)
+                    if ticks:
+                        bridge._write(ticks)
+                if now >= next_report or engine.watchdog.tripped != bridge._last_state:
+                    bridge._last_state = engine.watchdog.tripped
+                    next_report = now + period
+                    bridge.report()
+        finally:
+            acquisition.stop()
+        if acquisition.error is not None:
+            raise acquisition.error
+    except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except BackendError as exc:
         print(f'iso_daq_bridge: stopped: {exc}', file=sys.stderr, flush=True)
@@ -346,6 +430,33 @@ def main(argv=None):
             bridge.close()
         rclpy.try_shutdown(context=context)
     return 0
+
+
+class Acquisition(threading.Thread):
+    """The sensor path in its own thread: backend.poll -> BridgeNode.handle, until stop()."""
+
+    def __init__(self, bridge: 'BridgeNode', poll_timeout_s: float):
+        super().__init__(name='iso_daq_bridge acquisition', daemon=True)
+        self.bridge = bridge
+        self.poll_timeout_s = max(float(poll_timeout_s), 1e-4)
+        self.error = None
+        self._stopping = False
+
+    def run(self):
+        backend, handle = self.bridge.backend, self.bridge.handle
+        try:
+            while not self._stopping:
+                items = backend.poll(self.poll_timeout_s)
+                if items:
+                    handle(items)
+        except BackendError as exc:
+            self.error = exc
+        except Exception as exc:          # noqa: BLE001 - reported by the main thread
+            self.error = BackendError(f'acquisition thread failed: {exc!r}')
+
+    def stop(self):
+        self._stopping = True
+        self.join(timeout=max(1.0, 4 * self.poll_timeout_s))
 
 
 if __name__ == '__main__':
