@@ -13,7 +13,9 @@ across the processes. Per sample n (only samples of the measured window):
   bridge, sensor   kernel arrival of frame n at the bridge -> sensor_frame published
                    (and -> every topic published, with --standard); split into the wait
                    until the bridge starts on the frame and the handling itself
-  bridge, command  command callback entry in the bridge -> UDP frame sent
+  bridge, command  command callback entry in the bridge -> UDP frame sent (sendto
+                   returned in the bridge), and -> its kernel arrival stamp at the target
+                   (the frame is out; sendto's return may wait for the GIL)
   echo -> UDP out  the echo's publish of command n returned -> the bridge's UDP frame sent:
                    DDS delivery + the bridge's wait to pick the command up + the command path
   DDS one-way      sensor_frame published by the bridge -> echo callback entry
@@ -179,7 +181,8 @@ def one_run(rate, args, tmp):
              '-p', 'bias_window_samples:=0', '-p', f'sample_rate_hz:={rate}',
              '-p', f'watchdog_samples:={int(rate)}', '-p', 'command_timeout_s:=0.0',
              '-p', f'publish_standard_topics:={str(args.standard).lower()}',
-             '-p', f'latency_log_file:={files["bridge"]}'],
+             '-p', f'latency_log_file:={files["bridge"]}',
+             '-p', f'realtime_priority:={args.rt_priority}'],
             stdout=out, stderr=subprocess.STDOUT)
     with open(files['echo_out'], 'w') as out:
         echo = subprocess.Popen(me + ['--role', 'echo', '--log', str(files['echo'])],
@@ -231,6 +234,7 @@ def figures(rate, bridge, echo, target, warmup):
     out['bridge, sensor: arrival -> sensor_frame out'] = lat(arrival, frame)
     out['bridge, sensor: arrival -> all topics out'] = lat(arrival, done)
     out['bridge, command: callback -> UDP sent'] = lat(cb, sent)
+    out['bridge, command: callback -> frame at target'] = lat(cb, target['back_ns'])
     out['echo publish -> bridge UDP sent'] = lat(echo_pub, sent)
     out['DDS one-way: sensor_frame out -> echo callback'] = lat(frame, echo_entry)
     out['round trip at the target'] = lat(target['sent_ns'], target['back_ns'])
@@ -247,6 +251,8 @@ def main():
     p.add_argument('--warmup', type=float, default=1.0, help='unmeasured time first')
     p.add_argument('--repeats', type=int, default=1)
     p.add_argument('--standard', action='store_true', help='also the 8 standard topics')
+    p.add_argument('--rt-priority', type=int, default=0,
+                   help="the bridge's realtime_priority (SCHED_FIFO; 0: normal scheduling)")
     p.add_argument('--port', type=int)
     p.add_argument('--rate', type=float)
     p.add_argument('--log')
@@ -258,6 +264,7 @@ def main():
     if 'ROS_DOMAIN_ID' not in os.environ:
         sys.exit('bench_bridge: set ROS_DOMAIN_ID (a domain nobody else uses)')
     print(f'ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, standard topics: {args.standard}, '
+          f'bridge realtime_priority {args.rt_priority}, '
           f'{args.seconds:g} s per run, {args.repeats} run(s) per rate; '
           'median / p99 us (worst run of the repeats for p99)')
     with tempfile.TemporaryDirectory(prefix='bench_bridge_') as tmp:

@@ -15,6 +15,8 @@ iso_daq_bridge:
     publish_standard_topics: true # the six WrenchStamped and two Imu beside sensor_frame
     status_rate_hz: 5.0           # bridge/status and /diagnostics, Hz
     poll_timeout_s: 0.05          # s the acquisition thread waits on the backend per call (shutdown check)
+    latency_log_file: ''          # '' = off; .npz of per-sample timestamps, written at shutdown
+    realtime_priority: 0          # 0 = normal scheduling; 1..99 = SCHED_FIFO for all threads
     udp_bind_address: 127.0.0.1
     udp_port: 47100
     udp_target_address: ''        # '' = reply to the sender of the sensor frames

@@ -47,6 +47,7 @@ PARAMETERS = {
     'status_rate_hz': 5.0,
     'poll_timeout_s': 0.05,
     'latency_log_file': '',
+    'realtime_priority': 0,
     'udp_bind_address': '127.0.0.1',
     'udp_port': 47100,
     'udp_target_address': '',
@@ -78,6 +79,28 @@ class _Latency:
         arr = np.asarray(self.values)
         self.values = []
         return float(np.median(arr)), float(np.percentile(arr, 99))
+
+
+def set_realtime_priority(priority: int) -> int:
+    """SCHED_FIFO at `priority` (1..99) for every thread of this process (the acquisition
+    thread, the executor's, the DDS threads that deliver the commands). Returns the number
+    of threads changed; BackendError if the system refuses (needs CAP_SYS_NICE or an
+    rtprio limit, e.g. in /etc/security/limits.conf)."""
+    import os
+    if not 1 <= priority <= 99:
+        raise BackendError(f'parameter realtime_priority: 0 (off) or 1..99, got {priority}')
+    param = os.sched_param(priority)
+    changed = 0
+    for task in sorted(os.listdir('/proc/self/task')):
+        try:
+            os.sched_setscheduler(int(task), os.SCHED_FIFO, param)
+            changed += 1
+        except ProcessLookupError:
+            continue
+        except PermissionError:
+            raise BackendError(f'realtime_priority {priority}: SCHED_FIFO not permitted '
+                               '(needs CAP_SYS_NICE or an rtprio limit); use 0') from None
+    return changed
 
 
 class _LatencyLog:
@@ -401,6 +424,16 @@ def main(argv=None):
         executor.add_node(bridge.node)
         acquisition = Acquisition(bridge, float(bridge.params['poll_timeout_s']))
         acquisition.start()
+        priority = int(bridge.params['realtime_priority'])
+        if priority:
+            try:
+                threads = set_realtime_priority(priority)
+            except BackendError as exc:
+                acquisition.stop()
+                print(f'iso_daq_bridge: cannot start: {exc}', file=sys.stderr, flush=True)
+                return 2
+            bridge.node.get_logger().info(f'SCHED_FIFO priority {priority} for {threads} '
+                                          'threads')
         period = 1.0 / max(float(bridge.params['status_rate_hz']), 0.1)
         next_report = time.monotonic() + period
         engine = bridge.engine

@@ -135,7 +135,7 @@ def _decode(data: bytes, magic: bytes, expected_channels: int | None):
         raise ProtocolError('wrong_channel_count', f'{count} channels, the calibration '
                             f'has {expected_channels}')
     values = np.frombuffer(data, dtype='<f4', count=count, offset=HEADER_SIZE).astype(float)
-    if not np.all(np.isfinite(values)):
+    if not np.isfinite(values).all():
         bad = [int(i) for i in np.flatnonzero(~np.isfinite(values))]
         raise ProtocolError('non_finite', f'channels {bad} are not finite')
     return flags, session, first, second, values

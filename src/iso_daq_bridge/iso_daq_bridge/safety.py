@@ -27,7 +27,7 @@ def check_command(force, count: int = 6) -> np.ndarray:
     values = np.asarray(force, dtype=float).ravel()
     if values.size != count:
         raise CommandRefused(f'{values.size} forces, expected {count}')
-    if not np.all(np.isfinite(values)):
+    if not np.isfinite(values).all():
         raise CommandRefused(f'non-finite force in legs '
                              f'{[int(i) + 1 for i in np.flatnonzero(~np.isfinite(values))]}')
     return values
@@ -142,14 +142,17 @@ class OutputLimiter:
         self.slew_limited = 0
 
     def apply(self, volts) -> np.ndarray:
+        # np.minimum/np.maximum and the array methods: a third of np.clip/np.any's time on
+        # six values (this runs once per sample on the command path)
         volts = np.asarray(volts, dtype=float)
-        out = np.clip(volts, self.low, self.high)
-        if np.any(out != volts):
+        out = np.minimum(np.maximum(volts, self.low), self.high)
+        if (out != volts).any():
             self.clipped += 1
-        step = out - self.last
-        if np.any(np.abs(step) > self.max_step):
-            out = self.last + np.clip(step, -self.max_step, self.max_step)
-            self.slew_limited += 1
+        if self.max_step != np.inf:
+            step = out - self.last
+            if (np.abs(step) > self.max_step).any():
+                out = self.last + np.minimum(np.maximum(step, -self.max_step), self.max_step)
+                self.slew_limited += 1
         self.last = out
         return out
 

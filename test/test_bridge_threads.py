@@ -1,0 +1,65 @@
+"""iso_daq_bridge's two threads and their instrumentation, as a process: the sensor path
+(acquisition thread) and the command path (executor callback) both run, the latency log
+written at shutdown holds one consistent row per sample and per command, and a bad
+realtime_priority stops the bridge at start."""
+import time
+
+import numpy as np
+
+from iso_daq_bridge import protocol
+
+from conftest import installed_executable
+from test_bridge import Harness, free_udp_port
+
+COUNT = 50
+
+
+def test_latency_log_has_a_consistent_row_per_sample_and_command(ros_process, rclpy_context,
+                                                                   tmp_path):
+    port = free_udp_port()
+    log = tmp_path / 'latency.npz'
+    proc = ros_process([installed_executable('iso_daq_bridge', 'iso_daq_bridge'),
+                        '--ros-args', '-p', f'udp_port:={port}', '-p', 'bias_window_samples:=0',
+                        '-p', 'command_timeout_s:=0.0', '-p', f'latency_log_file:={log}'])
+    proc.wait_for_output('iso_daq_bridge ready')
+    h = Harness(rclpy_context, port)
+    try:
+        w = h.warm_up()
+        h.commands(0.2)
+        first = w + 1
+        sent_at = time.time_ns()
+        for k in range(COUNT):                      # a burst, then every answer
+            h.send(h.frame(first + k))
+        assert h.spin_until(lambda: len(h.frames) >= COUNT)
+        for f in h.frames:
+            h.command(f.header.stamp.sec * 10**9 + f.header.stamp.nanosec, [24.0] * 6)
+        got = []
+        deadline = time.monotonic() + 10.0
+        while len(got) < COUNT and time.monotonic() < deadline:
+            got += h.commands(0.1)
+        # all answered, in order: the last command of the burst is applied (the earlier ones
+        # count as late, a newer sample being in), none stale or lost
+        assert [c.answered_sequence for c in got] == list(range(first, first + COUNT))
+    finally:
+        h.close()
+    assert proc.stop() == 0
+    rec = np.load(log)
+    seq = rec['sensor_sequence']
+    assert seq.tolist() == list(range(first + COUNT))   # warm-up frames 0..w, then the burst
+    mine = seq >= first
+    arrival, start, frame, done = (rec[k][mine] for k in (
+        'sensor_arrival_ns', 'sensor_start_ns', 'sensor_frame_ns', 'sensor_done_ns'))
+    assert np.all(arrival >= sent_at - 10**6)         # kernel stamps, the same clock
+    assert np.all((arrival <= start) & (start <= frame) & (frame <= done))
+    cseq = rec['command_sequence']
+    assert cseq[cseq >= first].tolist() == list(range(first, first + COUNT))
+    cb, out = rec['command_callback_ns'][cseq >= first], rec['command_sent_ns'][cseq >= first]
+    assert np.all(cb <= out) and np.all(cb >= frame.min())
+
+
+def test_bad_realtime_priority_stops_the_bridge_at_start(ros_process):
+    proc = ros_process([installed_executable('iso_daq_bridge', 'iso_daq_bridge'),
+                        '--ros-args', '-p', f'udp_port:={free_udp_port()}',
+                        '-p', 'realtime_priority:=150'])
+    assert proc.popen.wait(timeout=30) == 2, proc.output()
+    assert 'realtime_priority' in proc.output() and 'Traceback' not in proc.output()
