@@ -24,7 +24,8 @@ Medians and p99 in microseconds, and the fraction of frames answered. The machin
 shared: run it more than once (--repeats) and compare medians. Nothing asserted.
 
     python bench/bench_bridge.py [--rates 1000 2000 5000] [--seconds 5] [--standard]
-                                 [--repeats 1]
+                                 [--repeats 1] [--rt-priority N]
+    python bench/bench_bridge.py --role publish-floor    # DDS alone, no bridge
 """
 import argparse
 import os
@@ -141,6 +142,51 @@ def run_echo(args):
     rclpy.try_shutdown(context=context)
 
 
+# -- the DDS floor: one paced SensorFrame publish to a subscriber in another process -------
+def run_publish_floor(args):
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from iso_controller import topics
+    from iso_interfaces.msg import SensorFrame
+
+    me = [sys.executable, os.path.abspath(__file__)]
+    with tempfile.TemporaryDirectory(prefix='bench_bridge_') as tmp:
+        out_path = Path(tmp) / 'echo.log'
+        with open(out_path, 'w') as out:
+            echo = subprocess.Popen(me + ['--role', 'echo', '--log', str(Path(tmp) / 'e.npz')],
+                                    stdout=out, stderr=subprocess.STDOUT)
+        context = Context()
+        rclpy.init(context=context)
+        node = rclpy.create_node('bench_floor', context=context)
+        pub = node.create_publisher(SensorFrame, topics.SENSOR_FRAME_TOPIC, QoSProfile(
+            depth=1000, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE))
+        try:
+            deadline = time.monotonic() + 30
+            while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+                time.sleep(0.05)
+            time.sleep(1.0)
+            msg = SensorFrame()
+            for rate in args.rates + [0.0]:
+                took = []
+                start = time.perf_counter_ns()
+                for n in range(int(args.seconds * (rate or 1000.0))):
+                    if rate:
+                        due = start + int(n * 1e9 / rate)
+                        while time.perf_counter_ns() < due:
+                            time.sleep(0.00005)
+                    msg.sample_index = n
+                    a = time.perf_counter_ns()
+                    pub.publish(msg)
+                    took.append((time.perf_counter_ns() - a) / 1000.0)
+                print(f'{rate or "back-to-back":>12} Hz: SensorFrame publish median / p99 us '
+                      f'{np.median(took):6.0f} / {np.percentile(took, 99):6.0f}', flush=True)
+        finally:
+            stop(echo)
+            node.destroy_node()
+            rclpy.try_shutdown(context=context)
+
+
 # -- orchestration and figures ------------------------------------------------------------
 def free_port():
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
@@ -245,7 +291,9 @@ def figures(rate, bridge, echo, target, warmup):
 
 def main():
     p = argparse.ArgumentParser()
-    p.add_argument('--role', choices=('main', 'target', 'echo'), default='main')
+    p.add_argument('--role', choices=('main', 'target', 'echo', 'publish-floor'),
+                   default='main', help='publish-floor: only the cost of one paced publish '
+                   'to the echo in another process (no bridge), at --rates')
     p.add_argument('--rates', type=float, nargs='+', default=[1000.0, 2000.0, 5000.0])
     p.add_argument('--seconds', type=float, default=5.0, help='measured time per rate')
     p.add_argument('--warmup', type=float, default=1.0, help='unmeasured time first')
@@ -263,6 +311,8 @@ def main():
         return run_echo(args)
     if 'ROS_DOMAIN_ID' not in os.environ:
         sys.exit('bench_bridge: set ROS_DOMAIN_ID (a domain nobody else uses)')
+    if args.role == 'publish-floor':
+        return run_publish_floor(args)
     print(f'ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, standard topics: {args.standard}, '
           f'bridge realtime_priority {args.rt_priority}, '
           f'{args.seconds:g} s per run, {args.repeats} run(s) per rate; '
