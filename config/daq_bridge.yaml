@@ -13,6 +13,7 @@ iso_daq_bridge:
     stamp_offset_ns: 0            # ns added to every stamp
     bias_window_samples: -1       # start-up bias window, samples; -1 = the calibration's
     publish_standard_topics: true # the six WrenchStamped and two Imu beside sensor_frame
+    standard_topics_every: 1      # publish the standard topics for every N-th sample (sequence % N == 0)
     status_rate_hz: 5.0           # bridge/status and /diagnostics, Hz
     poll_timeout_s: 0.05          # s the acquisition thread waits on the backend per call (shutdown check)
     latency_log_file: ''          # '' = off; .npz of per-sample timestamps, written at shutdown

@@ -63,3 +63,47 @@ def test_bad_realtime_priority_stops_the_bridge_at_start(ros_process):
                         '-p', 'realtime_priority:=150'])
     assert proc.popen.wait(timeout=30) == 2, proc.output()
     assert 'realtime_priority' in proc.output() and 'Traceback' not in proc.output()
+
+
+def test_standard_topics_every_nth_sample_sensor_frame_every_sample(ros_process,
+                                                                     rclpy_context):
+    port = free_udp_port()
+    proc = ros_process([installed_executable('iso_daq_bridge', 'iso_daq_bridge'),
+                        '--ros-args', '-p', f'udp_port:={port}', '-p', 'bias_window_samples:=0',
+                        '-p', 'standard_topics_every:=3'])
+    proc.wait_for_output('iso_daq_bridge ready')
+    h = Harness(rclpy_context, port)
+    try:
+        w = h.warm_up()
+        # warm_up waits for sensor_frame only; make sure the standard topics are matched too
+        start = (w // 3 + 1) * 3
+        seq = start
+        deadline = time.monotonic() + 20.0
+        while not h.legs and time.monotonic() < deadline:
+            h.send(h.frame(seq))
+            seq += 3                                           # only multiples of 3
+            h.spin_until(lambda: bool(h.legs), 0.1)
+        assert h.legs, 'no leg force message'
+        h.spin_until(lambda: False, 0.3)
+        h.frames.clear(), h.legs.clear(), h.imus.clear()
+        first = seq
+        for k in range(9):
+            h.send(h.frame(first + k))
+        assert h.spin_until(lambda: len(h.frames) >= 9 and len(h.legs) >= 3
+                            and len(h.imus) >= 3)
+        h.spin_until(lambda: False, 0.3)
+        assert [f.sample_index for f in h.frames] == list(range(first, first + 9))
+        stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in h.legs]
+        assert stamps == [n * 1_000_000 for n in range(first, first + 9) if n % 3 == 0]
+        assert len(h.imus) == 3
+    finally:
+        h.close()
+    assert proc.poll() is None
+
+
+def test_bad_standard_topics_every_stops_the_bridge_at_start(ros_process):
+    proc = ros_process([installed_executable('iso_daq_bridge', 'iso_daq_bridge'),
+                        '--ros-args', '-p', f'udp_port:={free_udp_port()}',
+                        '-p', 'standard_topics_every:=0'])
+    assert proc.popen.wait(timeout=30) == 2, proc.output()
+    assert 'standard_topics_every' in proc.output()

@@ -44,6 +44,7 @@ PARAMETERS = {
     'stamp_offset_ns': 0,
     'bias_window_samples': -1,
     'publish_standard_topics': True,
+    'standard_topics_every': 1,
     'status_rate_hz': 5.0,
     'poll_timeout_s': 0.05,
     'latency_log_file': '',
@@ -173,6 +174,10 @@ class BridgeNode:
         qos = QoSProfile(depth=topics.SAMPLE_QUEUE_DEPTH, history=HistoryPolicy.KEEP_LAST,
                          reliability=ReliabilityPolicy.RELIABLE)
         self.publish_standard = bool(p['publish_standard_topics'])
+        self.standard_every = int(p['standard_topics_every'])
+        if self.standard_every < 1:
+            raise BackendError('parameter standard_topics_every: must be >= 1, got '
+                               f'{self.standard_every}')
         self.frame_pub = node.create_publisher(SensorFrame, topics.SENSOR_FRAME_TOPIC, qos)
         self.leg_pubs = [node.create_publisher(WrenchStamped, t, qos)
                          for t in topics.LEG_FORCE_TOPICS]
@@ -253,7 +258,7 @@ class BridgeNode:
         msg.payload_accel = sample.payload_accel
         self.frame_pub.publish(msg)
         frame_ns = time.time_ns()
-        if not self.publish_standard:
+        if not self.publish_standard or sample.sequence % self.standard_every:
             return frame_ns
         for i, (pub, w) in enumerate(zip(self.leg_pubs, self._wrenches)):
             w.header.stamp.sec, w.header.stamp.nanosec = sec, nsec
@@ -477,6 +482,7 @@ class Acquisition(threading.Thread):
 
     def run(self):
         backend, handle = self.bridge.backend, self.bridge.handle
+        context = self.bridge.node.context
         try:
             while not self._stopping:
                 items = backend.poll(self.poll_timeout_s)
@@ -485,6 +491,8 @@ class Acquisition(threading.Thread):
         except BackendError as exc:
             self.error = exc
         except Exception as exc:          # noqa: BLE001 - reported by the main thread
+            if self._stopping or not context.ok():
+                return                    # a publish cut short by SIGINT's shutdown
             self.error = BackendError(f'acquisition thread failed: {exc!r}')
 
     def stop(self):
