@@ -57,6 +57,8 @@ def test_interface_definitions():
         'compute_time_median_us': 'double',
         'compute_time_max_us': 'double',
         'loop_delay_samples': 'double',
+        'safe_state': 'boolean',
+        'fault': 'string',
     }
     assert SetPayload.Request.get_fields_and_field_types() == {
         'mass': 'double',

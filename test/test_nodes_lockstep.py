@@ -16,7 +16,7 @@ from iso_controller.core.excitation import AxisExcitation
 from iso_controller.core.mechanism import mechanism_model
 from iso_controller.core.plant import DiscretePlant
 from iso_controller.core.rig import default_rig
-from iso_controller.core.settings import ControllerSettings, build_controller
+from iso_controller.core.settings import ControllerSettings, start_controller
 from iso_controller.core.simulate import simulate
 from iso_controller import topics
 
@@ -56,7 +56,7 @@ def run_lockstep(ros_process, rclpy_context, tmp_path, controller_args=()):
 def offline(controller):
     model = mechanism_model(default_rig())
     base = base_excitation(DISTURBANCE).samples(0, SAMPLES)
-    law = None if controller is None else build_controller(model, controller)
+    law = None if controller is None else start_controller(model, controller)
     return simulate(DiscretePlant(model, SAMPLE_RATE_HZ), law, base, lifted=False)
 
 

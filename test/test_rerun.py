@@ -1,7 +1,7 @@
 """iso_rerun: a closed-loop bag made by the core's offline loop is reproduced to 1e-9.
 
 The bag: core.simulate (sample by sample, lifted=False) of the default rig with a controller
-from build_controller, under seeded random base excitation, written as SensorFrame +
+from start_controller (as the node starts it), under seeded random base excitation, written as SensorFrame +
 ActuatorCommand with stamps from topics.sample_stamp_ns. The re-run reads only the bag, the
 parameter file and the rig.
 """
@@ -15,7 +15,7 @@ import yaml
 from iso_controller.core.mechanism import mechanism_model
 from iso_controller.core.plant import DiscretePlant
 from iso_controller.core.rig import default_rig
-from iso_controller.core.settings import ControllerSettings, build_controller
+from iso_controller.core.settings import ControllerSettings, start_controller
 from iso_controller.core.simulate import simulate
 
 from conftest import installed_executable
@@ -36,7 +36,7 @@ def session(tmp_path_factory):
     count = 4000
     base = 0.2 * rng.standard_normal((count, 6)) * [1, 1, 1, 3, 3, 3]
     result = simulate(DiscretePlant(model, settings.sample_rate_hz),
-                      build_controller(model, settings), base, lifted=False)
+                      start_controller(model, settings), base, lifted=False)
     bag = write_session(tmp / 'closed', settings.sample_rate_hz, result.sensor_force,
                         result.base_accel, result.payload_accel, result.command,
                         start_ns=START_NS)
@@ -80,7 +80,8 @@ def test_rerun_with_other_settings_differs_and_fails_the_check(session, ros_env)
     assert proc.returncode == 1
     report = json.loads(proc.stdout)
     assert report['settings']['eta'] == 0.3
-    assert report['difference']['relative'] > 1e-3
+    # r is the recorded passive force either way, so only the law's small part differs
+    assert report['difference']['relative'] > 1e-6
     assert 'check failed' in proc.stderr
 
 

@@ -35,7 +35,8 @@ from .core.mechanism import mechanism_model
 from .core.rig import RigError, default_rig_path, load_rig, validate_payload
 from .core.settings import MODES, ControllerSettings, SettingsError, build_gains, build_law
 from .core.controller import DiscreteController
-from .sample_join import SampleJoiner
+from .sample_join import DUPLICATE, JoinedSample, SampleJoiner
+from .supervisor import HOLD, RESUME, RUN, Supervisor, SupervisorConfig
 
 _DOUBLE = ParameterType.PARAMETER_DOUBLE
 _INTEGER = ParameterType.PARAMETER_INTEGER
@@ -132,6 +133,15 @@ class ControllerNode(Node):
             type=_BOOL, description='input frame: take the passive leg force from the '
             "frame's applied_force (what the rig applied) rather than from this node's own "
             'delayed command; robust to late, missed and clipped commands'))
+        self.declare_parameter('dropout_samples', 10, _descriptor(
+            'dropout_samples', _INTEGER, 'a leg without a valid force for this many samples '
+            'is a fault: zero force until recovery', (1, 1000000), False))
+        self.declare_parameter('recovery_samples', 10, _descriptor(
+            'recovery_samples', _INTEGER, 'complete samples in a row that end a fault',
+            (1, 1000000), False))
+        self.declare_parameter('fault_force_n', 1000.0, _descriptor(
+            'fault_force_n', _DOUBLE, 'a command beyond this is taken for a diverging loop: '
+            'zero force and a fault, N (0: no check)', (0.0, 1.0e6), False))
         self.declare_parameter('status_rate_hz', 10.0, _descriptor(
             'status_rate_hz', _DOUBLE, 'rate of controller/status and /diagnostics, Hz',
             (0.1, 100.0), True))
@@ -145,6 +155,9 @@ class ControllerNode(Node):
 
         period_ns = 1e9 / self._settings.sample_rate_hz
         self._joiner = SampleJoiner(topics.LEG_COUNT, period_ns)
+        self._supervisor = Supervisor(self._supervisor_config())
+        self._controller.restart()         # joining a moving rig: fade in, do not jump
+        self._reported = {}                # counters at the last diagnostics message
         self._times = ComputeTimes()
         self._late = 0
         self._last_command = ActuatorCommand()
@@ -185,6 +198,15 @@ class ControllerNode(Node):
         values['mode'] = mode_name(values['mode'])
         return ControllerSettings(**values)
 
+    def _supervisor_config(self, changes: dict | None = None) -> SupervisorConfig:
+        changes = changes or {}
+
+        def value(name):
+            return changes.get(name, self.get_parameter(name).value)
+        return SupervisorConfig(dropout_samples=value('dropout_samples'),
+                                recovery_samples=value('recovery_samples'),
+                                fault_force_n=value('fault_force_n'))
+
     @staticmethod
     def _load_rig(path: str):
         return load_rig(path or default_rig_path())
@@ -198,47 +220,79 @@ class ControllerNode(Node):
     # -- the per-sample path --------------------------------------------------------------
     def _leg_callback(self, leg: int):
         joiner = self._joiner
+        frame_id = topics.LEG_FRAMES[leg]
 
         def on_leg(msg: WrenchStamped) -> None:
-            result = joiner.add(stamp_to_ns(msg.header.stamp), leg, msg.wrench.force.z)
-            if result is None:
-                return
-            if result is SampleJoiner.DUPLICATE:
-                if leg == 0:                       # answer a resent sample once, not 6 times
-                    self._command_pub.publish(self._last_command)
-                return
-            self._run_sample(msg.header.stamp, result[1])
+            self._handle(joiner.add(stamp_to_ns(msg.header.stamp), leg, msg.wrench.force.z,
+                                    msg.header.frame_id == frame_id))
 
         return on_leg
 
     def _on_frame(self, msg: SensorFrame) -> None:
-        result = self._joiner.add_frame(stamp_to_ns(msg.header.stamp), msg.leg_force)
-        if result is None:
-            return
-        if result is SampleJoiner.DUPLICATE:
-            self._command_pub.publish(self._last_command)
-            return
-        applied = msg.applied_force if self._use_applied_force else None
-        self._run_sample(msg.header.stamp, result[1], applied)
+        valid = msg.header.frame_id == topics.RIG_FRAME
+        events = self._joiner.add_frame(stamp_to_ns(msg.header.stamp), msg.leg_force,
+                                        np.full(6, valid))
+        applied = None
+        if self._use_applied_force:
+            applied = np.asarray(msg.applied_force, dtype=float)
+            if not np.all(np.isfinite(applied)):     # no usable r: not a sample to run on
+                for event in events:
+                    if isinstance(event, JoinedSample):
+                        event.valid[:] = False
+                applied = None
+        self._handle(events, applied)
 
-    def _run_sample(self, stamp, sensor_force: np.ndarray, applied_force=None) -> None:
+    def _handle(self, events, applied_force=None) -> None:
+        for event in events:
+            if event is DUPLICATE:
+                self._command_pub.publish(self._last_command)
+            else:
+                self._run_sample(event, applied_force)
+
+    def _run_sample(self, sample: JoinedSample, applied_force=None) -> None:
+        """Answer one final sample as the supervisor decides (supervisor.py)."""
         start = time.perf_counter()
-        force = self._controller.step(sensor_force, applied_force)
+        action = self._supervisor.on_sample(sample.valid)
+        safe = False
+        if action == RESUME:
+            self._controller.restart()
+            self.get_logger().info('sensors are back: control resumes, fading in')
+        if action in (RUN, RESUME):
+            force = self._controller.step(sample.values, applied_force)
+            if not self._supervisor.check_command(force):
+                self._controller.restart()
+                force, safe = np.zeros(6), True
+                self._announce_fault()
+        elif action == HOLD:
+            force = np.asarray(self._last_command.force, dtype=float)
+        else:                                              # ZERO
+            if not self._last_command.safe_state:
+                self._announce_fault()
+            force, safe = np.zeros(6), True
         command = ActuatorCommand()
-        command.header.stamp = stamp
+        command.header.stamp.sec, command.header.stamp.nanosec = divmod(sample.stamp_ns,
+                                                                        1_000_000_000)
         command.header.frame_id = topics.RIG_FRAME
         command.sample_index = self._sample_index
         command.force = force
+        command.safe_state = safe
         self._sample_index += 1
         self._command_pub.publish(command)
         self._last_command = command
         self._times.add(time.perf_counter() - start)
+
+    def _announce_fault(self) -> None:
+        self.get_logger().error(f'fault: {self._supervisor.reason}; commanding zero force')
+        self._publish_status()
 
     # -- parameters -----------------------------------------------------------------------
     def _validate_parameters(self, parameters) -> SetParametersResult:
         """Accept a change only if the law it gives can be built; keep the old one otherwise."""
         changes = {p.name: p.value for p in parameters}
         setting_changes = {k: v for k, v in changes.items() if k in SETTING_PARAMETERS}
+        if not setting_changes and 'rig_file' not in changes:
+            self._pending = None
+            return SetParametersResult(successful=True)      # ranges checked by ROS
         try:
             for name, value in setting_changes.items():
                 if isinstance(value, float) and not math.isfinite(value):
@@ -259,6 +313,10 @@ class ControllerNode(Node):
         for parameter in parameters:
             if parameter.name == 'use_applied_force':
                 self._use_applied_force = parameter.value
+        names = {p.name for p in parameters}
+        if names & {'dropout_samples', 'recovery_samples', 'fault_force_n'}:
+            config = self._supervisor_config()
+            self._supervisor.config = config
         if self._pending is None:
             return
         settings, rig, model, law = self._pending
@@ -275,6 +333,7 @@ class ControllerNode(Node):
         command pipeline itself changes length (loop_delay_samples)."""
         if restart:
             self._controller = self._new_controller(law, settings)
+            self._controller.restart()
         else:
             self._controller.delay_compensation = bool(settings.delay_compensation)
             self._controller.force_limit = float(settings.force_limit_n) or None
@@ -350,22 +409,30 @@ class ControllerNode(Node):
         status.compute_time_median_us = self._times.median() * 1e6
         status.compute_time_max_us = self._times.maximum * 1e6
         status.loop_delay_samples = float(s.loop_delay_samples)
+        status.safe_state = self._supervisor.in_fault
+        status.fault = self._supervisor.reason
         self._status_pub.publish(status)
 
         diag = DiagnosticStatus(name='iso_controller: loop', hardware_id=self._rig.name)
-        problems = []
-        if counters.dropped:
-            problems.append(f'{counters.dropped} sensor messages dropped')
-        if counters.missing:
-            problems.append(f'{counters.missing} samples missing')
-        diag.level = DiagnosticStatus.WARN if problems else DiagnosticStatus.OK
+        now = dataclasses.asdict(counters)
+        now['held'] = self._supervisor.held_samples
+        new = {k: v - self._reported.get(k, 0) for k, v in now.items()}
+        self._reported = now
+        problems = [f'{new[k]} {text}' for k, text in (
+            ('rejected', 'invalid sensor values (NaN, infinite, wrong frame)'),
+            ('incomplete', 'samples with a leg missing'), ('out_of_order', 'messages out of order'),
+            ('stale', 'partial samples dropped'), ('missing', 'samples missing'),
+            ('held', 'samples answered by holding the last command')) if new[k]]
+        if self._supervisor.in_fault:
+            diag.level = DiagnosticStatus.ERROR
+            problems.insert(0, f'FAULT, zero force: {self._supervisor.reason}')
+        else:
+            diag.level = DiagnosticStatus.WARN if problems else DiagnosticStatus.OK
         diag.message = '; '.join(problems) or f'{s.mode} control running'
         diag.values = [KeyValue(key=k, value=str(v)) for k, v in (
-            ('mode', s.mode), ('samples', counters.completed),
-            ('duplicates', counters.duplicates), ('out_of_order', counters.out_of_order),
-            ('incomplete', counters.incomplete), ('rejected', counters.rejected),
-            ('missing', counters.missing),
-            ('compute_time_median_us', f'{status.compute_time_median_us:.1f}'))]
+            ('mode', s.mode), ('state', self._supervisor.state),
+            ('fault', self._supervisor.reason), ('faults', self._supervisor.faults),
+            *now.items(), ('compute_time_median_us', f'{status.compute_time_median_us:.1f}'))]
         array = DiagnosticArray()
         array.header.stamp = status.header.stamp
         array.status = [diag]

@@ -82,6 +82,7 @@ class Sample:
     base_accel: np.ndarray
     payload_accel: np.ndarray
     saturated: bool
+    applied_force: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(6))
 
 
 Output = collections.namedtuple('Output', 'answered_sequence session volts flags')
@@ -141,6 +142,9 @@ class BridgeEngine:
         """A decoded sensor frame -> (Sample to publish or None, [Output])."""
         c = self.counters
         c['frames_received'] += 1
+        # What the target held over the interval that ended with this frame: the newest
+        # volts sent (protocol v1 has no read-back), as leg forces for the controller's r.
+        held = self.calibration.volts_to_newtons(self.limiter.last)
         if frame.values.size != self.calibration.channel_count:
             self.reject('wrong_channel_count')
             c['frames_received'] -= 1
@@ -200,7 +204,7 @@ class BridgeEngine:
             self._awaiting = (frame.session, frame.sequence, now_s)
         c['samples_published'] += 1
         sample = Sample(frame.sequence, stamp, physical[0:6], physical[6:12], physical[12:18],
-                        any_saturated)
+                        any_saturated, held)
         self._last_sample = ((frame.session, frame.sequence), sample)
         return sample, outputs
 

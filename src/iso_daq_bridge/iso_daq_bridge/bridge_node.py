@@ -254,6 +254,7 @@ class BridgeNode:
         msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nsec
         msg.sample_index = sample.sequence
         msg.leg_force = sample.leg_force
+        msg.applied_force = sample.applied_force
         msg.base_accel = sample.base_accel
         msg.payload_accel = sample.payload_accel
         self.frame_pub.publish(msg)

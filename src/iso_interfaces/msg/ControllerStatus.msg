@@ -26,3 +26,7 @@ uint64 dropped_messages        # incomplete sensor sets discarded
 float64 compute_time_median_us # median compute time per sample, microseconds
 float64 compute_time_max_us    # maximum compute time per sample, microseconds
 float64 loop_delay_samples     # measured loop delay, samples
+
+# Safety (docs/safety.md).
+bool safe_state                # true while a fault holds the actuators at zero force
+string fault                   # the reason of the present fault, empty when running

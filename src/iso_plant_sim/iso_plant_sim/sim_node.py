@@ -398,7 +398,7 @@ def wait_for_subscribers(node: PlantSimNode, executor) -> None:
         return
     while rclpy.ok(context=node.context) and node._frame_pub.get_subscription_count() < wanted:
         executor.spin_once(timeout_sec=0.05)
-    settle = time.monotonic() + 0.3              # matching completes after the count
+    settle = time.monotonic() + 1.0              # matching completes after the count
     while time.monotonic() < settle:
         executor.spin_once(timeout_sec=0.05)
 

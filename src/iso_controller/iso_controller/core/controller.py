@@ -83,7 +83,19 @@ class DiscreteController:
         self._samples = 0
         self._offset = None
         self._fade = 0.0
+        self._ramp = None
         self._last_output = np.zeros(6)
+
+    def restart(self) -> None:
+        """Forget all state, then resume from zero force (after a fault, or a controller
+        started while the actuators are held at zero): the law runs from rest on the
+        measured r, and its output is scaled by w rising from 0 to 1 as
+        1 - exp(-t / blend_time_s), so the command starts at the actuators' zero and grows
+        smoothly instead of jumping. r uses the scaled (applied) command."""
+        self.reset()
+        if self.blend_time_s > 0:
+            self._ramp = 0.0
+            self._ramp_decay = math.exp(-1.0 / (self.blend_time_s * self.sample_rate_hz))
 
     @property
     def samples(self) -> int:
@@ -131,6 +143,11 @@ class DiscreteController:
             self._offset *= self._fade
             if np.max(np.abs(self._offset)) < 1e-9:
                 self._offset = None
+        if self._ramp is not None:            # after restart(): rise from zero
+            command = command * self._ramp
+            self._ramp = 1.0 - (1.0 - self._ramp) * self._ramp_decay
+            if self._ramp > 1.0 - 1e-9:
+                self._ramp = None
         if self.force_limit is not None:
             command = np.clip(command, -self.force_limit, self.force_limit)
         self._commands.appendleft(command)

@@ -15,7 +15,7 @@ from .design import DesignError, ModalGains, decentralized_gains, isotropic_gain
 from .mechanism import MechanismModel
 
 __all__ = ['MODES', 'ControllerSettings', 'SettingsError', 'build_gains', 'build_law',
-           'build_controller']
+           'build_controller', 'start_controller']
 
 #: Operating modes of the controller.
 MODES = ('isotropic', 'decentralized', 'off')
@@ -155,3 +155,12 @@ def build_controller(model: MechanismModel, settings: ControllerSettings) -> Dis
     return DiscreteController(law, loop_delay_samples=int(settings.loop_delay_samples),
                               delay_compensation=bool(settings.delay_compensation),
                               force_limit=float(settings.force_limit_n) or None)
+
+
+def start_controller(model: MechanismModel, settings: ControllerSettings) -> DiscreteController:
+    """A controller as the controller node starts one: built, then restart()ed, so that its
+    first commands rise from zero (the node may join a rig that is already moving). Offline
+    runs that must reproduce a node's commands start theirs here too."""
+    controller = build_controller(model, settings)
+    controller.restart()
+    return controller

@@ -152,7 +152,8 @@ def simulate(plant: DiscretePlant, controller: DiscreteController | None, base_a
     if base_accel.ndim != 2 or base_accel.shape[1] != 6:
         raise ValueError(f'base_accel must have shape (N, 6), got {base_accel.shape}')
     linear = controller is None or (controller.force_limit is None
-                                    and controller._offset is None)
+                                    and controller._offset is None
+                                    and controller._ramp is None)
     if lifted is None:
         lifted = linear
     if lifted and not linear:

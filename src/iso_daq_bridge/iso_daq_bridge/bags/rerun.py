@@ -12,7 +12,7 @@ import dataclasses
 
 import numpy as np
 
-from iso_controller.core.settings import ControllerSettings, build_controller
+from iso_controller.core.settings import ControllerSettings, start_controller
 
 from .arrays import ActuatorCommands, SensorFrames
 
@@ -49,14 +49,20 @@ class CommandDifference:
         return dataclasses.asdict(self)
 
 
-def rerun_controller(frames: SensorFrames, model, settings: ControllerSettings) -> RerunResult:
-    """Feed frames.leg_force (N) sample by sample through a fresh controller."""
-    controller = build_controller(model, settings)
-    force = np.empty_like(frames.leg_force)
-    for n, row in enumerate(frames.leg_force):
-        force[n] = controller.step(row)
-    return RerunResult(frames.sample_index.copy(), frames.stamps_ns.copy(),
-                       frames.bag_time_ns.copy(), force)
+def rerun_controller(frames: SensorFrames, model, settings: ControllerSettings,
+                     use_applied_force: bool = True) -> RerunResult:
+    """Feed the frames sample by sample through a controller started as the node starts it
+    (settings.start_controller). A sample recorded twice (a lockstep resend) is run once, as
+    the node answers a resend without stepping; r uses the frames' applied_force."""
+    controller = start_controller(model, settings)
+    _, first = np.unique(frames.sample_index, return_index=True)
+    order = np.sort(first)
+    force = np.empty((order.size, 6))
+    for k, n in enumerate(order):
+        applied = frames.applied_force[n] if use_applied_force else None
+        force[k] = controller.step(frames.leg_force[n], applied)
+    return RerunResult(frames.sample_index[order].copy(), frames.stamps_ns[order].copy(),
+                       frames.bag_time_ns[order].copy(), force)
 
 
 def compare_commands(rerun: RerunResult, recorded: ActuatorCommands) -> CommandDifference:

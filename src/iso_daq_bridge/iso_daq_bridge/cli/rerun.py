@@ -1,7 +1,7 @@
 """iso_rerun: re-run a bag's sensor stream through the controller with given settings.
 
 Reads the bag's SensorFrame messages (leg_force), feeds them sample by sample through
-``build_controller(model, settings)`` from reset, writes the new ActuatorCommand messages
+``start_controller(model, settings)`` (as the node starts it), writes the new ActuatorCommand messages
 to a new bag (--out, with the sensor frames copied) or appends them to the input bag as a new
 storage file (--append, topic --command-topic), and reports the difference to the commands
 recorded in the bag. Exit status: 0; 1 if --check REL is given and the relative difference

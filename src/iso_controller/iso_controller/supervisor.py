@@ -1,0 +1,91 @@
+"""The controller's safety supervisor: what to do with each sample. Plain Python, no ROS.
+
+States and actions (docs/safety.md has the policy in words):
+
+    running   a complete sample        -> RUN     (step the law, publish its command)
+              a sample with bad legs   -> HOLD    (publish the previous command; the law's
+                                                   filters do not see the bad sample)
+              a leg bad for dropout_samples samples in a row,
+              or a command that is NaN, infinite or beyond fault_force_n
+                                       -> ZERO    and the state becomes `fault`
+    fault     any sample               -> ZERO    (safe_state: zero force)
+              recovery_samples complete samples in a row
+                                       -> RESUME  (restart the law from rest, its output
+                                                   fading in from zero) and `running`
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+__all__ = ['RUN', 'HOLD', 'ZERO', 'RESUME', 'Supervisor', 'SupervisorConfig']
+
+RUN, HOLD, ZERO, RESUME = 'run', 'hold', 'zero', 'resume'
+
+
+@dataclasses.dataclass(frozen=True)
+class SupervisorConfig:
+    """dropout_samples: a leg without a valid value for this many samples is a fault;
+    recovery_samples: complete samples in a row that end a fault;
+    fault_force_n: a command beyond this (N) is taken for a diverging loop (0: no check)."""
+
+    dropout_samples: int = 10
+    recovery_samples: int = 10
+    fault_force_n: float = 0.0
+
+
+class Supervisor:
+
+    def __init__(self, config: SupervisorConfig = SupervisorConfig(), legs: int = 6):
+        self.config = config
+        self.state = 'running'
+        self.reason = ''
+        self.faults = 0                      # faults since start
+        self.held_samples = 0                # samples answered with the previous command
+        self._bad_run = np.zeros(legs, dtype=np.int64)
+        self._good_run = 0
+
+    @property
+    def in_fault(self) -> bool:
+        return self.state == 'fault'
+
+    def on_sample(self, valid) -> str:
+        """The action for a final sample whose legs are `valid` (bool per leg)."""
+        valid = np.asarray(valid, dtype=bool)
+        self._bad_run[valid] = 0
+        self._bad_run[~valid] += 1
+        if self.state == 'fault':
+            self._good_run = self._good_run + 1 if valid.all() else 0
+            if self._good_run >= self.config.recovery_samples:
+                self.state, self.reason, self._good_run = 'running', '', 0
+                return RESUME
+            return ZERO
+        if valid.all():
+            return RUN
+        gone = np.flatnonzero(self._bad_run >= self.config.dropout_samples)
+        if gone.size:
+            legs = ', '.join(str(i + 1) for i in gone)
+            self._trip(f'no valid force from leg {legs} for {self.config.dropout_samples} '
+                       'samples')
+            return ZERO
+        self.held_samples += 1
+        return HOLD
+
+    def check_command(self, command) -> bool:
+        """False (and a fault) if the law's command is not finite or beyond fault_force_n."""
+        command = np.asarray(command, dtype=float)
+        if not np.all(np.isfinite(command)):
+            self._trip('the control law produced a NaN or infinite command')
+            return False
+        limit = self.config.fault_force_n
+        if limit and np.max(np.abs(command)) > limit:
+            self._trip(f'command {np.max(np.abs(command)):.3g} N beyond fault_force_n '
+                       f'{limit:g} N: the loop is diverging')
+            return False
+        return True
+
+    def _trip(self, reason: str) -> None:
+        self.state, self.reason, self._good_run = 'fault', reason, 0
+        self.faults += 1
