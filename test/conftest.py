@@ -112,6 +112,29 @@ def rclpy_context():
         rclpy.try_shutdown(context=context)
 
 
+def private_domain_id():
+    """A second domain for a test whose processes die by SIGKILL: a killed participant
+    stays in the others' discovery until its lease runs out (Fast DDS: 20 s), and later
+    tests on the session domain would see its topics."""
+    low, high = DOMAIN_RANGE
+    return low + (ROS_DOMAIN_ID - low + (high - low + 1) // 2) % (high - low + 1)
+
+
+@pytest.fixture
+def private_domain():
+    """(domain id, rclpy Context on it, env overrides for ros_process) for one test."""
+    import rclpy
+    from rclpy.context import Context
+
+    domain = private_domain_id()
+    context = Context()
+    rclpy.init(context=context, domain_id=domain)
+    try:
+        yield domain, context, {'ROS_DOMAIN_ID': str(domain)}
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
 def installed_executable(package, name):
     """Path of an executable installed by an ament_python package (like `ros2 run`)."""
     from ament_index_python.packages import PackageNotFoundError, get_package_prefix

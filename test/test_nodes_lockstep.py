@@ -32,14 +32,14 @@ def relative_error(measured, reference):
     return float(np.max(np.abs(measured - reference)) / np.max(np.abs(reference)))
 
 
-def run_lockstep(ros_process, rclpy_context, tmp_path, controller_args=()):
+def run_lockstep(ros_process, rclpy_context, tmp_path, controller_args=(), frame_subscribers=1):
     probe = LoopProbe(rclpy_context, SAMPLES)
     try:
         controller = ros_process([installed_executable('iso_controller', 'iso_controller_node'),
                                   '--ros-args', *controller_args])
         probe.wait_for_publisher(topics.ACTUATOR_COMMAND_TOPIC)
         params = write_params(tmp_path / 'sim.yaml', 'iso_plant_sim', {
-            'duration_s': SAMPLES / SAMPLE_RATE_HZ, 'wait_for_subscribers': 1,
+            'duration_s': SAMPLES / SAMPLE_RATE_HZ, 'wait_for_subscribers': frame_subscribers,
             **excitation_parameters(DISTURBANCE)})
         sim = ros_process([installed_executable('iso_plant_sim', 'iso_plant_sim'),
                            '--ros-args', '--params-file', str(params)])
@@ -83,3 +83,29 @@ def test_mode_off_gives_the_open_loop(ros_process, rclpy_context, tmp_path):
     assert relative_error(probe.payload_accel, reference.payload_accel) < 1e-9
     closed = offline(ControllerSettings())
     assert relative_error(probe.payload_accel, closed.payload_accel) > 0.1
+
+
+def test_recorded_lockstep_bag_reruns_to_the_recorded_commands(ros_process, rclpy_context,
+                                                               tmp_path):
+    """Record a closed-loop run with iso_record, then re-run the bag's sensor stream through
+    the controller library with the same settings: the same commands, to rounding."""
+    from iso_daq_bridge.bags import open_bag, read_actuator_commands, read_sensor_frames
+    from iso_daq_bridge.bags.rerun import compare_commands, rerun_controller
+
+    bag = tmp_path / 'session'
+    recorder = ros_process([installed_executable('iso_daq_bridge', 'iso_record'), str(bag),
+                            '--topics', topics.SENSOR_FRAME_TOPIC,
+                            topics.ACTUATOR_COMMAND_TOPIC, '--progress-s', '0'])
+    run_lockstep(ros_process, rclpy_context, tmp_path, ['-p', 'status_rate_hz:=1.0'],
+                 frame_subscribers=2)      # the probe and the recorder
+    assert recorder.stop(timeout=30.0) == 0, recorder.output()
+    with open_bag(bag) as reader:
+        frames = read_sensor_frames(reader)
+        commands = read_actuator_commands(reader)
+    assert np.unique(frames.sample_index).size == SAMPLES
+    model = mechanism_model(default_rig())
+    difference = compare_commands(rerun_controller(frames, model, ControllerSettings()),
+                                  commands)
+    assert difference.matched == SAMPLES
+    assert difference.relative < 1e-9, difference
+    assert difference.max_abs_n < 1e-6

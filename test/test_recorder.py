@@ -26,9 +26,9 @@ QOS = QoSProfile(depth=contract.SAMPLE_QUEUE_DEPTH, history=HistoryPolicy.KEEP_L
 LEGS = contract.LEG_FORCE_TOPICS[:2]
 
 
-def _start_recorder(ros_process, bag, *options):
+def _start_recorder(ros_process, bag, *options, env=None):
     proc = ros_process([installed_executable('iso_daq_bridge', 'iso_record'), str(bag),
-                        '--rescan-s', '0.2', *options])
+                        '--rescan-s', '0.2', *options], env=env)
     proc.wait_for_output('recording to', timeout=20)
     return proc
 
@@ -118,18 +118,27 @@ def test_records_every_message_and_closes_on_sigint(tmp_path, ros_process, rclpy
     assert 2.5e9 < bag_times[-1] - bag_times[0] < 6e9
 
 
-def test_sigkill_leaves_what_was_flushed(tmp_path, ros_process, rclpy_context):
+def test_sigkill_leaves_what_was_flushed(tmp_path, ros_process, private_domain):
     """What docs/bags.md states: after SIGKILL there is no metadata.yaml; mcap: the file
     holds every chunk flushed (each --flush-s) but no summary; sqlite3: every committed
-    (flushed) message is in the .db3."""
+    (flushed) message is in the .db3. (On a domain of its own: a killed participant stays
+    in the others' discovery for a while.)"""
+    _, context, env = private_domain
     bags = {s: tmp_path / s for s in ('mcap', 'sqlite3')}
-    procs = {s: _start_recorder(ros_process, bags[s], '--storage', s, '--flush-s', '0.5')
-             for s in bags}
-    node, frames, legs, chatter = _publishers(rclpy_context)
+    procs = {s: _start_recorder(ros_process, bags[s], '--storage', s, '--flush-s', '0.5',
+                                env=env) for s in bags}
+    node, frames, legs, chatter = _publishers(context)
     for proc in procs.values():
         _wait_matched(proc, [frames, *legs])
     _publish(frames, legs, chatter, 1000)
-    time.sleep(1.5)          # > 2 flush intervals
+    # let each recorder take in all 3000 (a loaded machine delays it), then > 2 flushes
+    deadline = time.monotonic() + 20.0
+    for proc in procs.values():
+        while time.monotonic() < deadline and not any(
+                line.startswith('recording: 3000 messages')
+                for line in proc.output().splitlines()):
+            time.sleep(0.1)
+    time.sleep(1.5)
     for proc in procs.values():
         proc._signal_group(signal.SIGKILL)
         proc.popen.wait(timeout=10)
