@@ -67,6 +67,18 @@ SETTING_PARAMETERS = {
 }
 
 
+#: The safety supervisor's parameters (supervisor.SupervisorConfig): name -> (type, default,
+#: description, range).
+SUPERVISOR_PARAMETERS = {
+    'dropout_samples': (_INTEGER, 10, 'a leg without a valid force for this many samples is a '
+                        'fault: zero force until recovery', (1, 1000000)),
+    'recovery_samples': (_INTEGER, 10, 'complete samples in a row that end a fault',
+                         (1, 1000000)),
+    'fault_force_n': (_DOUBLE, 1000.0, 'a command beyond this is taken for a diverging loop: '
+                      'zero force and a fault, N (0: no check)', (0.0, 1.0e6)),
+}
+
+
 def _descriptor(name, kind, description, bounds, read_only):
     descriptor = ParameterDescriptor(name=name, type=kind, description=description,
                                      read_only=read_only)
@@ -133,15 +145,8 @@ class ControllerNode(Node):
             type=_BOOL, description='input frame: take the passive leg force from the '
             "frame's applied_force (what the rig applied) rather than from this node's own "
             'delayed command; robust to late, missed and clipped commands'))
-        self.declare_parameter('dropout_samples', 10, _descriptor(
-            'dropout_samples', _INTEGER, 'a leg without a valid force for this many samples '
-            'is a fault: zero force until recovery', (1, 1000000), False))
-        self.declare_parameter('recovery_samples', 10, _descriptor(
-            'recovery_samples', _INTEGER, 'complete samples in a row that end a fault',
-            (1, 1000000), False))
-        self.declare_parameter('fault_force_n', 1000.0, _descriptor(
-            'fault_force_n', _DOUBLE, 'a command beyond this is taken for a diverging loop: '
-            'zero force and a fault, N (0: no check)', (0.0, 1.0e6), False))
+        for name, (kind, default, text, bounds) in SUPERVISOR_PARAMETERS.items():
+            self.declare_parameter(name, default, _descriptor(name, kind, text, bounds, False))
         self.declare_parameter('status_rate_hz', 10.0, _descriptor(
             'status_rate_hz', _DOUBLE, 'rate of controller/status and /diagnostics, Hz',
             (0.1, 100.0), True))
@@ -198,14 +203,9 @@ class ControllerNode(Node):
         values['mode'] = mode_name(values['mode'])
         return ControllerSettings(**values)
 
-    def _supervisor_config(self, changes: dict | None = None) -> SupervisorConfig:
-        changes = changes or {}
-
-        def value(name):
-            return changes.get(name, self.get_parameter(name).value)
-        return SupervisorConfig(dropout_samples=value('dropout_samples'),
-                                recovery_samples=value('recovery_samples'),
-                                fault_force_n=value('fault_force_n'))
+    def _supervisor_config(self) -> SupervisorConfig:
+        return SupervisorConfig(**{name: self.get_parameter(name).value
+                                   for name in SUPERVISOR_PARAMETERS})
 
     @staticmethod
     def _load_rig(path: str):
@@ -313,10 +313,8 @@ class ControllerNode(Node):
         for parameter in parameters:
             if parameter.name == 'use_applied_force':
                 self._use_applied_force = parameter.value
-        names = {p.name for p in parameters}
-        if names & {'dropout_samples', 'recovery_samples', 'fault_force_n'}:
-            config = self._supervisor_config()
-            self._supervisor.config = config
+        if {p.name for p in parameters} & set(SUPERVISOR_PARAMETERS):
+            self._supervisor.config = self._supervisor_config()
         if self._pending is None:
             return
         settings, rig, model, law = self._pending
