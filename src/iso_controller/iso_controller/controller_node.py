@@ -158,7 +158,7 @@ class ControllerNode(Node):
         self._controller = self._new_controller(law, self._settings)
         self._pending = None        # (settings, rig, model, law) validated, not yet applied
 
-        period_ns = 1e9 / self._settings.sample_rate_hz
+        self._period_ns = period_ns = 1e9 / self._settings.sample_rate_hz
         self._joiner = SampleJoiner(topics.LEG_COUNT, period_ns)
         self._supervisor = Supervisor(self._supervisor_config())
         self._controller.restart()         # joining a moving rig: fade in, do not jump
@@ -280,6 +280,11 @@ class ControllerNode(Node):
         self._command_pub.publish(command)
         self._last_command = command
         self._times.add(time.perf_counter() - start)
+        # Stamped on the wall clock (a free-running rig): an answer sent more than a period
+        # after the sample time cannot act at the next sample. (Lockstep stamps start at 0.)
+        age_ns = time.time_ns() - sample.stamp_ns
+        if self._period_ns < age_ns < 10_000_000_000:
+            self._late += 1
 
     def _announce_fault(self) -> None:
         self.get_logger().error(f'fault: {self._supervisor.reason}; commanding zero force')
