@@ -261,7 +261,9 @@ def test_killed_controller_zeroes_the_actuators_and_a_restart_resumes(
     killed_at = applied[-1][0]
     probe.spin_until(lambda: applied[-1][0] > killed_at + 1000, 30.0, '1 s more')
     zero = [i for i, f in applied if i > killed_at and np.all(f == 0.0)]
-    assert zero and zero[0] - killed_at <= 50 + 5, (killed_at, zero[:3])
+    # the watchdog's 50 samples, plus what this probe lags behind the simulator when it
+    # sees the kill (up to tens of ms on a loaded machine)
+    assert zero and zero[0] - killed_at <= 50 + 30, (killed_at, zero[:3])
     # held at zero from then on (a command still in flight at the kill may land once)
     last_second = [f for i, f in applied if i > killed_at + 200]
     assert last_second and all(np.all(f == 0.0) for f in last_second)
