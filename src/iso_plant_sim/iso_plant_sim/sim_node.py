@@ -203,6 +203,7 @@ class PlantSimNode(Node):
         self.latest_command = None       # the newest ActuatorCommand received
         self.latency = LatencyStats()
         self._sent_at = {}               # stamp ns -> perf_counter when published
+        self._latency_window = int(min(max(self.sample_rate_hz, 64), 20000))
         self.watchdog_tripped = False
         self._dropped_legs = self._legs_to_drop(self.get_parameter('drop_legs').value)
         self.stats = dict(published=0, resent=0, late=0, missing=0, bad_commands=0,
@@ -329,8 +330,8 @@ class PlantSimNode(Node):
         self.stats['published'] += 1
         if stamp_ns not in self._sent_at:
             self._sent_at[stamp_ns] = time.perf_counter()
-            if len(self._sent_at) > 64:                 # keep the recent samples only
-                self._sent_at.pop(next(iter(self._sent_at)))
+            if len(self._sent_at) > self._latency_window:   # answers older than ~1 s
+                self._sent_at.pop(next(iter(self._sent_at)))  # are not timed
         return stamp_ns
 
     def _on_command(self, msg: ActuatorCommand) -> None:
