@@ -166,7 +166,7 @@ class Monitor:
     """The orchestrator's node: the simulator's /diagnostics (1 Hz) and controller/status
     (10 Hz); nothing on the per-sample topics, so it adds no per-sample work."""
 
-    def __init__(self, name='loop_bench'):
+    def __init__(self, name='loop_bench', events_executor=False):
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from iso_controller import topics
@@ -178,7 +178,11 @@ class Monitor:
         self.context = Context()
         rclpy.init(context=self.context)
         self.node = rclpy.create_node(name, context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
+        if events_executor:            # cheaper per message (bench_long_run's probe)
+            from rclpy.experimental import EventsExecutor
+            self.executor = EventsExecutor(context=self.context)
+        else:
+            self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.sim_diags = []       # (monotonic receive time, {key: value})
         self.status = None
@@ -289,6 +293,7 @@ def realtime_run(monitor, start, rate, seconds, input_path, standard_topics, mod
         raise RuntimeError(f'run incomplete (sim exit {sim_rc}):\n{sim.output()[-3000:]}')
     wall = last['t'] - base['t']
     b = base['diag']
+    # NaN latency: no answer came back within the 64 samples the simulator remembers
     return {
         'p50': done.get('latency_p50_ms', float('nan')),
         'p99': done.get('latency_p99_ms', float('nan')),
@@ -368,7 +373,7 @@ LOCKSTEP_CASES = ('legs', 'frame', 'frame-only', 'composed-legs', 'composed-fram
 
 
 def med(runs, key):
-    values = [r[key] for r in runs if key in r]
+    values = [r[key] for r in runs if key in r and r[key] == r[key]]   # no NaN
     return statistics.median(values) if values else float('nan')
 
 
