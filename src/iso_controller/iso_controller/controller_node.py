@@ -74,7 +74,7 @@ SUPERVISOR_PARAMETERS = {
                         'fault: zero force until recovery', (1, 1000000)),
     'recovery_samples': (_INTEGER, 10, 'complete samples in a row that end a fault',
                          (1, 1000000)),
-    'fault_force_n': (_DOUBLE, 1000.0, 'a command beyond this is taken for a diverging loop: '
+    'fault_force_n': (_DOUBLE, 10000.0, 'a command beyond this is taken for a diverging loop: '
                       'zero force and a fault, N (0: no check)', (0.0, 1.0e6)),
 }
 

@@ -91,7 +91,9 @@ class DiscreteController:
         started while the actuators are held at zero): the law runs from rest on the
         measured r, and its output is scaled by w rising from 0 to 1 as
         1 - exp(-t / blend_time_s), so the command starts at the actuators' zero and grows
-        smoothly instead of jumping. r uses the scaled (applied) command."""
+        smoothly instead of jumping. r uses the scaled (applied) command. A restart whose
+        first sample finds the rig at rest (r = 0 exactly, as a simulation starts) needs no
+        ramp: the law's own output is then continuous from zero."""
         self.reset()
         if self.blend_time_s > 0:
             self._ramp = 0.0
@@ -134,6 +136,8 @@ class DiscreteController:
         r_hat = r + self.extrapolation * (r - r_prev)
         self._history[self._samples % self._history.shape[0]] = r_hat
         self._samples += 1
+        if self._ramp == 0.0 and not np.any(r_hat):
+            self._ramp = None        # starting at rest: the law's output is 0, nothing to ramp
         out = self._step_matrix @ np.concatenate([self._x, r_hat])
         self._x = out[:self._n]
         command = out[self._n:]
