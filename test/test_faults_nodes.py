@@ -44,14 +44,14 @@ class FakeRig:
                                  lambda m: self.diagnostics.extend(m.status), 50)
 
     def _on_command(self, msg):
-        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        stamp = topics.stamp_to_ns(msg.header.stamp)
         self.commands.setdefault(stamp, []).append((np.array(msg.force), msg.safe_state))
 
     def send(self, index, forces, frames=None, legs=range(6)):
         stamp_ns = index * PERIOD_NS
         for leg in legs:
             msg = WrenchStamped()
-            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+            topics.set_stamp(msg.header.stamp, stamp_ns)
             msg.header.frame_id = topics.LEG_FRAMES[leg] if frames is None else frames[leg]
             msg.wrench.force.z = float(forces[leg])
             self.pubs[leg].publish(msg)

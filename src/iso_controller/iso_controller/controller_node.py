@@ -31,12 +31,14 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
 
 from . import topics
+from .topics import set_stamp, stamp_to_ns
 from .core.mechanism import mechanism_model
 from .core.rig import RigError, default_rig_path, load_rig, validate_payload
 from .core.settings import MODES, ControllerSettings, SettingsError, build_gains, build_law
 from .core.controller import DiscreteController
 from .sample_join import DUPLICATE, JoinedSample, SampleJoiner
 from .supervisor import HOLD, RESUME, RUN, Supervisor, SupervisorConfig
+from .timing import RecentTimes
 
 _DOUBLE = ParameterType.PARAMETER_DOUBLE
 _INTEGER = ParameterType.PARAMETER_INTEGER
@@ -104,29 +106,6 @@ def mode_name(value) -> str:
     return value
 
 
-def stamp_to_ns(stamp) -> int:
-    return stamp.sec * 1_000_000_000 + stamp.nanosec
-
-
-class ComputeTimes:
-    """Ring buffer of per-sample compute times, s."""
-
-    def __init__(self, size: int = 2000):
-        self._values = np.zeros(size)
-        self._count = 0
-        self.maximum = 0.0
-
-    def add(self, seconds: float) -> None:
-        self._values[self._count % self._values.size] = seconds
-        self._count += 1
-        if seconds > self.maximum:
-            self.maximum = seconds
-
-    def median(self) -> float:
-        n = min(self._count, self._values.size)
-        return float(np.median(self._values[:n])) if n else 0.0
-
-
 class ControllerNode(Node):
 
     def __init__(self, **kwargs):
@@ -163,7 +142,7 @@ class ControllerNode(Node):
         self._supervisor = Supervisor(self._supervisor_config())
         self._controller.restart()         # joining a moving rig: fade in, do not jump
         self._reported = {}                # counters at the last diagnostics message
-        self._times = ComputeTimes()
+        self._times = RecentTimes(2000)     # compute time per sample, s
         self._late = 0
         self._last_command = ActuatorCommand()
         self._sample_index = 0
@@ -270,8 +249,7 @@ class ControllerNode(Node):
                 self._announce_fault()
             force, safe = np.zeros(6), True
         command = ActuatorCommand()
-        command.header.stamp.sec, command.header.stamp.nanosec = divmod(sample.stamp_ns,
-                                                                        1_000_000_000)
+        set_stamp(command.header.stamp, sample.stamp_ns)
         command.header.frame_id = topics.RIG_FRAME
         command.sample_index = self._sample_index
         command.force = force
@@ -409,7 +387,7 @@ class ControllerNode(Node):
         status.late_samples = self._late
         status.missing_samples = counters.missing
         status.dropped_messages = counters.dropped
-        status.compute_time_median_us = self._times.median() * 1e6
+        status.compute_time_median_us = self._times.percentiles(50)[0] * 1e6
         status.compute_time_max_us = self._times.maximum * 1e6
         status.loop_delay_samples = float(s.loop_delay_samples)
         status.safe_state = self._supervisor.in_fault

@@ -66,3 +66,13 @@ def sample_stamp_ns(sample_index: int, sample_rate_hz: float, start_ns: int = 0)
     Integer arithmetic keeps stamps exact over long runs, so a stamp identifies its sample.
     """
     return int(start_ns) + int(round(int(sample_index) * 1e9 / float(sample_rate_hz)))
+
+
+def stamp_to_ns(stamp) -> int:
+    """A builtin_interfaces/Time (anything with sec and nanosec) as integer nanoseconds."""
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def set_stamp(stamp, ns: int) -> None:
+    """Write integer nanoseconds into a builtin_interfaces/Time in place."""
+    stamp.sec, stamp.nanosec = divmod(int(ns), 1_000_000_000)

@@ -236,7 +236,7 @@ class BridgeNode:
 
     def _on_command(self, msg):
         start = time.time_ns()
-        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        stamp = topics.stamp_to_ns(msg.header.stamp)
         with self.lock:
             outputs = self.engine.on_command(stamp, msg.force, msg.safe_state,
                                              time.monotonic())

@@ -12,6 +12,7 @@ import time
 import numpy as np
 import rclpy
 from iso_controller import topics
+from iso_controller.topics import stamp_to_ns
 from iso_interfaces.msg import ActuatorCommand, SensorFrame
 from rclpy.experimental import EventsExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -49,14 +50,13 @@ class FrameCollector:
         self.leg_force[i] = msg.leg_force
         self.base_accel[i] = msg.base_accel
         self.payload_accel[i] = msg.payload_accel
-        self.frame_stamp_ns[i] = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        self.frame_stamp_ns[i] = stamp_to_ns(msg.header.stamp)
         self.frames += 1
         if i > self.last_index:
             self.last_index = i
 
     def _on_command(self, msg: ActuatorCommand) -> None:
-        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        i = round(stamp * self.sample_rate_hz / 1e9)
+        i = round(stamp_to_ns(msg.header.stamp) * self.sample_rate_hz / 1e9)
         if 0 <= i < self.capacity:
             self.command[i] = msg.force
         self.commands += 1

@@ -30,6 +30,8 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
 from iso_controller import topics
+from iso_controller.timing import RecentTimes
+from iso_controller.topics import set_stamp, stamp_to_ns
 from iso_controller.core.excitation import (AXES, KINDS, AxisExcitation, BaseExcitation,
                                             ExcitationError)
 from iso_controller.core.rig import RigError, default_rig_path, load_rig
@@ -63,37 +65,17 @@ _AXIS_FIELDS = {   # parameter excitation.<axis>.<field>: (type, description)
 _ERROR_PARAMETERS = ('force_noise_std_n', 'force_bias_n', 'accel_noise_std', 'noise_seed')
 
 
-class LatencyStats:
-    """Sample-to-command latency: publish of a sample to arrival of its answer, s."""
-
-    def __init__(self, size: int = 20000):
-        self._values = np.zeros(size)
-        self.count = 0
-        self.maximum = 0.0
-
-    def add(self, seconds: float) -> None:
-        self._values[self.count % self._values.size] = seconds
-        self.count += 1
-        self.maximum = max(self.maximum, seconds)
-
-    def recent(self) -> np.ndarray:
-        return self._values[:min(self.count, self._values.size)]
-
-    def summary(self) -> dict:
-        values = self.recent()
-        if not values.size:
-            return {'latency_count': 0}
-        p50, p99 = np.percentile(values, [50, 99]) * 1e3
-        return {'latency_count': self.count, 'latency_p50_ms': f'{p50:.3f}',
-                'latency_p99_ms': f'{p99:.3f}', 'latency_max_ms': f'{self.maximum * 1e3:.3f}'}
+def latency_summary(latency: RecentTimes) -> dict:
+    """The sample-to-command latency for diagnostics and the done line, ms."""
+    if not latency.count:
+        return {'latency_count': 0}
+    p50, p99 = latency.percentiles(50, 99)
+    return {'latency_count': latency.count, 'latency_p50_ms': f'{p50 * 1e3:.3f}',
+            'latency_p99_ms': f'{p99 * 1e3:.3f}', 'latency_max_ms': f'{latency.maximum * 1e3:.3f}'}
 
 
 def _range(low, high):
     return [FloatingPointRange(from_value=float(low), to_value=float(high))]
-
-
-def _ns_to_time(ns: int, msg: Time) -> None:
-    msg.sec, msg.nanosec = divmod(int(ns), 1_000_000_000)
 
 
 class PlantSimNode(Node):
@@ -201,7 +183,7 @@ class PlantSimNode(Node):
         self._make_messages()
         self.start_ns = 0 if self.clock_mode == 'lockstep' else time.time_ns()
         self.latest_command = None       # the newest ActuatorCommand received
-        self.latency = LatencyStats()
+        self.latency = RecentTimes(20000)   # publish of a sample to its answer, s
         self._sent_at = {}               # stamp ns -> perf_counter when published
         self._latency_window = int(min(max(self.sample_rate_hz, 64), 20000))
         self.watchdog_tripped = False
@@ -297,7 +279,7 @@ class PlantSimNode(Node):
         reading = self.rig.reading()
         stamp_ns = self.stamp_ns(reading.index)
         stamp = Time()
-        _ns_to_time(stamp_ns, stamp)
+        set_stamp(stamp, stamp_ns)
         # The control path first, so the controller starts while the rest goes out.
         leg_force = reading.leg_force
         if self._dropped_legs:
@@ -335,8 +317,7 @@ class PlantSimNode(Node):
         return stamp_ns
 
     def _on_command(self, msg: ActuatorCommand) -> None:
-        sent = self._sent_at.pop(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec,
-                                 None)
+        sent = self._sent_at.pop(stamp_to_ns(msg.header.stamp), None)
         if sent is not None:
             self.latency.add(time.perf_counter() - sent)
         self.latest_command = msg
@@ -385,7 +366,7 @@ class PlantSimNode(Node):
         status.values = [KeyValue(key=k, value=str(v)) for k, v in
                          [('sample', self.rig.index), ('clock_mode', self.clock_mode),
                           ('saturated_samples', self.rig.saturated_samples), *s.items(),
-                          *self.latency.summary().items()]]
+                          *latency_summary(self.latency).items()]]
         array = DiagnosticArray()
         array.header.stamp = self.get_clock().now().to_msg()
         array.status = [status]
@@ -415,7 +396,7 @@ def run_lockstep(node: PlantSimNode, executor) -> None:
         msg = node.latest_command
         if msg is not None:
             node.latest_command = None
-            answered = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            answered = stamp_to_ns(msg.header.stamp)
             if answered == stamp_ns:
                 node.rig.apply(node.command_force(msg))
                 if node.max_samples is not None and node.rig.index >= node.max_samples:
@@ -455,7 +436,7 @@ def run_realtime(node: PlantSimNode, executor) -> None:
                 since_fresh += 1
             else:
                 node.latest_command = None
-                answered = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+                answered = stamp_to_ns(msg.header.stamp)
                 if answered < expected_ns:
                     node.stats['late'] += 1         # applied a sample later than planned
                 held = node.command_force(msg)
@@ -493,7 +474,7 @@ def serve(node: PlantSimNode, executor) -> None:
             node.get_logger().info(
                 f'done: {node.rig.index} samples ({node.rig.index / node.sample_rate_hz:g} s); '
                 + ', '.join(f'{k} {v}' for k, v in node.stats.items()) + '; '
-                + ', '.join(f'{k} {v}' for k, v in node.latency.summary().items()))
+                + ', '.join(f'{k} {v}' for k, v in latency_summary(node.latency).items()))
             node._publish_diagnostics()
             end = time.monotonic() + 0.2
             while time.monotonic() < end:
