@@ -41,11 +41,13 @@ def _publishers(context):
     return node, frames, legs, chatter
 
 
-def _wait_matched(proc, publishers, timeout=20.0):
+def _wait_matched(proc, publishers, timeout=20.0, subscribers=1):
+    """Wait until proc has subscribed the topics and every publisher sees `subscribers`
+    subscriptions (all the recorders running, not just the first to match)."""
     for topic in (contract.SENSOR_FRAME_TOPIC, *LEGS):
         proc.wait_for_output(f'subscribed /{topic}', timeout=timeout)
     deadline = time.monotonic() + timeout
-    while any(p.get_subscription_count() < 1 for p in publishers):
+    while any(p.get_subscription_count() < subscribers for p in publishers):
         assert time.monotonic() < deadline, 'recorder subscriptions never matched'
         time.sleep(0.05)
     time.sleep(0.3)
@@ -129,7 +131,7 @@ def test_sigkill_leaves_what_was_flushed(tmp_path, ros_process, private_domain):
                                 env=env) for s in bags}
     node, frames, legs, chatter = _publishers(context)
     for proc in procs.values():
-        _wait_matched(proc, [frames, *legs])
+        _wait_matched(proc, [frames, *legs], subscribers=len(procs))
     _publish(frames, legs, chatter, 1000)
     # let each recorder take in all 3000 (a loaded machine delays it), then > 2 flushes
     deadline = time.monotonic() + 20.0
