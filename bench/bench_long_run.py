@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_loop import (CONFIG, Monitor, Proc, cpu_seconds, executable, load_text,  # noqa: E402
+from bench_loop import (CONFIG, Monitor, bench_process, cpu_seconds, executable, load_text,  # noqa: E402
                         parse_done, rss_mb, wait_for_output)
 
 RATE_HZ = 1000.0            # config/sim_realtime.yaml
@@ -75,7 +75,7 @@ def long_run(start, exes, seconds, monitor, warmup=5.0, force_limit=50.0, probe=
     """Run the free-running loop for `seconds` and return its figures (a dict).
 
     start(cmd, name) starts a process and returns an object with pid, poll(), output(),
-    stop() (bench_loop.Proc, or the tests' ros_process fixture); exes = {'sim': path,
+    stop() (bench_loop.bench_process, or the tests' ros_process fixture); exes = {'sim': path,
     'controller': path}; monitor = bench_loop.Monitor; probe = CommandProbe or None.
     """
     if block_s is None:
@@ -202,7 +202,7 @@ def main():
         if not loads or t - loads[-1][0] >= 60.0:
             loads.append((t, os.getloadavg()[0]))
     try:
-        result = long_run(lambda cmd, name: Proc(cmd, name, log_dir), exes, seconds, monitor,
+        result = long_run(lambda cmd, name: bench_process(cmd, name, log_dir), exes, seconds, monitor,
                           warmup=args.warmup, force_limit=args.force_limit,
                           probe=probe, progress=progress)
     finally:

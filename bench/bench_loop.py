@@ -40,13 +40,14 @@ import argparse
 import os
 import re
 import shutil
-import signal
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+from iso_plant_sim.processes import NodeProcess
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 CONFIG = REPO_ROOT / 'config'
@@ -56,48 +57,11 @@ SIM_STATUS_NAME = 'iso_plant_sim: loop'
 
 
 # -- processes ------------------------------------------------------------------------------
-class Proc:
-    """A subprocess in its own process group (pgid = pid), output to a log file; the same
-    interface as the tests' conftest RosProcess (pid, poll, output, stop)."""
-
-    def __init__(self, cmd, name, log_dir):
-        self.cmd = [str(c) for c in cmd]
-        self.name = name
-        self.log_path = Path(log_dir) / f'{name}-{time.monotonic_ns()}.log'
-        self._log = open(self.log_path, 'wb')
-        env = dict(os.environ, PYTHONUNBUFFERED='1')
-        self.popen = subprocess.Popen(self.cmd, env=env, stdin=subprocess.DEVNULL,
-                                      stdout=self._log, stderr=subprocess.STDOUT,
-                                      start_new_session=True)
-        self.pid = self.popen.pid
-
-    def poll(self):
-        return self.popen.poll()
-
-    @property
-    def returncode(self):
-        return self.popen.returncode
-
-    def output(self):
-        if not self._log.closed:
-            self._log.flush()
-        return self.log_path.read_text(errors='replace')
-
-    def stop(self, timeout=5.0):
-        """SIGINT to the group this object created, then SIGKILL to the same group."""
-        for sig in (signal.SIGINT, signal.SIGKILL):
-            try:
-                os.killpg(self.pid, sig)
-            except ProcessLookupError:
-                break
-            try:
-                self.popen.wait(timeout=timeout)
-                break
-            except subprocess.TimeoutExpired:
-                continue
-        self.popen.wait()
-        self._log.close()
-        return self.popen.returncode
+def bench_process(cmd, name, log_dir):
+    """A node process of the bench (iso_plant_sim.processes.NodeProcess), logging into
+    log_dir; the tests pass their ros_process fixture instead, with the same interface."""
+    return NodeProcess(cmd, Path(log_dir) / f'{name}-{time.monotonic_ns()}.log',
+                       env=dict(os.environ, PYTHONUNBUFFERED='1'), name=name)
 
 
 def executable(name):
@@ -108,15 +72,11 @@ def executable(name):
 
 
 def wait_for_output(proc, text, timeout=30.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if text in proc.output():
-            return
-        if proc.poll() is not None:
-            break
-        time.sleep(0.05)
-    raise RuntimeError(f'{proc.name}: {text!r} not seen in {timeout} s '
-                       f'(exit {proc.poll()}):\n{proc.output()[-3000:]}')
+    """proc.wait_for_output, its timeout as the RuntimeError the bench reports per run."""
+    try:
+        proc.wait_for_output(text, timeout)
+    except TimeoutError as error:
+        raise RuntimeError(str(error)) from None
 
 
 # -- /proc ------------------------------------------------------------------------------------
@@ -255,7 +215,7 @@ def sim_realtime_args(rate, duration, standard_topics, wait_subscribers):
 def realtime_run(monitor, start, rate, seconds, input_path, standard_topics, mode,
                  force_limit, warmup=3.0):
     """One free-running run: the controller, then the simulator for warmup + seconds.
-    `start(cmd, name)` starts a process (Proc here, the ros_process fixture in tests)."""
+    `start(cmd, name)` starts a process (bench_process here, the ros_process fixture in tests)."""
     monitor.reset()
     controller = start([executable('iso_controller_node'),
                         *controller_args(rate, input_path, mode, force_limit)],
@@ -401,7 +361,7 @@ def main():
     monitor = Monitor()
 
     def start(cmd, name):
-        return Proc(cmd, name, log_dir)
+        return bench_process(cmd, name, log_dir)
 
     try:
         if args.only != 'lockstep':

@@ -26,12 +26,12 @@ import hashlib
 import ipaddress
 import os
 import signal
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
+
+from iso_plant_sim.processes import NodeProcess
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 # Test helper modules (loop_probe, ...) import by name from test/helpers.
@@ -150,65 +150,26 @@ def installed_executable(package, name):
     return str(path)
 
 
-class RosProcess:
-    """A subprocess in its own process group, its output in a log file."""
+class RosProcess(NodeProcess):
+    """A node process (iso_plant_sim.processes) that teardown stops even if a test does
+    not; its waits fail the test (AssertionError) instead of raising TimeoutError."""
 
     def __init__(self, cmd, name, env, log_path, cwd=None):
-        self.cmd = [str(c) for c in cmd]
-        self.name = name
-        self.log_path = Path(log_path)
-        self._log = open(self.log_path, 'wb')
-        self.popen = subprocess.Popen(
-            self.cmd, env=env, cwd=cwd, stdin=subprocess.DEVNULL,
-            stdout=self._log, stderr=subprocess.STDOUT,
-            start_new_session=True)  # new session => new process group, pgid = pid
-        self.pid = self.popen.pid
+        super().__init__(cmd, log_path, env=env, cwd=cwd, name=name)
         _LIVE.add(self)
 
-    def poll(self):
-        return self.popen.poll()
-
-    @property
-    def returncode(self):
-        return self.popen.returncode
-
-    def output(self):
-        self._log.flush()
-        return self.log_path.read_text(errors='replace')
-
     def wait_for_output(self, text, timeout=15.0):
-        """Wait until `text` appears in the output; fail if the process dies first."""
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if text in self.output():
-                return
-            if self.poll() is not None:
-                break
-            time.sleep(0.05)
-        raise AssertionError(
-            f'{self.name}: {text!r} not seen in {timeout} s (exit code {self.poll()}); '
-            f'output:\n{self.output()}')
-
-    def _signal_group(self, sig):
         try:
-            os.killpg(self.pid, sig)
-            return True
-        except ProcessLookupError:
-            return False
+            super().wait_for_output(text, timeout)
+        except TimeoutError as error:
+            raise AssertionError(str(error)) from None
+
+    _signal_group = NodeProcess.signal_group
 
     def stop(self, timeout=5.0):
-        """SIGINT to the whole group, then SIGKILL after `timeout`. Returns the exit code."""
-        if self._signal_group(signal.SIGINT):
-            try:
-                self.popen.wait(timeout=timeout)
-            except subprocess.TimeoutExpired:
-                pass
-            # children the leader left behind, or a leader that ignored SIGINT
-            self._signal_group(signal.SIGKILL)
-        self.popen.wait()
-        self._log.close()
+        code = super().stop(timeout)
         _LIVE.discard(self)
-        return self.popen.returncode
+        return code
 
 
 _LIVE = set()

@@ -17,8 +17,6 @@ import argparse
 import json
 import os
 import shutil
-import signal
-import subprocess
 import sys
 import tempfile
 import time
@@ -33,6 +31,7 @@ from iso_controller.core.rig import RigError, default_rig_path, load_rig
 from iso_controller.core.settings import ControllerSettings
 
 from . import demo_report
+from .processes import NodeProcess
 
 #: (name, controller mode, settle time s): the open loop rings for seconds (passive damping
 #: ~0.4 % at 42 Hz), the closed loops settle in well under a second.
@@ -51,31 +50,6 @@ def executable(package: str, name: str) -> str:
     if not os.access(path, os.X_OK):
         raise SystemExit(f'iso_demo: {path} is not an executable: rebuild the workspace')
     return str(path)
-
-
-class Process:
-    """A node process in its own process group, output to a log file."""
-
-    def __init__(self, cmd, log_path: Path):
-        self.log_path = log_path
-        self._log = open(log_path, 'wb')
-        self.popen = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=self._log,
-                                      stderr=subprocess.STDOUT, start_new_session=True)
-
-    def stop(self, timeout: float = 5.0) -> int:
-        if self.popen.poll() is None:
-            os.killpg(self.popen.pid, signal.SIGINT)
-            try:
-                self.popen.wait(timeout=timeout)
-            except subprocess.TimeoutExpired:
-                os.killpg(self.popen.pid, signal.SIGKILL)
-                self.popen.wait()
-        self._log.close()
-        return self.popen.returncode
-
-    def tail(self, lines: int = 15) -> str:
-        self._log.flush()
-        return '\n'.join(self.log_path.read_text(errors='replace').splitlines()[-lines:])
 
 
 def run_case(name: str, mode: str, settle_s: float, args, model, workdir: Path,
@@ -107,15 +81,15 @@ def run_case(name: str, mode: str, settle_s: float, args, model, workdir: Path,
         shutil.rmtree(bag)
     processes = []
     try:
-        processes.append(Process([executable('iso_controller', 'iso_controller_node'),
+        processes.append(NodeProcess([executable('iso_controller', 'iso_controller_node'),
                                   '--ros-args', '--params-file',
                                   str(workdir / f'{tag}_controller.yaml')],
                                  workdir / f'{tag}_controller.log'))
-        recorder = Process([executable('iso_daq_bridge', 'iso_record'), str(bag),
+        recorder = NodeProcess([executable('iso_daq_bridge', 'iso_record'), str(bag),
                             '--storage', args.storage, '--progress-s', '2'],
                            workdir / f'{tag}_recorder.log')
         processes.append(recorder)
-        sim = Process([executable('iso_plant_sim', 'iso_plant_sim'), '--ros-args',
+        sim = NodeProcess([executable('iso_plant_sim', 'iso_plant_sim'), '--ros-args',
                        '--params-file', str(workdir / f'{tag}_sim.yaml')],
                       workdir / f'{tag}_sim.log')
         processes.append(sim)
