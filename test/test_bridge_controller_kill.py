@@ -33,7 +33,10 @@ def test_killed_controller_on_the_rig_path(ros_process, private_domain, tmp_path
     controller_cmd = [installed_executable('iso_controller', 'iso_controller_node'),
                       '--ros-args', '-p', f'sample_rate_hz:={FS}', '-p', 'lowpass_hz:=150.0',
                       '-p', 'loop_delay_samples:=1', '-p', 'input:=frame',
-                      '-p', 'mode:=decentralized']
+                      '-p', 'mode:=decentralized',
+                      # r from its own command: the bridge's applied_force is the newest volts
+                      # sent, a sample early for a free-running target (docs/safety.md)
+                      '-p', 'use_applied_force:=false']
     controller = ros_process(controller_cmd, env=env)
     controller.wait_for_output('decentralized control')
     time.sleep(1.0)                                   # let it match the bridge
