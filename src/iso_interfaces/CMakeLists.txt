@@ -11,6 +11,8 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/ControllerStatus.msg"
   "msg/SensorFrame.msg"
   "msg/BridgeStatus.msg"
+  "msg/SensorFrameBatch.msg"
+  "msg/ActuatorCommandBatch.msg"
   "srv/SetPayload.srv"
   DEPENDENCIES std_msgs geometry_msgs
 )
