@@ -36,6 +36,10 @@ RIG_FRAME = 'rig'
 
 SENSOR_FRAME_TOPIC = 'sensor_frame'
 ACTUATOR_COMMAND_TOPIC = 'actuator_command'
+#: Every sample of an in-process loop (iso_rig, iso_sim_rig), in batches published off the
+#: loop; the per-sample topics above then carry every N-th sample only.
+SENSOR_FRAME_BATCH_TOPIC = 'sensor_frame_batch'
+ACTUATOR_COMMAND_BATCH_TOPIC = 'actuator_command_batch'
 CONTROLLER_STATUS_TOPIC = 'controller/status'
 DIAGNOSTICS_TOPIC = '/diagnostics'
 CLOCK_TOPIC = '/clock'
@@ -51,6 +55,8 @@ MESSAGE_TYPES = {
     PAYLOAD_IMU_TOPIC: 'sensor_msgs/msg/Imu',
     SENSOR_FRAME_TOPIC: 'iso_interfaces/msg/SensorFrame',
     ACTUATOR_COMMAND_TOPIC: 'iso_interfaces/msg/ActuatorCommand',
+    SENSOR_FRAME_BATCH_TOPIC: 'iso_interfaces/msg/SensorFrameBatch',
+    ACTUATOR_COMMAND_BATCH_TOPIC: 'iso_interfaces/msg/ActuatorCommandBatch',
     CONTROLLER_STATUS_TOPIC: 'iso_interfaces/msg/ControllerStatus',
     DIAGNOSTICS_TOPIC: 'diagnostic_msgs/msg/DiagnosticArray',
     CLOCK_TOPIC: 'rosgraph_msgs/msg/Clock',
