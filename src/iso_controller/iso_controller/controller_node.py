@@ -34,10 +34,11 @@ from . import topics
 from .topics import set_stamp, stamp_to_ns
 from .core.mechanism import mechanism_model
 from .core.rig import RigError, default_rig_path, load_rig, validate_payload
-from .core.settings import MODES, ControllerSettings, SettingsError, build_gains, build_law
-from .core.controller import DiscreteController
+from .core.settings import (MODES, ControllerSettings, SettingsError, build_gains, build_law,
+                            controller_for)
 from .sample_join import DUPLICATE, JoinedSample, SampleJoiner
-from .supervisor import HOLD, RESUME, RUN, Supervisor, SupervisorConfig
+from .core.supervisor import HOLD, RESUME, RUN, Supervisor, SupervisorConfig
+from .loop_publisher import LoopPublisher
 from .timing import RecentTimes
 
 _DOUBLE = ParameterType.PARAMETER_DOUBLE
@@ -71,12 +72,15 @@ SETTING_PARAMETERS = {
 
 #: The safety supervisor's parameters (supervisor.SupervisorConfig): name -> (type, default,
 #: description, range).
+_SUPERVISOR_DEFAULTS = SupervisorConfig()
 SUPERVISOR_PARAMETERS = {
-    'dropout_samples': (_INTEGER, 10, 'a leg without a valid force for this many samples is a '
+    'dropout_samples': (_INTEGER, _SUPERVISOR_DEFAULTS.dropout_samples,
+                        'a leg without a valid force for this many samples is a '
                         'fault: zero force until recovery', (1, 1000000)),
-    'recovery_samples': (_INTEGER, 10, 'complete samples in a row that end a fault',
-                         (1, 1000000)),
-    'fault_force_n': (_DOUBLE, 10000.0, 'a command beyond this is taken for a diverging loop: '
+    'recovery_samples': (_INTEGER, _SUPERVISOR_DEFAULTS.recovery_samples,
+                         'complete samples in a row that end a fault', (1, 1000000)),
+    'fault_force_n': (_DOUBLE, _SUPERVISOR_DEFAULTS.fault_force_n,
+                      'a command beyond this is taken for a diverging loop: '
                       'zero force and a fault, N (0: no check)', (0.0, 1.0e6)),
 }
 
@@ -107,8 +111,14 @@ def mode_name(value) -> str:
 
 
 class ControllerNode(Node):
+    """The controller's ROS interface. On its own (iso_controller_node) it runs the law in
+    its subscription callbacks (input legs or frame). Given a runtime_factory (iso_rig,
+    iso_sim_rig) the law runs in an in-process loop (core/loop.py) instead: the factory
+    gets the node's controller and supervisor and returns the LoopRuntime; this node then
+    keeps its whole interface (parameters, services, status, diagnostics) and hands every
+    change to the loop at a sample boundary, and publishes the loop's records."""
 
-    def __init__(self, **kwargs):
+    def __init__(self, runtime_factory=None, **kwargs):
         super().__init__('iso_controller', **kwargs)
         defaults = ControllerSettings()
         for name, (kind, text, bounds, read_only) in SETTING_PARAMETERS.items():
@@ -117,9 +127,11 @@ class ControllerNode(Node):
         self.declare_parameter('rig_file', '', ParameterDescriptor(
             type=_STRING, description='rig YAML (empty: the default rig shipped with '
             'iso_controller); changing it reloads the model'))
-        self.declare_parameter('input', 'legs', ParameterDescriptor(
+        self.declare_parameter('input', 'in_process' if runtime_factory else 'legs',
+                               ParameterDescriptor(
             type=_STRING, read_only=True, description='legs: join the six WrenchStamped '
-            'topics by stamp; frame: the compact sensor_frame topic'))
+            'topics by stamp; frame: the compact sensor_frame topic; in_process: the law '
+            'runs in the rig process\'s own loop (iso_rig, iso_sim_rig; set by them)'))
         self.declare_parameter('use_applied_force', True, ParameterDescriptor(
             type=_BOOL, description='input frame: take the passive leg force from the '
             "frame's applied_force (what the rig applied) rather than from this node's own "
@@ -134,7 +146,7 @@ class ControllerNode(Node):
         self._rig = self._load_rig(self.get_parameter('rig_file').value)
         self._model = mechanism_model(self._rig)
         law = build_law(self._model, self._settings)         # SettingsError: refuse to start
-        self._controller = self._new_controller(law, self._settings)
+        self._controller = controller_for(law, self._settings)
         self._pending = None        # (settings, rig, model, law) validated, not yet applied
 
         self._period_ns = period_ns = 1e9 / self._settings.sample_rate_hz
@@ -148,14 +160,36 @@ class ControllerNode(Node):
         self._sample_index = 0
         self._input = self.get_parameter('input').value
         self._use_applied_force = self.get_parameter('use_applied_force').value
-        if self._input not in ('legs', 'frame'):
-            raise SettingsError(f"input must be 'legs' or 'frame', got {self._input!r}")
+        if (self._input == 'in_process') != (runtime_factory is not None):
+            raise SettingsError(f"input must be 'legs' or 'frame', got {self._input!r}"
+                                if runtime_factory is None else
+                                "input is 'in_process' in a rig process")
+        self._runtime = None
+        if runtime_factory is not None:
+            self._runtime = runtime_factory(self._controller, self._supervisor)
 
         qos = QoSProfile(depth=topics.SAMPLE_QUEUE_DEPTH,
                          reliability=ReliabilityPolicy.RELIABLE)
-        self._command_pub = self.create_publisher(ActuatorCommand,
-                                                  topics.ACTUATOR_COMMAND_TOPIC, qos)
-        if self._input == 'legs':
+        self._command_pub = None
+        if self._runtime is None:
+            self._command_pub = self.create_publisher(ActuatorCommand,
+                                                      topics.ACTUATOR_COMMAND_TOPIC, qos)
+        self._loop_publisher = None
+        if self._input == 'in_process':
+            # The loop reads the rig itself; this node publishes its records off the loop.
+            self.declare_parameter('per_sample_topics_every', 100, _descriptor(
+                'per_sample_topics_every', _INTEGER, 'publish every N-th sample on '
+                'sensor_frame, actuator_command and the standard topics (every sample is '
+                'on the batch topics); 0: batches only', (0, 1000000), True))
+            self.declare_parameter('publish_period_s', 0.01, _descriptor(
+                'publish_period_s', _DOUBLE, 'how often the loop\'s records are published, s',
+                (0.001, 1.0), True))
+            self._loop_publisher = LoopPublisher(
+                self, self._runtime.records,
+                every=self.get_parameter('per_sample_topics_every').value)
+            self.create_timer(self.get_parameter('publish_period_s').value,
+                              self.publish_loop_records)
+        elif self._input == 'legs':
             for leg, topic in enumerate(topics.LEG_FORCE_TOPICS):
                 self.create_subscription(WrenchStamped, topic,
                                          self._leg_callback(leg), qos)
@@ -189,12 +223,6 @@ class ControllerNode(Node):
     @staticmethod
     def _load_rig(path: str):
         return load_rig(path or default_rig_path())
-
-    @staticmethod
-    def _new_controller(law, settings: ControllerSettings) -> DiscreteController:
-        return DiscreteController(law, loop_delay_samples=int(settings.loop_delay_samples),
-                                  delay_compensation=bool(settings.delay_compensation),
-                                  force_limit=float(settings.force_limit_n) or None)
 
     # -- the per-sample path --------------------------------------------------------------
     def _leg_callback(self, leg: int):
@@ -264,6 +292,83 @@ class ControllerNode(Node):
         if self._period_ns < age_ns < 10_000_000_000:
             self._late += 1
 
+    # -- the in-process loop's side ------------------------------------------------------
+    @property
+    def runtime(self):
+        """The in-process LoopRuntime, or None when the law runs on topics."""
+        return self._runtime
+
+    def publish_loop_records(self) -> None:
+        """Publish what the loop recorded and log what it reported (ROS thread)."""
+        self._loop_publisher.drain()
+        events = self._runtime.events
+        announce = False
+        while events:
+            level, text = events.popleft()
+            (self.get_logger().error if level == 'error' else self.get_logger().info)(text)
+            announce = announce or level == 'error'
+        if announce:
+            self._publish_status()
+
+    def _publish_loop_status(self) -> None:
+        rt = self._runtime
+        c = rt.counters
+        status = ControllerStatus()
+        status.header.stamp = self.get_clock().now().to_msg()
+        status.header.frame_id = topics.RIG_FRAME
+        s = self._settings
+        status.mode = s.mode
+        status.eta = float(s.eta)
+        status.corner_frequency_hz = float(s.corner_frequency_hz)
+        status.damping_ratio = float(s.damping_ratio)
+        status.sample_rate_hz = float(s.sample_rate_hz)
+        self._fill_model_fields(status)
+        status.samples = c.samples
+        status.late_samples = c.answered - c.within_period
+        status.missing_samples = c.missed
+        status.dropped_messages = rt.records.lost
+        p50, p99, p100 = rt.latency_percentiles(50, 99, 100)
+        status.compute_time_median_us = p50 / 1e3
+        status.compute_time_max_us = p100 / 1e3
+        # Measured: a command sent within its period acts from the next sample on.
+        status.loop_delay_samples = float(int(p50 // rt.period_ns) + 1) if c.answered else 0.0
+        status.safe_state = rt.supervisor.in_fault
+        status.fault = rt.supervisor.reason
+        self._status_pub.publish(status)
+
+        values = dict(dataclasses.asdict(c), records_lost=rt.records.lost,
+                      held_total=rt.supervisor.held_samples,
+                      latency_p50_us=f'{p50 / 1e3:.1f}', latency_p99_us=f'{p99 / 1e3:.1f}')
+        new = {k: v - self._reported.get(k, 0) for k, v in values.items()
+               if isinstance(v, int)}
+        self._reported = {k: v for k, v in values.items() if isinstance(v, int)}
+        problems = [f'{new[k]} {text}' for k, text in (
+            ('missed', 'samples missed (a newer one was waiting)'),
+            ('held', 'samples answered by holding the last command'),
+            ('write_failures', 'commands that could not be sent'),
+            ('changes_failed', 'changes not applied'),
+            ('records_lost', 'records lost before publishing')) if new.get(k)]
+        late = new['answered'] - new['within_period']
+        if late:
+            problems.append(f'{late} commands later than one period')
+        diag = DiagnosticStatus(name='iso_controller: loop', hardware_id=self._rig.name)
+        if rt.supervisor.in_fault:
+            diag.level = DiagnosticStatus.ERROR
+            problems.insert(0, f'FAULT, zero force: {rt.supervisor.reason}')
+        elif not rt.running:
+            diag.level = DiagnosticStatus.ERROR
+            problems.insert(0, 'the loop is not running')
+        else:
+            diag.level = DiagnosticStatus.WARN if problems else DiagnosticStatus.OK
+        diag.message = '; '.join(problems) or f'{s.mode} control running in-process'
+        diag.values = [KeyValue(key=k, value=str(v)) for k, v in (
+            ('mode', s.mode), ('state', rt.supervisor.state), ('fault', rt.supervisor.reason),
+            ('faults', rt.supervisor.faults), *values.items())]
+        array = DiagnosticArray()
+        array.header.stamp = status.header.stamp
+        array.status = [diag]
+        self._diag_pub.publish(array)
+
     def _announce_fault(self) -> None:
         self.get_logger().error(f'fault: {self._supervisor.reason}; commanding zero force')
         self._publish_status()
@@ -297,7 +402,11 @@ class ControllerNode(Node):
             if parameter.name == 'use_applied_force':
                 self._use_applied_force = parameter.value
         if {p.name for p in parameters} & set(SUPERVISOR_PARAMETERS):
-            self._supervisor.config = self._supervisor_config()
+            config = self._supervisor_config()
+            if self._runtime is not None:
+                self._runtime.submit(lambda rt: setattr(rt.supervisor, 'config', config))
+            else:
+                self._supervisor.config = config
         if self._pending is None:
             return
         settings, rig, model, law = self._pending
@@ -311,15 +420,40 @@ class ControllerNode(Node):
 
     def _install(self, settings, rig, model, law, restart: bool = False) -> None:
         """Switch to a new law without a bump (the core's swap_law), or restart if the
-        command pipeline itself changes length (loop_delay_samples)."""
-        if restart:
-            self._controller = self._new_controller(law, settings)
+        command pipeline itself changes length (loop_delay_samples). In-process, the
+        expensive half is done here and the loop commits it at a sample boundary."""
+        if self._runtime is not None:
+            self._hand_to_loop(settings, law, restart)
+        elif restart:
+            self._controller = controller_for(law, settings)
             self._controller.restart()
         else:
             self._controller.delay_compensation = bool(settings.delay_compensation)
             self._controller.force_limit = float(settings.force_limit_n) or None
             self._controller.swap_law(law)
         self._settings, self._rig, self._model = settings, rig, model
+
+    def _hand_to_loop(self, settings, law, restart: bool) -> None:
+        runtime = self._runtime
+        if restart:
+            fresh = controller_for(law, settings)
+            fresh.restart()
+            runtime.submit(lambda rt: rt.replace_controller(fresh))
+            return
+        compensation = bool(settings.delay_compensation)
+        limit = float(settings.force_limit_n) or None
+        prepared = runtime.controller.prepare_swap(law)
+
+        def change(rt):
+            controller = rt.controller
+            controller.delay_compensation = compensation
+            controller.force_limit = limit
+            try:
+                controller.commit_swap(prepared)
+            except ValueError:           # the controller was replaced meanwhile: in full
+                controller.swap_law(law)
+
+        runtime.submit(change)
 
     # -- services ---------------------------------------------------------------------------
     def _on_set_payload(self, request, response):
@@ -372,6 +506,9 @@ class ControllerNode(Node):
 
     # -- status -------------------------------------------------------------------------------
     def _publish_status(self) -> None:
+        if self._runtime is not None:
+            self._publish_loop_status()
+            return
         counters = self._joiner.counters
         status = ControllerStatus()
         status.header.stamp = self.get_clock().now().to_msg()

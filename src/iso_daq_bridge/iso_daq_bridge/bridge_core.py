@@ -83,6 +83,7 @@ class Sample:
     payload_accel: np.ndarray
     saturated: bool
     applied_force: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(6))
+    session: int = 0
 
 
 Output = collections.namedtuple('Output', 'answered_sequence session volts flags')
@@ -106,6 +107,10 @@ class BridgeEngine:
         self.last_applied = None       # (session, sequence) of the newest command applied
         self.newest = None             # (session, sequence) of the newest accepted frame
         self._last_sample = None       # ((session, sequence), Sample) last published
+        # What the outputs held when the previous frame arrived: a free-running target
+        # applies the newest command it has at its tick n over [n, n+1), so frame n+1's
+        # interval was driven by what we had sent before frame n arrived.
+        self._held_at_previous = None
         self.saturated_channels = np.zeros(calibration.channel_count, dtype=np.int64)
         self.counters = collections.Counter()
         for reason in protocol.REJECT_REASONS:
@@ -142,9 +147,11 @@ class BridgeEngine:
         """A decoded sensor frame -> (Sample to publish or None, [Output])."""
         c = self.counters
         c['frames_received'] += 1
-        # What the target held over the interval that ended with this frame: the newest
-        # volts sent (protocol v1 has no read-back), as leg forces for the controller's r.
-        held = self.calibration.volts_to_newtons(self.limiter.last)
+        # What the target held over the interval that ended with this frame (protocol v1 has
+        # no read-back), as leg forces for the controller's r. Lockstep: the answer to the
+        # previous frame, the newest volts sent. Free-running: what was newest when the
+        # previous frame arrived (see _held_at_previous).
+        held_now = self.limiter.last
         if frame.values.size != self.calibration.channel_count:
             self.reject('wrong_channel_count')
             c['frames_received'] -= 1
@@ -167,6 +174,11 @@ class BridgeEngine:
                 c['samples_republished'] += 1
                 return last[1], []
             return None, []
+        lockstep = bool(frame.flags & protocol.FLAG_LOCKSTEP)
+        held_v = held_now if lockstep or self._held_at_previous is None \
+            else self._held_at_previous
+        self._held_at_previous = held_now
+        held = self.calibration.volts_to_newtons(held_v)
         if verdict.restarted:
             self._stamps.clear()
             self._answers.clear()
@@ -204,7 +216,7 @@ class BridgeEngine:
             self._awaiting = (frame.session, frame.sequence, now_s)
         c['samples_published'] += 1
         sample = Sample(frame.sequence, stamp, physical[0:6], physical[6:12], physical[12:18],
-                        any_saturated, held)
+                        any_saturated, held, frame.session)
         self._last_sample = ((frame.session, frame.sequence), sample)
         return sample, outputs
 
@@ -230,6 +242,16 @@ class BridgeEngine:
         if key is None:
             c['commands_unmatched'] += 1
             return []
+        return self._command(key, force, safe_state)
+
+    def answer(self, session: int, sequence: int, force, safe_state: bool):
+        """The in-process loop's command for the sample (session, sequence) it read, with no
+        stamp in between (the sample's identity is the target's own) -> [Output]."""
+        self.counters['commands_received'] += 1
+        return self._command((session, sequence), force, safe_state)
+
+    def _command(self, key, force, safe_state: bool):
+        c = self.counters
         try:
             force = check_command(force, 6)
         except CommandRefused as exc:
@@ -237,7 +259,7 @@ class BridgeEngine:
             self.last_refusal = str(exc)
             return []
         applied = self.last_applied
-        if key[0] != self.newest[0] or (applied is not None and key[0] == applied[0]
+        if self.newest is None or key[0] != self.newest[0] or (applied is not None and key[0] == applied[0]
                                         and key[1] <= applied[1]):
             # answers a sample a command was already applied for, or an older one (the
             # bridge's own WATCHDOG/HOLD answers do not count: a fresh command wins)
@@ -262,6 +284,20 @@ class BridgeEngine:
             self._answers.popitem(last=False)
         self.counters['commands_sent'] += 1
         return out
+
+    def hold_deadline(self) -> float | None:
+        """When (time.monotonic s) the unanswered lockstep frame gets its HOLD, or None."""
+        if self._awaiting is None or self.config.command_timeout_s <= 0:
+            return None
+        return self._awaiting[2] + self.config.command_timeout_s
+
+    def safe_outputs(self):
+        """[Output] driving the outputs to zero (SAFE) for the newest frame, at shutdown;
+        [] before any frame."""
+        if self.newest is None:
+            return []
+        return [self._answer(self.newest[0], self.newest[1], self.limiter.zero(),
+                             protocol.FLAG_SAFE)]
 
     # -- reporting ------------------------------------------------------------------------
     def status(self) -> dict:

@@ -17,6 +17,7 @@ See docs/daq_bridge.md for the parameters.
 
 from __future__ import annotations
 
+import contextlib
 import signal
 import sys
 import threading
@@ -27,8 +28,7 @@ import numpy as np
 
 from iso_controller import topics
 
-from . import protocol
-from .backends import BACKENDS, BackendError
+from .backends import BACKENDS, BackendError, OutputSender
 from .bridge_core import BridgeConfig, BridgeEngine
 from .calibration import CalibrationError, load_calibration
 
@@ -136,7 +136,12 @@ class _LatencyLog:
 
 
 class BridgeNode:
-    def __init__(self, context, args=None):
+    """The bridge's ROS side. in_process=False (iso_daq_bridge): publishes the samples and
+    takes actuator_command from a controller process. in_process=True (iso_rig): the
+    engine and backend serve the in-process loop (loop_io.BridgeLoopIO); this node only
+    reports status and diagnostics, and takes no command from the graph."""
+
+    def __init__(self, context, args=None, in_process: bool = False):
         import rclpy
         from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
         from diagnostic_msgs.msg import DiagnosticArray
@@ -170,6 +175,25 @@ class BridgeNode:
             raise BackendError(f'parameters: {exc}') from None
         self.backend = self._make_backend(p)
         self.backend.open()
+        self.sender = OutputSender(self.backend)
+        self.in_process = in_process
+        self.status_pub = node.create_publisher(BridgeStatus, 'bridge/status', 10)
+        self.diag_pub = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS_TOPIC, 10)
+        self._status_cls = BridgeStatus
+        self.sensor_latency = _Latency()
+        self.command_latency = _Latency()
+        self._last_report = {}
+        self.last_state = None
+        if in_process:
+            # The loop thread alone drives the engine; reports read its counters as they
+            # are (plain ints under the GIL), so nothing here can make the loop wait.
+            self.lock = contextlib.nullcontext()
+            self.latency_log = None
+            node.get_logger().info(
+                f"iso_daq_bridge (in-process loop): {self.backend.describe()}, calibration "
+                f"{self.calibration.name}, bias window {self.engine.bias.window} samples, "
+                f"watchdog {config.watchdog_samples} samples")
+            return
 
         qos = QoSProfile(depth=topics.SAMPLE_QUEUE_DEPTH, history=HistoryPolicy.KEEP_LAST,
                          reliability=ReliabilityPolicy.RELIABLE)
@@ -183,8 +207,6 @@ class BridgeNode:
                          for t in topics.LEG_FORCE_TOPICS]
         self.base_pub = node.create_publisher(Imu, topics.BASE_IMU_TOPIC, qos)
         self.payload_pub = node.create_publisher(Imu, topics.PAYLOAD_IMU_TOPIC, qos)
-        self.status_pub = node.create_publisher(BridgeStatus, 'bridge/status', 10)
-        self.diag_pub = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS_TOPIC, 10)
         node.create_subscription(ActuatorCommand, topics.ACTUATOR_COMMAND_TOPIC,
                                  self._on_command, qos)
         self._frame_msg = SensorFrame()
@@ -202,14 +224,8 @@ class BridgeNode:
             msg.orientation_covariance[0] = -1.0
             msg.angular_velocity_covariance[0] = -1.0
             self._imus.append(msg)
-        self._status_cls = BridgeStatus
-        self._counter = 0
         self.lock = threading.Lock()
-        self.sensor_latency = _Latency()
-        self.command_latency = _Latency()
         self.latency_log = _LatencyLog() if p['latency_log_file'] else None
-        self._last_report = {}
-        self._last_state = None
         node.get_logger().info(
             f"iso_daq_bridge ready: {self.backend.describe()}, calibration "
             f"{self.calibration.name} ({self.calibration.channel_count} inputs, "
@@ -230,9 +246,7 @@ class BridgeNode:
     # -- paths ----------------------------------------------------------------------------
     def _write(self, outputs):
         """Send outputs to the backend; call with self.lock held."""
-        for out in outputs:
-            if self.backend.write(out, self._counter):
-                self._counter += 1
+        self.sender.send(outputs)
 
     def _on_command(self, msg):
         start = time.time_ns()
@@ -384,20 +398,16 @@ class BridgeNode:
         deadline of an unanswered lockstep frame, at most 10 ms (shutdown, watchdog)."""
         now = time.monotonic()
         wait = min(0.01, next_report - now)
-        awaiting = self.engine._awaiting
-        timeout = self.engine.config.command_timeout_s
-        if awaiting is not None and timeout > 0:
-            wait = min(wait, awaiting[2] + timeout - now)
+        deadline = self.engine.hold_deadline()
+        if deadline is not None:
+            wait = min(wait, deadline - now)
         return max(wait, 0.0)
 
     def close(self):
         # Leave the outputs at zero if there is a target to tell.
         try:
-            if self.engine.newest is not None:
-                self._write([self.engine._answer(self.engine.newest[0], self.engine.newest[1],
-                                                 self.engine.limiter.zero(),
-                                                 protocol.FLAG_SAFE)])
-        except Exception:
+            self.sender.send(self.engine.safe_outputs())
+        except Exception:  # noqa: BLE001 - closing: the target's watchdog is the backstop
             pass
         self.backend.close()
         if self.latency_log is not None:
@@ -451,8 +461,8 @@ def main(argv=None):
                     ticks = engine.on_tick(now)
                     if ticks:
                         bridge._write(ticks)
-                if now >= next_report or engine.watchdog.tripped != bridge._last_state:
-                    bridge._last_state = engine.watchdog.tripped
+                if now >= next_report or engine.watchdog.tripped != bridge.last_state:
+                    bridge.last_state = engine.watchdog.tripped
                     next_report = now + period
                     bridge.report()
         finally:

@@ -271,6 +271,8 @@ class Calibration:
         self.output_matrix = np.zeros((len(self.outputs), LEGS))
         for i, o in enumerate(self.outputs):
             self.output_matrix[i, o.leg - 1] = o.volts_per_newton
+        # Inverted once: the loop converts every sample (a solve costs ~15 us, a product ~1).
+        self._output_inverse = np.linalg.inv(self.output_matrix)
         self.output_low = np.array([o.range_v[0] for o in self.outputs])
         self.output_high = np.array([o.range_v[1] for o in self.outputs])
         if self.bias_window < 0:
@@ -317,7 +319,7 @@ class Calibration:
 
     def volts_to_newtons(self, volts) -> np.ndarray:
         """DAQ output volts (output order) -> leg forces N: what the actuators apply."""
-        return np.linalg.solve(self.output_matrix, np.asarray(volts, dtype=float))
+        return self._output_inverse @ np.asarray(volts, dtype=float)
 
 
 def calibration_from_dict(data: Any, source: str = 'calibration') -> Calibration:

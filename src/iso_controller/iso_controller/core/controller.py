@@ -15,6 +15,7 @@ the sensors were sampled). Two things make the sampled loop match the continuous
 from __future__ import annotations
 
 import collections
+import dataclasses
 import math
 
 import numpy as np
@@ -22,7 +23,7 @@ import numpy as np
 from .control_law import DiscreteLaw
 from .lti import final_state
 
-__all__ = ['DiscreteController']
+__all__ = ['ControllerState', 'DiscreteController', 'PreparedSwap']
 
 
 class DiscreteController:
@@ -122,13 +123,15 @@ class DiscreteController:
             ValueError: a sensor or applied force is NaN or infinite (nothing is changed).
         """
         sensor_force = np.asarray(sensor_force, dtype=float)
-        if not np.all(np.isfinite(sensor_force)):
+        # One reduction per check: a sum is NaN or infinite exactly when an entry is (or in
+        # the practically impossible case of finite values overflowing, which is refused too).
+        if not math.isfinite(sensor_force.sum()):
             raise ValueError('sensor force is NaN or infinite')
         if applied_force is None:
             applied_force = self._commands[-1]
         else:
             applied_force = np.asarray(applied_force, dtype=float)
-            if not np.all(np.isfinite(applied_force)):
+            if not math.isfinite(applied_force.sum()):
                 raise ValueError('applied force is NaN or infinite')
         r = applied_force - sensor_force
         r_prev = r if self._r_prev is None else self._r_prev
@@ -136,7 +139,7 @@ class DiscreteController:
         r_hat = r + self.extrapolation * (r - r_prev)
         self._history[self._samples % self._history.shape[0]] = r_hat
         self._samples += 1
-        if self._ramp == 0.0 and not np.any(r_hat):
+        if self._ramp == 0.0 and not r_hat.any():
             self._ramp = None        # starting at rest: the law's output is 0, nothing to ramp
         out = self._step_matrix @ np.concatenate([self._x, r_hat])
         self._x = out[:self._n]
@@ -145,7 +148,7 @@ class DiscreteController:
         if self._offset is not None:
             command = command + self._offset
             self._offset *= self._fade
-            if np.max(np.abs(self._offset)) < 1e-9:
+            if np.abs(self._offset).max() < 1e-9:
                 self._offset = None
         if self._ramp is not None:            # after restart(): rise from zero
             command = command * self._ramp
@@ -157,14 +160,92 @@ class DiscreteController:
         self._commands.appendleft(command)
         return command
 
+    # -- state, for the lifted simulator and checkpoints ----------------------------------
+    @property
+    def is_linear(self) -> bool:
+        """True while the controller is one LTI system: no force limit, no fade, no ramp."""
+        return self.force_limit is None and self._offset is None and self._ramp is None
+
+    def state(self) -> 'ControllerState':
+        """The loop-relevant state as plain arrays (copies)."""
+        return ControllerState(law_state=self._x.copy(),
+                               commands=np.array(list(self._commands)),
+                               r_prev=None if self._r_prev is None else self._r_prev.copy(),
+                               fading=self._offset is not None)
+
+    def set_state(self, law_state, commands, r_prev, inputs=None) -> None:
+        """Continue from a state computed elsewhere (the lifted simulator): the law's state,
+        the command pipeline (newest first, loop_delay_samples + 1 rows), the last r and
+        optionally the extrapolated inputs r_hat of the samples run meanwhile (oldest first;
+        kept as the history a later law change replays)."""
+        commands = np.asarray(commands, dtype=float)
+        if commands.shape != (self.loop_delay_samples + 1, 6):
+            raise ValueError(f'commands must have shape ({self.loop_delay_samples + 1}, 6), '
+                             f'got {commands.shape}')
+        self._x = np.array(law_state, dtype=float)
+        self._commands = collections.deque([row.copy() for row in commands],
+                                           maxlen=self.loop_delay_samples + 1)
+        self._r_prev = None if r_prev is None else np.array(r_prev, dtype=float)
+        if inputs is not None:
+            inputs = np.asarray(inputs, dtype=float)
+            size = self._history.shape[0]
+            recent = inputs[-size:]
+            slots = (self._samples + np.arange(inputs.shape[0] - recent.shape[0],
+                                               inputs.shape[0])) % size
+            self._history[slots] = recent
+            self._samples += inputs.shape[0]
+
     # -- law changes ------------------------------------------------------------------------
-    def _ordered_history(self) -> np.ndarray:
-        count = min(self._samples, self._history.shape[0])
+    def _ordered_history(self, end_sample: int | None = None,
+                         margin: int = 0) -> np.ndarray:
+        """Inputs r_hat of the samples before end_sample (default: all run), oldest first;
+        margin rows at the old end are left out (they may be overwritten meanwhile)."""
+        size = self._history.shape[0]
+        end_sample = self._samples if end_sample is None else end_sample
+        count = max(0, min(end_sample, size - margin))
         if count == 0:
             return np.zeros((0, 6))
-        end = self._samples % self._history.shape[0]
-        idx = (np.arange(end - count, end)) % self._history.shape[0]
+        idx = np.arange(end_sample - count, end_sample) % size
         return self._history[idx]
+
+    def prepare_swap(self, law: DiscreteLaw, concurrent: bool = True) -> 'PreparedSwap':
+        """The expensive half of a bumpless law change, safe to run in another thread while
+        this controller keeps stepping: the new law's state after replaying the recorded
+        input up to the sample count read at the start (the last of those samples is left
+        for commit_swap, which needs the new law's output for it). commit_swap() finishes
+        at a sample boundary, replaying only the few samples run since."""
+        if law.sample_rate_hz != self._law.sample_rate_hz:
+            raise ValueError('a new law must keep the sample rate; rebuild the controller')
+        end = self._samples
+        # A stepping thread may overwrite the oldest rows while we copy: leave a margin.
+        margin = min(1000, self._history.shape[0] // 2) if concurrent else 0
+        history = self._ordered_history(end, margin=margin)
+        state = final_state(law.a, law.b, history[:-1], np.zeros(law.states))
+        return PreparedSwap(law, state, max(0, end - 1))
+
+    def commit_swap(self, prepared: 'PreparedSwap') -> None:
+        """Install a prepared law without a bump: replay the samples run since it was
+        prepared, then add the difference between the old and new outputs at the last
+        sample and fade it out with time constant blend_time_s."""
+        law = prepared.law
+        catch_up = self._samples - prepared.end_sample
+        if not 0 <= catch_up < self._history.shape[0]:
+            raise ValueError('prepared law change is stale: prepare it again')
+        state, new_output = prepared.state, np.zeros(6)
+        size = self._history.shape[0]
+        recent = self._history[np.arange(self._samples - catch_up, self._samples) % size]
+        for r_hat in recent:
+            new_output = law.c @ state + law.d @ r_hat
+            state = law.a @ state + law.b @ r_hat
+        old_output = self._last_output + (0.0 if self._offset is None else self._offset
+                                          / self._fade)
+        self._set_law(law)
+        self._x = state
+        self._last_output = new_output
+        offset = old_output - new_output
+        self._fade = math.exp(-1.0 / (self.blend_time_s * law.sample_rate_hz)) \
+            if self.blend_time_s > 0 else 0.0
+        self._offset = offset * self._fade if np.max(np.abs(offset)) > 0 else None
 
     def swap_law(self, law: DiscreteLaw) -> None:
         """Change the law without a bump in the commanded force.
@@ -173,21 +254,25 @@ class DiscreteController:
         the difference between the old and new outputs at the last sample is then added to
         the output and faded out with time constant blend_time_s.
         """
-        if law.sample_rate_hz != self._law.sample_rate_hz:
-            raise ValueError('a new law must keep the sample rate; rebuild the controller')
-        history = self._ordered_history()
-        old_output = self._last_output + (0.0 if self._offset is None else self._offset
-                                          / self._fade)
-        if len(history):
-            before_last = final_state(law.a, law.b, history[:-1], np.zeros(law.states))
-            new_output = law.c @ before_last + law.d @ history[-1]
-            new_state = law.a @ before_last + law.b @ history[-1]
-        else:
-            new_output, new_state = np.zeros(6), np.zeros(law.states)
-        self._set_law(law)
-        self._x = new_state
-        self._last_output = new_output
-        offset = old_output - new_output
-        self._fade = math.exp(-1.0 / (self.blend_time_s * law.sample_rate_hz)) \
-            if self.blend_time_s > 0 else 0.0
-        self._offset = offset * self._fade if np.max(np.abs(offset)) > 0 else None
+        self.commit_swap(self.prepare_swap(law, concurrent=False))
+
+
+@dataclasses.dataclass(frozen=True)
+class PreparedSwap:
+    """A law with its state replayed up to (not including) sample end_sample."""
+
+    law: DiscreteLaw
+    state: np.ndarray
+    end_sample: int
+
+
+@dataclasses.dataclass(frozen=True)
+class ControllerState:
+    """law_state: the law's filter states; commands: the command pipeline, newest first;
+    r_prev: the last passive force (None before the first sample); fading: a law change's
+    fade is in progress (not representable as a linear state)."""
+
+    law_state: np.ndarray
+    commands: np.ndarray
+    r_prev: np.ndarray | None
+    fading: bool

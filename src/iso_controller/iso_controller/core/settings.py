@@ -15,7 +15,7 @@ from .design import DesignError, ModalGains, decentralized_gains, isotropic_gain
 from .mechanism import MechanismModel
 
 __all__ = ['MODES', 'ControllerSettings', 'SettingsError', 'build_gains', 'build_law',
-           'build_controller', 'start_controller']
+           'build_controller', 'controller_for', 'start_controller']
 
 #: Operating modes of the controller.
 MODES = ('isotropic', 'decentralized', 'off')
@@ -149,12 +149,16 @@ def build_law(model: MechanismModel, settings: ControllerSettings) -> DiscreteLa
         raise SettingsError(str(error)) from None
 
 
-def build_controller(model: MechanismModel, settings: ControllerSettings) -> DiscreteController:
-    """A fresh DiscreteController for the settings (see build_law for the errors)."""
-    law = build_law(model, settings)
+def controller_for(law: DiscreteLaw, settings: ControllerSettings) -> DiscreteController:
+    """A fresh DiscreteController running `law` (built from these settings)."""
     return DiscreteController(law, loop_delay_samples=int(settings.loop_delay_samples),
                               delay_compensation=bool(settings.delay_compensation),
                               force_limit=float(settings.force_limit_n) or None)
+
+
+def build_controller(model: MechanismModel, settings: ControllerSettings) -> DiscreteController:
+    """A fresh DiscreteController for the settings (see build_law for the errors)."""
+    return controller_for(build_law(model, settings), settings)
 
 
 def start_controller(model: MechanismModel, settings: ControllerSettings) -> DiscreteController:

@@ -17,6 +17,7 @@ States and actions (docs/safety.md has the policy in words):
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
@@ -29,11 +30,13 @@ RUN, HOLD, ZERO, RESUME = 'run', 'hold', 'zero', 'resume'
 class SupervisorConfig:
     """dropout_samples: a leg without a valid value for this many samples is a fault;
     recovery_samples: complete samples in a row that end a fault;
-    fault_force_n: a command beyond this (N) is taken for a diverging loop (0: no check)."""
+    fault_force_n: a command beyond this (N) is taken for a diverging loop (0: no check);
+    10 kN is far beyond what a piezo leg can give and above the 1-2 kN a restart's
+    transient asks for (docs/safety.md)."""
 
     dropout_samples: int = 10
     recovery_samples: int = 10
-    fault_force_n: float = 0.0
+    fault_force_n: float = 10000.0
 
 
 class Supervisor:
@@ -46,6 +49,7 @@ class Supervisor:
         self.held_samples = 0                # samples answered with the previous command
         self._bad_run = np.zeros(legs, dtype=np.int64)
         self._good_run = 0
+        self._clean = True                   # no leg has a bad run in progress
 
     @property
     def in_fault(self) -> bool:
@@ -54,8 +58,11 @@ class Supervisor:
     def on_sample(self, valid) -> str:
         """The action for a final sample whose legs are `valid` (bool per leg)."""
         valid = np.asarray(valid, dtype=bool)
+        if self._clean and self.state == 'running' and valid.all():
+            return RUN                       # the per-sample fast path: nothing to count
         self._bad_run[valid] = 0
         self._bad_run[~valid] += 1
+        self._clean = not self._bad_run.any()
         if self.state == 'fault':
             self._good_run = self._good_run + 1 if valid.all() else 0
             if self._good_run >= self.config.recovery_samples:
@@ -75,13 +82,13 @@ class Supervisor:
 
     def check_command(self, command) -> bool:
         """False (and a fault) if the law's command is not finite or beyond fault_force_n."""
-        command = np.asarray(command, dtype=float)
-        if not np.all(np.isfinite(command)):
+        peak = float(np.abs(np.asarray(command, dtype=float)).max())   # NaN if any is NaN
+        if not math.isfinite(peak):
             self._trip('the control law produced a NaN or infinite command')
             return False
         limit = self.config.fault_force_n
-        if limit and np.max(np.abs(command)) > limit:
-            self._trip(f'command {np.max(np.abs(command)):.3g} N beyond fault_force_n '
+        if limit and peak > limit:
+            self._trip(f'command {peak:.3g} N beyond fault_force_n '
                        f'{limit:g} N: the loop is diverging')
             return False
         return True

@@ -1,0 +1,331 @@
+"""The real-time loop: read -> supervise -> law step -> write, one sample at a time. No ROS.
+
+This is the ros2_control pattern in Python: one loop owns the hardware interface (a LoopIO:
+the DAQ bridge's UDP or NI backend, or the simulated rig) and the controller, and runs in a
+thread of its own. ROS (parameters, services, publishers) stays around it, never in it:
+
+  * law changes are prepared by the ROS thread and handed in with submit(); the loop applies
+    them at the next sample boundary (a deque, so neither side waits on the other);
+  * every sample is written into a preallocated record ring (SampleRecords) that the ROS
+    thread drains and publishes in batches;
+  * events (faults, recoveries, refused changes) go out through a deque the ROS side logs.
+
+Deadlines. A sample must be answered before the next one arrives (one period). The loop
+never queues: when it finds several samples waiting (it fell behind), every one but the
+newest has missed its deadline. Policy for those: no command is written for them (the
+target holds its previous output, a zero-order hold), the law does not step on them (like
+a held sample, so its filters stay consistent), and each is recorded as MISSED. The newest
+is handled as usual. A command written later than one period after its sample's arrival
+is counted as late (not within_period).
+
+Sample identity. A LoopSample carries the source's own index (the target's sequence); the
+loop answers that object, so the IO answers exactly the sequence it read. Stamps are only
+for the records.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import time
+from typing import Callable, Protocol
+
+import numpy as np
+
+from .controller import DiscreteController
+from .supervisor import HOLD, RESUME, RUN, ZERO, Supervisor
+
+__all__ = ['ACTIONS', 'LoopIO', 'LoopRuntime', 'LoopSample', 'RecordBatch', 'SampleRecords',
+           'ACTION_RUN', 'ACTION_HOLD', 'ACTION_ZERO', 'ACTION_MISSED']
+
+#: Per-sample actions, as in iso_interfaces/ActuatorCommandBatch.
+ACTION_RUN, ACTION_HOLD, ACTION_ZERO, ACTION_MISSED = 0, 1, 2, 3
+ACTIONS = {ACTION_RUN: 'run', ACTION_HOLD: 'hold', ACTION_ZERO: 'zero',
+           ACTION_MISSED: 'missed'}
+_ACTION_OF = {RUN: ACTION_RUN, RESUME: ACTION_RUN, HOLD: ACTION_HOLD, ZERO: ACTION_ZERO}
+
+_ALL_VALID = np.ones(6, dtype=bool)
+
+
+@dataclasses.dataclass
+class LoopSample:
+    """One sensor sample as the loop sees it (SI units, legs and axes in rig order).
+
+    index: the source's sample index (the target's sequence); stamp_ns: the sample time,
+    ns; leg_force: f_s per leg, N; applied_force: the force the actuators held over the
+    interval ending at this sample, N (None: the IO cannot tell, the controller then uses
+    its own delayed command); base_accel, payload_accel: (6,) m/s^2 and rad/s^2; valid:
+    (6,) bool per leg; arrival_ns: when the sample reached this process (CLOCK_REALTIME,
+    the kernel's receive stamp where there is one); key: whatever the IO needs to answer it.
+    """
+
+    index: int
+    stamp_ns: int
+    leg_force: np.ndarray
+    applied_force: np.ndarray | None
+    base_accel: np.ndarray
+    payload_accel: np.ndarray
+    arrival_ns: int
+    valid: np.ndarray = dataclasses.field(default_factory=lambda: _ALL_VALID)
+    key: object = None
+
+
+class LoopIO(Protocol):
+    """The hardware side of the loop."""
+
+    sample_rate_hz: float
+
+    def wait(self, timeout_s: float) -> list[LoopSample]:
+        """The samples that arrived (oldest first), waiting at most timeout_s for one."""
+
+    def write(self, sample: LoopSample, force: np.ndarray, safe_state: bool) -> int:
+        """Send the command answering `sample`; returns the time it left, CLOCK_REALTIME ns
+        (0 if it could not be sent)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class RecordBatch:
+    """Consecutive records drained from a SampleRecords ring (arrays of `count` rows)."""
+
+    index: np.ndarray
+    stamp_ns: np.ndarray
+    leg_force: np.ndarray
+    applied_force: np.ndarray
+    base_accel: np.ndarray
+    payload_accel: np.ndarray
+    command: np.ndarray
+    safe_state: np.ndarray
+    action: np.ndarray
+    within_period: np.ndarray
+    latency_ns: np.ndarray
+
+    @property
+    def count(self) -> int:
+        return int(self.index.size)
+
+
+class SampleRecords:
+    """A single-producer, single-consumer ring of per-sample records.
+
+    The loop thread writes a row, then advances `written`; the draining thread copies the
+    rows up to the `written` it read and checks afterwards that the producer did not lap
+    it. Rows lost that way (a consumer more than `capacity` rows behind) are counted in
+    `lost`, never silently dropped. Python's GIL makes the int update atomic.
+    """
+
+    _FIELDS6 = ('leg_force', 'applied_force', 'base_accel', 'payload_accel', 'command')
+
+    def __init__(self, capacity: int = 1 << 16):
+        self.capacity = int(capacity)
+        n = self.capacity
+        self.index = np.zeros(n, dtype=np.int64)
+        self.stamp_ns = np.zeros(n, dtype=np.int64)
+        for name in self._FIELDS6:
+            setattr(self, name, np.zeros((n, 6)))
+        self.safe_state = np.zeros(n, dtype=bool)
+        self.action = np.zeros(n, dtype=np.uint8)
+        self.within_period = np.zeros(n, dtype=bool)
+        self.latency_ns = np.zeros(n, dtype=np.int64)
+        self.written = 0
+        self.read = 0
+        self.lost = 0
+
+    def add(self, sample: LoopSample, command, safe: bool, action: int, within: bool,
+            latency_ns: int) -> None:
+        i = self.written % self.capacity
+        self.index[i] = sample.index
+        self.stamp_ns[i] = sample.stamp_ns
+        self.leg_force[i] = sample.leg_force
+        self.applied_force[i] = sample.applied_force if sample.applied_force is not None \
+            else np.nan
+        self.base_accel[i] = sample.base_accel
+        self.payload_accel[i] = sample.payload_accel
+        self.command[i] = command
+        self.safe_state[i] = safe
+        self.action[i] = action
+        self.within_period[i] = within
+        self.latency_ns[i] = latency_ns
+        self.written += 1
+
+    def drain(self, limit: int | None = None) -> RecordBatch | None:
+        """Copies of the rows written since the last drain (at most `limit`), or None."""
+        end = self.written
+        start = max(self.read, end - self.capacity)
+        if limit is not None:
+            end = min(end, start + int(limit))
+        if end <= start:
+            return None
+        idx = np.arange(start, end) % self.capacity
+        batch = RecordBatch(**{f.name: getattr(self, f.name)[idx]
+                               for f in dataclasses.fields(RecordBatch)})
+        # Rows the producer overwrote while we copied (it was a whole ring ahead) are lost.
+        overwritten = max(0, self.written - self.capacity - start)
+        self.lost += (start - self.read) + min(overwritten, end - start)
+        if overwritten:
+            keep = slice(min(overwritten, end - start), None)
+            batch = RecordBatch(**{f.name: getattr(batch, f.name)[keep]
+                                   for f in dataclasses.fields(RecordBatch)})
+        self.read = end
+        return batch if batch.count else None
+
+
+@dataclasses.dataclass
+class LoopCounters:
+    """What the loop did, since it started (samples of the source)."""
+
+    samples: int = 0          # samples seen (answered + missed)
+    answered: int = 0         # samples a command was written for
+    within_period: int = 0    # ... of which the command left within one period of arrival
+    missed: int = 0           # samples skipped because a newer one was already waiting
+    held: int = 0             # answered by repeating the previous command (bad sample)
+    zeroed: int = 0           # answered with zero force (fault)
+    write_failures: int = 0   # the IO could not send
+    changes_applied: int = 0  # submitted changes applied at a sample boundary
+    changes_failed: int = 0
+    overrun_wakeups: int = 0  # wake-ups that found more than one sample waiting
+
+
+class LoopRuntime:
+    """Runs a DiscreteController and a Supervisor against a LoopIO until stop().
+
+    Args:
+        io: the hardware side.
+        controller: the sampled law; its sample rate must be the IO's.
+        supervisor: decides per sample (run, hold, zero, resume).
+        records: the ring the ROS side drains (a fresh one by default).
+        latency_window: recent latencies kept for percentiles.
+        max_samples: stop after this many samples (0: run until stop()).
+    """
+
+    def __init__(self, io: LoopIO, controller: DiscreteController, supervisor: Supervisor,
+                 records: SampleRecords | None = None, latency_window: int = 20000,
+                 max_samples: int = 0):
+        if abs(controller.sample_rate_hz - io.sample_rate_hz) > 1e-9 * io.sample_rate_hz:
+            raise ValueError(f'the controller runs at {controller.sample_rate_hz:g} Hz but the '
+                             f'rig samples at {io.sample_rate_hz:g} Hz: they must agree')
+        self.io = io
+        self.controller = controller
+        self.supervisor = supervisor
+        self.records = records or SampleRecords()
+        self.counters = LoopCounters()
+        self.period_ns = int(round(1e9 / io.sample_rate_hz))
+        self.max_samples = int(max_samples)
+        self.events: collections.deque[tuple[str, str]] = collections.deque(maxlen=1000)
+        self._pending: collections.deque[Callable[['LoopRuntime'], object]] = \
+            collections.deque()
+        self._latency = np.zeros(int(latency_window), dtype=np.int64)
+        self._latency_count = 0
+        self._last_command = np.zeros(6)
+        self._last_safe = False
+        self._stop = False
+        self.running = False
+
+    # -- the ROS side's hand-off -----------------------------------------------------------
+    def submit(self, change: Callable[['LoopRuntime'], object]) -> None:
+        """Run change(runtime) in the loop thread before the next sample is handled."""
+        self._pending.append(change)
+
+    def replace_controller(self, controller: DiscreteController) -> None:
+        """(In the loop thread, from a submitted change.) Continue with another controller."""
+        if abs(controller.sample_rate_hz - self.io.sample_rate_hz) > 1e-9:
+            raise ValueError('a new controller must keep the sample rate')
+        self.controller = controller
+
+    def stop(self) -> None:
+        self._stop = True
+
+    def latency_percentiles(self, *q: float) -> list[float]:
+        """Percentiles of the recent arrival-to-command-sent latencies, ns (0 before any)."""
+        count = min(self._latency_count, self._latency.size)
+        if not count:
+            return [0.0] * len(q)
+        return [float(v) for v in np.percentile(self._latency[:count], q)]
+
+    # -- the loop ----------------------------------------------------------------------------
+    def run(self, wait_timeout_s: float = 0.05) -> None:
+        """Serve samples until stop() (or max_samples). Call from the loop's own thread."""
+        io, pending = self.io, self._pending
+        self.running = True
+        try:
+            while not self._stop:
+                samples = io.wait(wait_timeout_s)
+                while pending:
+                    self._apply(pending.popleft())
+                if not samples:
+                    continue
+                if len(samples) > 1:
+                    self.counters.overrun_wakeups += 1
+                    for sample in samples[:-1]:
+                        self._miss(sample)
+                self._handle(samples[-1])
+                if self.max_samples and self.counters.samples >= self.max_samples:
+                    break
+        finally:
+            self.running = False
+
+    def _apply(self, change) -> None:
+        try:
+            change(self)
+        except Exception as error:  # noqa: BLE001 - a bad change must not stop the loop
+            self.counters.changes_failed += 1
+            self.events.append(('error', f'change not applied: {error}'))
+        else:
+            self.counters.changes_applied += 1
+
+    def _miss(self, sample: LoopSample) -> None:
+        c = self.counters
+        c.samples += 1
+        c.missed += 1
+        self.records.add(sample, self._last_command, self._last_safe, ACTION_MISSED, False, 0)
+
+    def _handle(self, sample: LoopSample) -> None:
+        c = self.counters
+        c.samples += 1
+        supervisor, controller = self.supervisor, self.controller
+        action = supervisor.on_sample(sample.valid)
+        safe = False
+        if action == RESUME:
+            controller.restart()
+            self.events.append(('info', 'sensors are back: control resumes, fading in'))
+        if action == RUN or action == RESUME:
+            try:
+                force = controller.step(sample.leg_force, sample.applied_force)
+            except ValueError:               # a non-finite applied force: no r to run on
+                force, action = self._last_command, HOLD
+                supervisor.held_samples += 1
+            else:
+                if not supervisor.check_command(force):
+                    controller.restart()
+                    force, safe = np.zeros(6), True
+                    self.events.append(('error', f'fault: {supervisor.reason}; '
+                                                 'commanding zero force'))
+        elif action == HOLD:
+            force = self._last_command
+        else:                                              # ZERO
+            if not self._last_safe:
+                self.events.append(('error', f'fault: {supervisor.reason}; '
+                                             'commanding zero force'))
+            force, safe = np.zeros(6), True
+        sent_ns = self.io.write(sample, force, safe)
+        if sent_ns:
+            latency = sent_ns - sample.arrival_ns
+            within = latency < self.period_ns
+            c.answered += 1
+            c.within_period += within
+            self._latency[self._latency_count % self._latency.size] = latency
+            self._latency_count += 1
+        else:
+            latency, within = 0, False
+            c.write_failures += 1
+        if action == HOLD:
+            c.held += 1
+        elif action == ZERO or safe:
+            c.zeroed += 1
+        self._last_command, self._last_safe = force, safe
+        self.records.add(sample, force, safe,
+                         ACTION_ZERO if safe else _ACTION_OF[action], within, latency)
+
+
+def realtime_now_ns() -> int:
+    """CLOCK_REALTIME ns: the clock of the kernel's receive stamps and of LoopSample times."""
+    return time.time_ns()
