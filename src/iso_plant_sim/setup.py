@@ -29,6 +29,7 @@ setup(
         'console_scripts': [
             'iso_plant_sim = iso_plant_sim.sim_node:main',
             'iso_sim_bringup = iso_plant_sim.bringup:main',
+            'iso_sim_rig = iso_plant_sim.sim_rig:main',
             'iso_demo = iso_plant_sim.demo:main',
             'iso_rig_emulator = iso_plant_sim.rig_emulator:main',
         ],

@@ -298,6 +298,11 @@ class ControllerNode(Node):
         """The in-process LoopRuntime, or None when the law runs on topics."""
         return self._runtime
 
+    @property
+    def loop_publisher(self):
+        """The publisher of the in-process loop's records, or None."""
+        return self._loop_publisher
+
     def publish_loop_records(self) -> None:
         """Publish what the loop recorded and log what it reported (ROS thread)."""
         self._loop_publisher.drain()
@@ -305,8 +310,11 @@ class ControllerNode(Node):
         announce = False
         while events:
             level, text = events.popleft()
-            (self.get_logger().error if level == 'error' else self.get_logger().info)(text)
-            announce = announce or level == 'error'
+            if level == 'error':     # one call site per severity (rclpy's logger rule)
+                self.get_logger().error(text)
+                announce = True
+            else:
+                self.get_logger().info(text)
         if announce:
             self._publish_status()
 

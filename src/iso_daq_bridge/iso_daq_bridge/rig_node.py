@@ -19,77 +19,11 @@ for the two-process path); the loop's own options are iso_daq_bridge parameters 
 
 from __future__ import annotations
 
-import json
 import signal
 import sys
-import threading
 import time
 
-__all__ = ['main', 'RIG_LOOP_PARAMETERS']
-
-#: iso_daq_bridge parameters of the in-process loop: name -> (default, description).
-RIG_LOOP_PARAMETERS = {
-    'loop.realtime_priority': (0, 'SCHED_FIFO priority 1..99 of the loop thread (0: off)'),
-    'loop.cpu_affinity': ([-1], 'CPUs the loop thread may run on ([-1]: any)'),
-    'loop.lock_memory': (False, 'mlockall the process while the loop runs'),
-    'loop.gc_freeze': (False, "freeze and disable Python's garbage collector while the loop "
-                              'runs'),
-    'loop.switch_interval_s': (1e-4, 'GIL switch interval, s: the longest another Python '
-                                     'thread holds the loop off (0: the default 5 ms)'),
-    'loop.summary_file': ('', 'write a JSON run summary here at shutdown (empty: none)'),
-}
-
-
-def realtime_options(node):
-    from iso_controller.core.realtime import RealtimeOptions
-    value = {name: node.get_parameter(name).value for name in RIG_LOOP_PARAMETERS}
-    cpus = tuple(int(c) for c in value['loop.cpu_affinity'] if int(c) >= 0)
-    options = RealtimeOptions(realtime_priority=int(value['loop.realtime_priority']),
-                              cpu_affinity=cpus, lock_memory=bool(value['loop.lock_memory']),
-                              gc_freeze=bool(value['loop.gc_freeze']),
-                              switch_interval_s=float(value['loop.switch_interval_s']))
-    options.check()
-    return options
-
-
-def run_summary(runtime, engine, sender) -> dict:
-    """The run as plain data (loop.summary_file; also what a bench reads)."""
-    import dataclasses
-    p50, p99, p100 = runtime.latency_percentiles(50, 99, 100)
-    status = engine.status()
-    return {
-        'path': 'in_process',
-        'rate_hz': runtime.io.sample_rate_hz,
-        **dataclasses.asdict(runtime.counters),
-        'records_lost': runtime.records.lost,
-        'latency_us': {'p50': p50 / 1e3, 'p99': p99 / 1e3, 'max': p100 / 1e3},
-        'faults': runtime.supervisor.faults,
-        'watchdog_trips': status['watchdog_trips'],
-        'bridge': {k: v for k, v in status.items() if isinstance(v, (int, float, str, bool))},
-        'frames_sent': sender.sent,
-    }
-
-
-class LoopThread(threading.Thread):
-    """runtime.run() in a thread of its own, with the real-time options applied to it."""
-
-    def __init__(self, runtime, options):
-        super().__init__(name='iso_rig loop', daemon=True)
-        self.runtime, self.options = runtime, options
-        self.error = None
-
-    def run(self):
-        from iso_controller.core.realtime import (apply_realtime_options,
-                                                  release_realtime_options)
-        for line in apply_realtime_options(self.options):
-            self.runtime.events.append(('info', line))
-        try:
-            self.runtime.run()
-        except Exception as error:  # noqa: BLE001 - reported by the main thread
-            self.error = error
-        finally:
-            release_realtime_options(self.options)
-
+__all__ = ['main']
 
 def main(argv=None) -> int:
     import rclpy
@@ -98,6 +32,8 @@ def main(argv=None) -> int:
 
     from iso_controller.controller_node import ControllerNode
     from iso_controller.core.loop import LoopRuntime
+    from iso_controller.loop_host import (LoopThread, declare_loop_parameters,
+                                          realtime_options, write_summary)
     from iso_controller.core.rig import RigError
     from iso_controller.core.settings import SettingsError
 
@@ -119,8 +55,7 @@ def main(argv=None) -> int:
     try:
         try:
             bridge = BridgeNode(context, in_process=True)
-            for name, (default, text) in RIG_LOOP_PARAMETERS.items():
-                bridge.node.declare_parameter(name, default)
+            declare_loop_parameters(bridge.node)
             options = realtime_options(bridge.node)
             io = BridgeLoopIO(bridge.engine, bridge.backend, bridge.sender)
             controller = ControllerNode(
@@ -153,10 +88,11 @@ def main(argv=None) -> int:
         if thread.error is not None:
             print(f'iso_rig: the loop stopped: {thread.error!r}', file=sys.stderr, flush=True)
             code = 3
-        summary_file = bridge.node.get_parameter('loop.summary_file').value
-        if summary_file:
-            with open(summary_file, 'w') as f:
-                json.dump(run_summary(runtime, engine, bridge.sender), f, indent=1)
+        status = engine.status()
+        write_summary(bridge.node, runtime, watchdog_trips=status['watchdog_trips'],
+                      bridge={k: v for k, v in status.items()
+                              if isinstance(v, (int, float, str, bool))},
+                      frames_sent=bridge.sender.sent)
     finally:
         if thread is not None and thread.is_alive():
             controller.runtime.stop()

@@ -44,6 +44,8 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu
 
+from iso_controller.core.mechanism import mechanism_model
+
 from .simulated_rig import SensorErrors, SimulatedRig
 
 _DOUBLE = ParameterType.PARAMETER_DOUBLE
@@ -79,9 +81,17 @@ def _range(low, high):
 
 
 class PlantSimNode(Node):
+    """The simulated rig's ROS side. On its own (iso_plant_sim) it publishes every sample
+    and takes actuator_command over DDS. With in_process=True (iso_sim_rig) the rig is
+    stepped by the in-process loop (sim_io.SimLoopIO): this node keeps its parameters and
+    ~/set_true_payload, hands every change to the loop through `submit`, and publishes
+    nothing per sample (the loop's records are published by the controller node)."""
 
-    def __init__(self, **kwargs):
+    def __init__(self, in_process: bool = False, **kwargs):
         super().__init__('iso_plant_sim', **kwargs)
+        self.in_process = in_process
+        self.submit = lambda change: change()   # in-process: replaced by the loop's hand-off
+        self.sim_io = None                       # in-process: the SimLoopIO
         p = self.declare_parameter
         p('rig_file', '', ParameterDescriptor(type=_STRING, read_only=True,
           description='true rig YAML (empty: the default rig)'))
@@ -161,6 +171,13 @@ class PlantSimNode(Node):
         qos = QoSProfile(depth=topics.SAMPLE_QUEUE_DEPTH,
                          reliability=ReliabilityPolicy.RELIABLE)
         gp = self.get_parameter
+        if in_process:
+            self._init_in_process()
+            self.get_logger().info(
+                f'{self.clock_mode} simulation of {rig.name!r} at {self.sample_rate_hz:g} Hz, '
+                'in-process loop; modes ' + ', '.join(
+                    f'{f:.2f}' for f in self.rig.plant.model.natural_frequencies_hz) + ' Hz')
+            return
         self._leg_pubs = [self.create_publisher(WrenchStamped, t, qos)
                           for t in topics.LEG_FORCE_TOPICS] if gp('publish_legs').value else []
         self._imu_pubs = [self.create_publisher(Imu, t, qos) for t in
@@ -194,6 +211,19 @@ class PlantSimNode(Node):
             f'{self.clock_mode} simulation of {rig.name!r} at {self.sample_rate_hz:g} Hz; '
             'modes ' + ', '.join(f'{f:.2f}' for f in self.rig.plant.model.natural_frequencies_hz)
             + ' Hz')
+
+    def _init_in_process(self) -> None:
+        """What the in-process simulator keeps: parameters, the payload service, diagnostics."""
+        self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS_TOPIC, 10)
+        self.create_service(SetPayload, '~/set_true_payload', self._on_set_true_payload)
+        self.add_on_set_parameters_callback(self._validate_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
+        self.create_timer(1.0, self._publish_diagnostics)
+        self._pending_changes = None
+        self.latency = RecentTimes(1)
+        self.watchdog_tripped = False
+        self._dropped_legs = self._legs_to_drop(self.get_parameter('drop_legs').value)
+        self.stats = dict(late=0, missing=0, bad_commands=0)
 
     # -- parameters ---------------------------------------------------------------------
     def _excitation_from(self, changes: dict) -> BaseExcitation:
@@ -236,14 +266,22 @@ class PlantSimNode(Node):
             return
         changes, excitation, errors = self._pending_changes
         self._pending_changes = None
-        if excitation is not None:
-            self.rig.set_excitation(excitation)
-        if errors is not None:
-            self.rig.sensor_errors = errors
-        if 'actuator_force_limit_n' in changes:
-            self.rig.force_limit_n = changes['actuator_force_limit_n'] or None
-        if 'drop_legs' in changes:
-            self._dropped_legs = self._legs_to_drop(changes['drop_legs'])
+        rig = self.rig
+        dropped = self._legs_to_drop(changes['drop_legs']) if 'drop_legs' in changes else None
+
+        def change(*_):
+            if excitation is not None:
+                rig.set_excitation(excitation)
+            if errors is not None:
+                rig.sensor_errors = errors
+            if 'actuator_force_limit_n' in changes:
+                rig.force_limit_n = changes['actuator_force_limit_n'] or None
+            if dropped is not None and self.sim_io is not None:
+                self.sim_io.dropped_legs = dropped
+
+        if dropped is not None:
+            self._dropped_legs = dropped
+        self.submit(change)
 
     @staticmethod
     def _legs_to_drop(values) -> frozenset:
@@ -333,14 +371,16 @@ class PlantSimNode(Node):
     # -- services and diagnostics -----------------------------------------------------------
     def _on_set_true_payload(self, request, response):
         c = request.center_of_mass
+        com, inertia = [c.x, c.y, c.z], np.asarray(request.inertia, float).reshape(3, 3)
         try:
-            rig = self.rig.set_payload(request.mass, [c.x, c.y, c.z],
-                                       np.asarray(request.inertia, float).reshape(3, 3))
+            rig = self.rig.rig.with_payload(request.mass, com, inertia)    # validates
+            model = mechanism_model(rig)
         except (RigError, ValueError, np.linalg.LinAlgError) as error:
             response.success = False
             response.message = f'true payload not changed: {error}'
             return response
-        model = self.rig.plant.model
+        simulated = self.rig
+        self.submit(lambda *_: simulated.set_payload(request.mass, com, inertia))
         response.success = True
         response.natural_frequencies_hz = np.asarray(model.natural_frequencies_hz, float)
         response.psi_condition_number = float(model.psi_condition_number)
@@ -352,6 +392,10 @@ class PlantSimNode(Node):
 
     def _publish_diagnostics(self) -> None:
         s = self.stats
+        if self.sim_io is not None:            # in-process: the loop's side keeps the counts
+            self.watchdog_tripped = self.sim_io.watchdog_tripped
+            s = dict(s, commands=self.sim_io.commands,
+                     watchdog_trips=self.sim_io.watchdog_trips)
         status = DiagnosticStatus(name='iso_plant_sim: loop', hardware_id=self.rig.rig.name)
         problems = [f'{s[k]} {k.replace("_", " ")}' for k in
                     ('late', 'missing', 'bad_commands') if s[k]]

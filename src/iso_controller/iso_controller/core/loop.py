@@ -15,8 +15,13 @@ never queues: when it finds several samples waiting (it fell behind), every one 
 newest has missed its deadline. Policy for those: no command is written for them (the
 target holds its previous output, a zero-order hold), the law does not step on them (like
 a held sample, so its filters stay consistent), and each is recorded as MISSED. The newest
-is handled as usual. A command written later than one period after its sample's arrival
-is counted as late (not within_period).
+is handled as usual. What the law does with a missed sample is `missed_policy`:
+  'step' (default)  the law steps on it (its command is not sent), so its filters stay in
+                    time with the rig; a backlog of more than max_catch_up samples is held
+                    instead, so a long stall does not turn into a longer one;
+  'hold'            the law does not step on it, as on a bad sample.
+A command written later than one period after its sample's arrival is counted as late (not
+within_period).
 
 Sample identity. A LoopSample carries the source's own index (the target's sequence); the
 loop answers that object, so the IO answers exactly the sequence it read. Stamps are only
@@ -35,7 +40,7 @@ import numpy as np
 from .controller import DiscreteController
 from .supervisor import HOLD, RESUME, RUN, ZERO, Supervisor
 
-__all__ = ['ACTIONS', 'LoopIO', 'LoopRuntime', 'LoopSample', 'RecordBatch', 'SampleRecords',
+__all__ = ['ACTIONS', 'MISSED_POLICIES', 'LoopIO', 'LoopRuntime', 'LoopSample', 'RecordBatch', 'SampleRecords',
            'ACTION_RUN', 'ACTION_HOLD', 'ACTION_ZERO', 'ACTION_MISSED']
 
 #: Per-sample actions, as in iso_interfaces/ActuatorCommandBatch.
@@ -45,6 +50,7 @@ ACTIONS = {ACTION_RUN: 'run', ACTION_HOLD: 'hold', ACTION_ZERO: 'zero',
 _ACTION_OF = {RUN: ACTION_RUN, RESUME: ACTION_RUN, HOLD: ACTION_HOLD, ZERO: ACTION_ZERO}
 
 _ALL_VALID = np.ones(6, dtype=bool)
+MISSED_POLICIES = ('step', 'hold')
 
 
 @dataclasses.dataclass
@@ -81,6 +87,8 @@ class LoopIO(Protocol):
     def write(self, sample: LoopSample, force: np.ndarray, safe_state: bool) -> int:
         """Send the command answering `sample`; returns the time it left, CLOCK_REALTIME ns
         (0 if it could not be sent)."""
+
+    # Optional: `done`, true once a source with an end (a timed simulation) has no more.
 
 
 @dataclasses.dataclass(frozen=True)
@@ -195,11 +203,18 @@ class LoopRuntime:
         records: the ring the ROS side drains (a fresh one by default).
         latency_window: recent latencies kept for percentiles.
         max_samples: stop after this many samples (0: run until stop()).
+        missed_policy: 'step' or 'hold' (module docstring).
+        max_catch_up: missed samples per wake-up the law steps on at most ('step').
     """
 
     def __init__(self, io: LoopIO, controller: DiscreteController, supervisor: Supervisor,
                  records: SampleRecords | None = None, latency_window: int = 20000,
-                 max_samples: int = 0):
+                 max_samples: int = 0, missed_policy: str = 'step', max_catch_up: int = 10):
+        if missed_policy not in MISSED_POLICIES:
+            raise ValueError(f'missed_policy must be one of {list(MISSED_POLICIES)}, got '
+                             f'{missed_policy!r}')
+        self.missed_policy = missed_policy
+        self.max_catch_up = int(max_catch_up)
         if abs(controller.sample_rate_hz - io.sample_rate_hz) > 1e-9 * io.sample_rate_hz:
             raise ValueError(f'the controller runs at {controller.sample_rate_hz:g} Hz but the '
                              f'rig samples at {io.sample_rate_hz:g} Hz: they must agree')
@@ -252,11 +267,15 @@ class LoopRuntime:
                 while pending:
                     self._apply(pending.popleft())
                 if not samples:
+                    if getattr(io, 'done', False):
+                        break                  # a source with an end (a timed simulation)
                     continue
                 if len(samples) > 1:
                     self.counters.overrun_wakeups += 1
-                    for sample in samples[:-1]:
-                        self._miss(sample)
+                    step_from = len(samples) - 1 - self.max_catch_up \
+                        if self.missed_policy == 'step' else len(samples)
+                    for k, sample in enumerate(samples[:-1]):
+                        self._miss(sample, step=k >= step_from)
                 self._handle(samples[-1])
                 if self.max_samples and self.counters.samples >= self.max_samples:
                     break
@@ -272,10 +291,16 @@ class LoopRuntime:
         else:
             self.counters.changes_applied += 1
 
-    def _miss(self, sample: LoopSample) -> None:
+    def _miss(self, sample: LoopSample, step: bool) -> None:
         c = self.counters
         c.samples += 1
         c.missed += 1
+        if step and not self._last_safe and self.supervisor.state == 'running' \
+                and sample.valid.all():
+            try:
+                self.controller.step(sample.leg_force, sample.applied_force)
+            except ValueError:
+                pass                          # not finite: as a held sample
         self.records.add(sample, self._last_command, self._last_safe, ACTION_MISSED, False, 0)
 
     def _handle(self, sample: LoopSample) -> None:

@@ -1,0 +1,88 @@
+"""Hosting an in-process loop (core/loop.py) in a ROS process: the pieces iso_rig and
+iso_sim_rig share. The loop's thread, its real-time options as parameters, the run summary.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import threading
+
+from rcl_interfaces.msg import ParameterDescriptor
+
+from .core.realtime import RealtimeOptions, apply_realtime_options, release_realtime_options
+
+__all__ = ['LOOP_PARAMETERS', 'LoopThread', 'declare_loop_parameters', 'realtime_options',
+           'run_summary', 'write_summary']
+
+#: Parameters of the loop's host node: name -> (default, description).
+LOOP_PARAMETERS = {
+    'loop.realtime_priority': (0, 'SCHED_FIFO priority 1..99 of the loop thread (0: off)'),
+    'loop.cpu_affinity': ([-1], 'CPUs the loop thread may run on ([-1]: any)'),
+    'loop.lock_memory': (False, 'mlockall the process while the loop runs'),
+    'loop.gc_freeze': (False, "freeze and disable Python's garbage collector while the loop "
+                              'runs'),
+    'loop.switch_interval_s': (1e-4, 'GIL switch interval, s: the longest another Python '
+                                     'thread holds the loop off (0: the default 5 ms)'),
+    'loop.summary_file': ('', 'write a JSON run summary here at shutdown (empty: none)'),
+}
+
+
+def declare_loop_parameters(node) -> None:
+    for name, (default, text) in LOOP_PARAMETERS.items():
+        node.declare_parameter(name, default, ParameterDescriptor(description=text,
+                                                                  read_only=True))
+
+
+def realtime_options(node) -> RealtimeOptions:
+    """The loop.* parameters as RealtimeOptions (ValueError naming a bad one)."""
+    value = {name: node.get_parameter(name).value for name in LOOP_PARAMETERS}
+    cpus = tuple(int(c) for c in value['loop.cpu_affinity'] if int(c) >= 0)
+    options = RealtimeOptions(realtime_priority=int(value['loop.realtime_priority']),
+                              cpu_affinity=cpus, lock_memory=bool(value['loop.lock_memory']),
+                              gc_freeze=bool(value['loop.gc_freeze']),
+                              switch_interval_s=float(value['loop.switch_interval_s']))
+    options.check()
+    return options
+
+
+def run_summary(runtime, **extra) -> dict:
+    """The run as plain data: the loop's counters and latency (us), plus `extra`."""
+    p50, p99, p100 = runtime.latency_percentiles(50, 99, 100)
+    return {
+        'path': 'in_process',
+        'rate_hz': runtime.io.sample_rate_hz,
+        **dataclasses.asdict(runtime.counters),
+        'records_lost': runtime.records.lost,
+        'latency_us': {'p50': p50 / 1e3, 'p99': p99 / 1e3, 'max': p100 / 1e3},
+        'faults': runtime.supervisor.faults,
+        **extra,
+    }
+
+
+def write_summary(node, runtime, **extra) -> None:
+    """Write run_summary to the node's loop.summary_file, if one is set."""
+    path = node.get_parameter('loop.summary_file').value
+    if path:
+        with open(path, 'w') as f:
+            json.dump(run_summary(runtime, **extra), f, indent=1)
+
+
+class LoopThread(threading.Thread):
+    """runtime.run() in a thread of its own, with the real-time options applied to it; the
+    lines they print go to the runtime's events (logged by the ROS side)."""
+
+    def __init__(self, runtime, options: RealtimeOptions):
+        super().__init__(name='iso loop', daemon=True)
+        self.runtime, self.options = runtime, options
+        self.error = None
+
+    def run(self):
+        for line in apply_realtime_options(self.options):
+            self.runtime.events.append(('info', line))
+        try:
+            self.runtime.run()
+        except Exception as error:  # noqa: BLE001 - reported by the main thread
+            self.error = error
+        finally:
+            release_realtime_options(self.options)
