@@ -10,10 +10,10 @@ Mode of operation: lockstep at 5 kHz in both paths. Lockstep makes both runs det
 
 Sample timing, the same in both paths (so the controller runs with loop_delay_samples 0 in
 both):
-  * iso_plant_sim (simulated_rig.py): sample n carries f_s[n] = f[n-1] - r[n] and the
+  * iso_plant_sim (core/simulated_rig.py): sample n carries f_s[n] = f[n-1] - r[n] and the
     plate accelerations over the interval ending at t_n; the command answering n is held
     over [t_n, t_n+1); sample n+1 is computed only after it arrived.
-  * iso_rig_emulator --mode lockstep (the same core DiscretePlant, the same formulas): the
+  * iso_rig_emulator --mode lockstep (the same core stepper, SimulatedRig): the
     frame of sample n carries the same quantities as raw volts; the command frame answering
     n is applied over [t_n, t_n+1); frame n+1 is sent only after it arrived.
   * iso_daq_bridge in between adds no sample: it publishes frame n with stamp t_n (the

@@ -19,7 +19,7 @@ from iso_controller.core.simulate import simulate
 from iso_controller.core.plant import DiscretePlant
 from iso_controller.sample_join import DUPLICATE, SampleJoiner
 from iso_controller.supervisor import HOLD, RESUME, RUN, ZERO, Supervisor, SupervisorConfig
-from iso_plant_sim.simulated_rig import SensorErrors, SimulatedRig
+from iso_controller.core.simulated_rig import SensorErrors, SimulatedRig
 
 P = 100_000                      # sample period, ns (10 kHz)
 

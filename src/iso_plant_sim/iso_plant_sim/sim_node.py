@@ -44,7 +44,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu
 
-from .simulated_rig import SensorErrors, SimulatedRig
+from iso_controller.core.simulated_rig import SensorErrors, SimulatedRig
 
 _DOUBLE = ParameterType.PARAMETER_DOUBLE
 _INTEGER = ParameterType.PARAMETER_INTEGER

@@ -8,8 +8,9 @@ The loop at sample n (t_n = n / fs):
 The plant-simulator node runs the same steps over topics.
 
 Two ways to run it, with the same result up to rounding (tested):
-    * sample by sample, with the DiscretePlant and DiscreteController objects (any setting,
-      force limits included);
+    * sample by sample, with the DiscreteController and the rig stepper (SimulatedRig, the
+      one the simulator node and the rig emulator use) around the DiscretePlant (any
+      setting, force limits included);
     * lifted: the loop is linear when no force limit is set, so it is one discrete LTI
       system, simulated blocks of samples at a time, and its frequency response is exact.
 """
@@ -24,6 +25,7 @@ import numpy as np
 from .controller import DiscreteController
 from .lti import simulate_lti
 from .plant import DiscretePlant
+from .simulated_rig import ArrayExcitation, SimulatedRig
 
 __all__ = ['ClosedLoop', 'SimulationResult', 'simulate']
 
@@ -176,22 +178,18 @@ def _simulate_stepwise(plant, controller, base_accel, plant_delay):
     sensor = np.empty((count, 6))
     accel = np.empty((count, 6))
     command = np.empty((count, 6))
-    in_flight = collections.deque([np.zeros(6)] * plant_delay)
+    # The controller's own record of the last applied force is the actuators' only when its
+    # delay is the plant's; otherwise the loop starts from rest.
     applied_prev = controller.applied_force().copy() if (
-        controller is not None and plant_delay == controller.loop_delay_samples) \
-        else np.zeros(6)
-    following = _next_rows(base_accel)
+        controller is not None and plant_delay == controller.loop_delay_samples) else None
+    rig = SimulatedRig.of_plant(plant, ArrayExcitation(base_accel, plant.sample_rate_hz),
+                                extra_delay_samples=plant_delay, applied_force=applied_prev)
     for n in range(count):
-        sensor[n] = plant.sensor_force(applied_prev)
-        accel[n] = plant.payload_acceleration(base_accel[n])
-        command[n] = np.zeros(6) if controller is None else controller.step(sensor[n])
-        if plant_delay:
-            in_flight.appendleft(command[n])
-            applied = in_flight.pop()
-        else:
-            applied = command[n]
-        plant.advance(applied, base_accel[n], following[n])
-        applied_prev = applied
+        reading = rig.reading()
+        sensor[n] = reading.leg_force
+        accel[n] = reading.payload_accel
+        command[n] = 0.0 if controller is None else controller.step(sensor[n])
+        rig.apply(command[n])
     return SimulationResult(plant.sample_rate_hz, base_accel, accel, sensor, command)
 
 

@@ -1,11 +1,11 @@
-"""The simulated rig, sample by sample, without ROS: what the simulator node publishes.
+"""The simulated rig, sample by sample, without ROS: the one plant stepper.
 
 Wraps the core's DiscretePlant (the exact sampled 6-DOF model with base excitation) with
 what a real rig adds: an actuator force limit, sensor noise and bias, extra loop delay, and a
-"true" payload that may differ from what the controller believes.
-
-The timing is the core offline loop's (core/simulate.py, stepwise), so that a lockstep run
-over topics reproduces it exactly:
+"true" payload that may differ from what the controller believes. The offline loop
+(core/simulate.py, sample by sample), the simulator node (iso_plant_sim) and the UDP rig
+emulator (iso_rig_emulator) all step the plant through this class, so that a lockstep run
+over topics or UDP reproduces the offline loop exactly. The timing:
 
     reading(n)   leg forces f_s[n] = f_applied[n-1] - r[n], plate accelerations over the
                  interval ending at t_n
@@ -19,12 +19,43 @@ import dataclasses
 
 import numpy as np
 
-from iso_controller.core.excitation import BaseExcitation
-from iso_controller.core.mechanism import mechanism_model
-from iso_controller.core.plant import DiscretePlant
-from iso_controller.core.rig import Rig
+from .excitation import BaseExcitation
+from .mechanism import mechanism_model
+from .plant import DiscretePlant
+from .rig import Rig
 
-__all__ = ['SensorReading', 'SimulatedRig', 'SensorErrors']
+__all__ = ['ArrayExcitation', 'SensorErrors', 'SensorReading', 'SimulatedRig']
+
+#: Samples of base excitation computed at a time: BaseExcitation.samples costs tens of
+#: microseconds per call whatever the count, too much to pay every sample at 10 kHz.
+_CHUNK = 1024
+
+
+class ArrayExcitation:
+    """A recorded base-acceleration history as an excitation: a[n] = base_accel[n].
+
+    After the last row the last row holds (the offline loop's a[N] for the final ramp), so
+    a run of N samples needs only the N rows it reads. Same `samples(start, count)` and
+    `sample_rate_hz` as BaseExcitation.
+
+    Args:
+        base_accel: (N, 6) base acceleration at the rig-frame origin, m/s^2 and rad/s^2.
+        sample_rate_hz: the rate the rows are sampled at, Hz.
+    """
+
+    def __init__(self, base_accel, sample_rate_hz: float):
+        base_accel = np.asarray(base_accel, dtype=float)
+        if base_accel.ndim != 2 or base_accel.shape[1] != 6:
+            raise ValueError(f'base_accel must have shape (N, 6), got {base_accel.shape}')
+        self.base_accel = base_accel
+        self.sample_rate_hz = float(sample_rate_hz)
+
+    def samples(self, start: int, count: int) -> np.ndarray:
+        rows = self.base_accel.shape[0]
+        if rows == 0:
+            return np.zeros((int(count), 6))
+        index = np.clip(np.arange(int(start), int(start) + int(count)), 0, rows - 1)
+        return self.base_accel[index]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -72,30 +103,58 @@ class SimulatedRig:
     Args:
         rig: the true mechanism and payload.
         sample_rate_hz: sample rate, Hz.
-        excitation: base excitation (its sample rate must match).
+        excitation: base excitation, a BaseExcitation or an ArrayExcitation (its sample
+            rate must match).
         force_limit_n: actuator saturation, N (None: none).
         extra_delay_samples: whole samples a command waits before the actuators apply it.
         sensor_errors: noise and bias of the sensors.
+        plant: step this DiscretePlant (its state carries on, and is advanced in place)
+            instead of a new one at rest; it must be of `rig` at sample_rate_hz.
+        applied_force: the force (6, N) the actuators held over the interval that ends at
+            the first sample (default zero), for a run that continues an earlier one.
     """
 
     def __init__(self, rig: Rig, sample_rate_hz: float, excitation: BaseExcitation,
                  force_limit_n: float | None = None, extra_delay_samples: int = 0,
-                 sensor_errors: SensorErrors = SensorErrors()):
+                 sensor_errors: SensorErrors = SensorErrors(), *,
+                 plant: DiscretePlant | None = None, applied_force=None):
         if excitation.sample_rate_hz != sample_rate_hz:
             raise ValueError('excitation and rig sample rates differ')
+        if plant is not None and plant.sample_rate_hz != float(sample_rate_hz):
+            raise ValueError('plant and rig sample rates differ')
         self.sample_rate_hz = float(sample_rate_hz)
         self.rig = rig
-        self.plant = DiscretePlant(mechanism_model(rig), sample_rate_hz)
-        self.excitation = excitation
+        self.plant = plant if plant is not None else \
+            DiscretePlant(mechanism_model(rig), sample_rate_hz)
         self.force_limit_n = force_limit_n
         self.sensor_errors = sensor_errors
         self._rng = np.random.default_rng(sensor_errors.seed)
         self.index = 0
-        self._applied = np.zeros(6)
+        self._applied = np.zeros(6) if applied_force is None else \
+            np.array(applied_force, dtype=float)
         self._in_flight = collections.deque([np.zeros(6)] * int(extra_delay_samples))
-        self._base = excitation.samples(0, 2)
+        self._set_chunks(excitation, 0)
+        self._base = self._chunk[0], self._chunk[1]
         self._reading = None
         self.saturated_samples = 0
+
+    @classmethod
+    def of_plant(cls, plant: DiscretePlant, excitation, **kwargs) -> 'SimulatedRig':
+        """Step an existing plant (its state carries on): the offline loop's use."""
+        return cls(plant.model.rig, plant.sample_rate_hz, excitation, plant=plant, **kwargs)
+
+    def _set_chunks(self, excitation, start: int) -> None:
+        self.excitation = excitation
+        self._chunk_start = start
+        self._chunk = excitation.samples(start, _CHUNK + 1)
+
+    def _base_pair(self, n: int):
+        """(a[n], a[n+1]) of the excitation, m/s^2 and rad/s^2."""
+        k = n - self._chunk_start
+        if not 0 <= k < _CHUNK:
+            self._set_chunks(self.excitation, n)
+            k = 0
+        return self._chunk[k], self._chunk[k + 1]
 
     @property
     def extra_delay_samples(self) -> int:
@@ -105,6 +164,12 @@ class SimulatedRig:
     def applied_force(self) -> np.ndarray:
         """Force the actuators applied over the last interval, N."""
         return self._applied
+
+    @property
+    def base_accel_input(self) -> np.ndarray:
+        """The excitation a[n] at the current sample (the truth, before any sensor), m/s^2
+        and rad/s^2."""
+        return self._base[0]
 
     def reading(self) -> SensorReading:
         """The sensors at the current sample (computed once per sample)."""
@@ -125,8 +190,11 @@ class SimulatedRig:
                                           self._applied.copy())
         return self._reading
 
-    def apply(self, command) -> None:
-        """The command answering the current sample; hold it over the next interval."""
+    def apply(self, command) -> np.ndarray:
+        """The command answering the current sample (6, N); hold it over the next interval.
+
+        Returns the force the actuators apply over that interval (after delay and limit), N.
+        """
         command = np.asarray(command, dtype=float)
         if self._in_flight:
             self._in_flight.appendleft(command)
@@ -140,13 +208,14 @@ class SimulatedRig:
         self.plant.advance(command, self._base[0], self._base[1])
         self._applied = command
         self.index += 1
-        self._base = self.excitation.samples(self.index, 2)
+        self._base = self._base_pair(self.index)
         self._reading = None
+        return command
 
-    def set_excitation(self, excitation: BaseExcitation) -> None:
+    def set_excitation(self, excitation) -> None:
         """Change the disturbance from the next sample on (its clock is absolute time)."""
-        self.excitation = excitation
-        self._base = np.vstack([self._base[0], excitation.samples(self.index + 1, 1)])
+        self._set_chunks(excitation, self.index + 1)
+        self._base = self._base[0], self._chunk[0]
 
     def set_payload(self, mass: float, center_of_mass, inertia) -> Rig:
         """Change the true payload; the motion state carries over. Returns the new rig."""
