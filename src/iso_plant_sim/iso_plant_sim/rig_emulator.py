@@ -1,9 +1,11 @@
 """iso_rig_emulator: a real-time target on loopback, the core plant behind it.
 
 Speaks the bridge's UDP protocol (iso_daq_bridge.protocol, docs/udp_protocol.md) on
-127.0.0.1 only: sends sensor frames of raw volts (the core DiscretePlant's leg forces and
-plate accelerations through the inverse of a calibration, plus optional noise), receives
-command frames of output volts and applies them as leg forces.
+127.0.0.1 only: sends sensor frames of raw volts (the leg forces and plate accelerations of
+the core's plant stepper, core/simulated_rig.py, through the inverse of a calibration, plus
+optional noise), receives command frames of output volts and applies them as leg forces.
+The stepper is the one the offline loop and the simulator node use; this module adds only
+the volt conversion and the UDP.
 
 Sample timing is the offline loop's (core/simulate.py, _simulate_stepwise): the frame of
 sample n carries f_s[n] = f[n-1] - r[n] (the force applied over the previous interval) and
@@ -33,9 +35,8 @@ import time
 import numpy as np
 
 from iso_controller.core.excitation import AXES, KINDS, AxisExcitation, BaseExcitation
-from iso_controller.core.mechanism import mechanism_model
-from iso_controller.core.plant import DiscretePlant
 from iso_controller.core.rig import RigError, default_rig, load_rig
+from iso_controller.core.simulated_rig import SimulatedRig
 from iso_controller.topics import sample_stamp_ns
 from iso_daq_bridge import protocol
 from iso_daq_bridge.calibration import CalibrationError, load_calibration
@@ -140,10 +141,9 @@ class Emulator:
     def __init__(self, args):
         self.args = args
         rig = load_rig(args.rig) if args.rig else default_rig()
-        self.model = mechanism_model(rig)
-        self.plant = DiscretePlant(self.model, args.rate_hz)
+        self.rig = SimulatedRig(rig, args.rate_hz,
+                                BaseExcitation(excitation_axes(args), args.rate_hz))
         self.calibration = load_calibration(args.calibration or _default_calibration())
-        self.excitation = BaseExcitation(excitation_axes(args), args.rate_hz)
         self.rng = np.random.default_rng(args.noise_seed)
         self.session = args.session if args.session is not None else \
             int.from_bytes(os.urandom(4), 'little')
@@ -155,25 +155,16 @@ class Emulator:
         self.stats = {'samples': 0, 'resent': 0, 'commands': 0, 'rejected': 0,
                       'stale': 0, 'missing': 0, 'late': 0, 'overruns': 0}
         self.channels = self.calibration.output_count
-        self._chunk_start, self._chunk = 0, self.excitation.samples(0, 1025)
 
-    def base(self, n):
-        """(a[n], a[n+1]) of the excitation, computed in chunks."""
-        if not self._chunk_start <= n < self._chunk_start + 1024:
-            self._chunk_start, self._chunk = n, self.excitation.samples(n, 1025)
-        k = n - self._chunk_start
-        return self._chunk[k], self._chunk[k + 1]
-
-    def sense(self, n, applied_prev, a_n):
-        """Raw volts of sample n and what they encode."""
-        plant = self.plant
-        f_s = plant.sensor_force(applied_prev)
-        payload = plant.payload_acceleration(a_n)
-        base = 0.5 * (plant.last_base_accel + a_n) if n > 0 else 0.5 * a_n
-        raw = self.calibration.to_raw(f_s, base, payload)
+    def sense(self):
+        """Raw volts of the current sample and what they encode (the rig's reading)."""
+        reading = self.rig.reading()
+        raw = self.calibration.to_raw(reading.leg_force, reading.base_accel,
+                                      reading.payload_accel)
         if self.args.noise_v > 0:
             raw = raw + self.rng.normal(0.0, self.args.noise_v, raw.size)
-        return raw, f_s, base, payload
+        return (raw, reading.leg_force, reading.base_accel, reading.payload_accel,
+                self.rig.base_accel_input.copy())
 
     def send(self, n, raw, lockstep):
         data = protocol.encode_sensor(n, sample_stamp_ns(n, self.args.rate_hz), raw,
@@ -217,11 +208,9 @@ class Emulator:
 
     def run_lockstep(self):
         total = self.args.samples or None
-        applied = np.zeros(6)
         n = 0
         while total is None or n < total:
-            a_n, a_next = self.base(n)
-            raw, f_s, base, payload = self.sense(n, applied, a_n)
+            raw, f_s, base, payload, a_n = self.sense()
             self.send(n, raw, True)
             sent = time.monotonic()
             answer = None
@@ -238,7 +227,7 @@ class Emulator:
             volts = answer.values.astype(np.float32).astype(float)
             applied = self.calibration.volts_to_newtons(volts)
             self.record(n, a_n, base, payload, f_s, raw, volts, applied, True, answer.flags)
-            self.plant.advance(applied, a_n, a_next)
+            self.rig.apply(applied)
             n += 1
 
     def run_realtime(self):
@@ -247,12 +236,10 @@ class Emulator:
         volts = np.zeros(self.channels)
         flags = 0
         newest = -1           # newest sequence answered
-        applied = np.zeros(6)
         start = time.monotonic()
         n = 0
         while total is None or n < total:
-            a_n, a_next = self.base(n)
-            raw, f_s, base, payload = self.sense(n, applied, a_n)
+            raw, f_s, base, payload, a_n = self.sense()
             self.send(n, raw, False)
             deadline = start + (n + 1) * period
             answered = False
@@ -277,8 +264,7 @@ class Emulator:
             # The newest command is held over [n+1, n+2); record what held over [n, n+1).
             self.record(n, a_n, base, payload, f_s, raw, self._held_v, self._held_f,
                         answered, flags)
-            self.plant.advance(self._held_f, a_n, a_next)
-            applied = self._held_f
+            self.rig.apply(self._held_f)
             self._held_v = volts.copy()
             self._held_f = self.calibration.volts_to_newtons(volts)
             n += 1
