@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import functools
 
 import numpy as np
 
@@ -79,8 +80,9 @@ class SensorErrors:
             if not (np.isfinite(value) and value >= 0):
                 raise ValueError(f'{name} must be finite and >= 0, got {value}')
 
-    @property
+    @functools.cached_property
     def active(self) -> bool:
+        # Asked every sample; computing it costs microseconds the 10 kHz loops do not have.
         return bool(self.force_noise_std_n or self.accel_noise_std
                     or np.any(np.asarray(self.force_bias_n)))
 
