@@ -13,22 +13,42 @@ the accelerometers' interval means ending at t_n; the force applied over [n, n+1
   * lockstep: the command answering n (frame n+1 is sent only after it arrived; frame n
     is sent again after --resend-timeout-s): the offline loop with no extra delay, at any
     sample rate, whatever the machine's speed;
-  * realtime: a timer at the sample rate; the newest command that arrived by tick n+1 is
-    held (zero-order hold) over [n+1, n+2), so a command answering n in time adds one
-    sample of delay (loop_delay_samples = 1). Commands for n that are not in by tick n+1
-    count as missing; ticks the loop could not keep count as overruns.
+  * realtime: a free-running clock at the sample rate; the newest command that arrived by
+    tick n+1 is held (zero-order hold) over [n+1, n+2), so a command answering n in time
+    adds one sample of delay (loop_delay_samples = 1). Commands for n that are not in by
+    tick n+1 count as missing (and as late if they come later).
+
+Realtime schedule: tick n is at start + round(n * 1e9 / fs) ns on the perf counter
+(CLOCK_MONOTONIC), an absolute schedule that never drifts. Frame n is computed ahead (the
+plant is exact per sample) and sent at its tick: the emulator sleeps in select() (woken by
+arriving commands) until --spin-us before the tick, then busy-waits, polling the socket
+(the process's timer slack is set to 1 us so that a sleep ends when asked). A
+send more than one period late counts an overrun; the schedule is kept (the next frames go
+out as soon as they can until it is met again), never reset, and no sample is skipped:
+the plant advances every sample. Its own schedule error (the lateness of every send
+against its tick) is in the statistics, so a benchmark can tell its figures from the
+loop's. Arrival times of commands are the kernel's receive stamps (SO_TIMESTAMPNS, moved
+onto the perf counter), so the emulator's own wake-up latency is not counted against the
+loop; "by tick n+1" compares that stamp with the tick.
+
+Watchdog (realtime, --watchdog-samples N, 0: off): when no new command has arrived for N
+ticks the outputs go to zero, as a real target's hardware watchdog does when the
+controller process dies; the next new command resumes them. It is armed by the first
+command (a controller that starts late does not trip it) and counts its trips.
 
 --log FILE.npz writes every sample (see _Log) so the physics can be compared with the
-offline core loop.
+offline core loop; --stats-json FILE writes the summary (see Emulator.summary) at exit.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import select
 import signal
 import socket
+import struct
 import sys
 import time
 
@@ -42,6 +62,13 @@ from iso_daq_bridge import protocol
 from iso_daq_bridge.calibration import CalibrationError, load_calibration
 
 LOOPBACK = '127.0.0.1'
+#: Busy-wait this long before a tick by default, us: a sleep is not kept to better than
+#: tens of microseconds under load (scheduler wake-up), too coarse for 10 kHz.
+SPIN_US = 150.0
+#: Linux socket option for nanosecond kernel receive stamps (CLOCK_REALTIME), not exported
+#: by Python's socket module; the control message carries a struct timespec.
+SO_TIMESTAMPNS = 35
+_TIMESPEC = struct.Struct('@qq')
 
 
 def _default_calibration() -> str:
@@ -82,11 +109,21 @@ def parse_args(argv=None):
                    help='lockstep: resend a frame unanswered this long')
     p.add_argument('--session', type=int, default=None, help='session id (default random)')
     p.add_argument('--log', help='write every sample to this .npz at exit')
+    p.add_argument('--stats-json', help='write the summary statistics (JSON) to this file '
+                   'at exit')
+    p.add_argument('--spin-us', type=float, default=SPIN_US,
+                   help='realtime: busy-wait (polling the socket) this long before each '
+                   'tick, sleeping before that, us')
+    p.add_argument('--watchdog-samples', type=int, default=20,
+                   help='realtime: zero the outputs after this many samples without a new '
+                   'command, until one comes (0: off)')
     args = p.parse_args(argv)
     if not (args.rate_hz > 0 and np.isfinite(args.rate_hz)):
         p.error('--rate-hz must be positive')
-    if args.noise_v < 0 or args.resend_timeout_s <= 0 or args.samples < 0:
-        p.error('--noise-v >= 0, --resend-timeout-s > 0, --samples >= 0')
+    if args.noise_v < 0 or args.resend_timeout_s <= 0 or args.samples < 0 \
+            or args.watchdog_samples < 0 or not args.spin_us >= 0:
+        p.error('--noise-v >= 0, --resend-timeout-s > 0, --samples >= 0, '
+                '--watchdog-samples >= 0, --spin-us >= 0')
     return args
 
 
@@ -115,29 +152,80 @@ def excitation_axes(args) -> dict:
 
 
 class _Log:
-    """Per-sample record. Arrays, one row per sample n:
-    sequence; base_accel_input a[n] (6); base_accel (6, the reading); payload_accel (6);
-    sensor_force f_s[n] (6, N); raw (channels, V, as sent); applied_v (6, V over [n, n+1));
-    applied_force (6, N over [n, n+1)); answered (bool: a command answering n was applied
-    over [n, n+1) in lockstep, or arrived by tick n+1 in realtime); flags (of that command)."""
+    """Per-sample record in preallocated arrays, one row per sample n: nothing is allocated
+    per sample (10 kHz for 60 s is 600 000 rows; about 35 bytes a row, 400 with --log).
+    With a known --samples the arrays are allocated once, before the first tick; otherwise
+    in blocks of BLOCK rows.
 
-    FIELDS = ('sequence', 'base_accel_input', 'base_accel', 'payload_accel', 'sensor_force',
-              'raw', 'applied_v', 'applied_force', 'answered', 'flags')
+    Always kept (the statistics come from them):
+      send_ns            perf-counter time (ns) of the first send of frame n (-1: not sent)
+      first_arrival_ns   arrival (ns, perf-counter clock, kernel stamp where available) of
+                         the first command answering n, on time or late (-1: none)
+      answered           a command answering n was applied over [n, n+1) in lockstep, or
+                         arrived by tick n+1 in realtime
+      command_sequence   the sequence the newest command received by tick n answered, the
+                         one held over [n, n+1) (-1: none yet)
+      watchdog           realtime: the watchdog held the outputs at zero over [n, n+1)
+      flags              flags of the command answering n in lockstep; in realtime of the
+                         newest command received by tick n+1
+    With --log also the physics: base_accel_input a[n] (6); base_accel (6, the reading);
+    payload_accel (6); sensor_force f_s[n] (6, N); raw (channels, V, as sent); applied_v
+    (outputs, V over [n, n+1)); applied_force (6, N over [n, n+1)). `sequence` is n.
+    """
 
-    def __init__(self):
-        self.rows = {f: [] for f in self.FIELDS}
+    BLOCK = 1 << 16
+    TIMING = (('send_ns', (), np.int64, -1), ('first_arrival_ns', (), np.int64, -1),
+              ('answered', (), bool, False), ('command_sequence', (), np.int64, -1),
+              ('watchdog', (), bool, False), ('flags', (), np.int32, 0))
 
-    def add(self, **values):
-        for k, v in values.items():
-            self.rows[k].append(np.array(v, copy=True))
+    def __init__(self, samples: int, physics: bool, channels: int, outputs: int):
+        self.columns = list(self.TIMING)
+        if physics:
+            # Not filled (np.empty): every row up to the count is written, and untouched
+            # pages cost nothing until the run reaches them, instead of a pause per block.
+            self.columns += [(name, (6,), float, None) for name in
+                             ('base_accel_input', 'base_accel', 'payload_accel',
+                              'sensor_force')]
+            self.columns += [('raw', (channels,), np.float32, None),
+                             ('applied_v', (outputs,), float, None),
+                             ('applied_force', (6,), float, None)]
+        self.physics = physics
+        self.block = samples if samples else self.BLOCK
+        self.blocks = []
 
-    def save(self, path, **meta):
-        count = min(len(v) for v in self.rows.values())
-        arrays = {k: np.array(v[:count]) for k, v in self.rows.items()}
-        np.savez(path, **arrays, **{k: np.asarray(v) for k, v in meta.items()})
+    def at(self, n: int):
+        """(the block's arrays, row in it) of sample n, allocating as needed."""
+        b, i = divmod(n, self.block)
+        while b >= len(self.blocks):
+            self.blocks.append({
+                name: np.empty((self.block,) + shape, dtype=dtype) if fill is None else
+                np.full((self.block,) + shape, fill, dtype=dtype)
+                for name, shape, dtype, fill in self.columns})
+        return self.blocks[b], i
+
+    def arrays(self, count: int) -> dict:
+        """Every column over samples 0..count-1, and `sequence`."""
+        out = {}
+        for name, shape, dtype, _ in self.columns:
+            parts = [block[name] for block in self.blocks]
+            out[name] = np.concatenate(parts)[:count] if parts else \
+                np.zeros((0,) + shape, dtype=dtype)
+        out['sequence'] = np.arange(count, dtype=np.int64)
+        return out
+
+
+def _percentiles_us(values_ns, keys=('p50', 'p99', 'max')) -> dict | None:
+    """{p50, p99, max} of values in ns, as us (None if there are none)."""
+    if values_ns.size == 0:
+        return None
+    v = values_ns.astype(float) / 1e3
+    got = {'p50': np.percentile(v, 50), 'p99': np.percentile(v, 99), 'max': v.max()}
+    return {k: round(float(got[k]), 3) for k in keys}
 
 
 class Emulator:
+    """The emulated target: the core rig stepper behind a calibration and a UDP socket."""
+
     def __init__(self, args):
         self.args = args
         rig = load_rig(args.rig) if args.rig else default_rig()
@@ -150,46 +238,84 @@ class Emulator:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind((LOOPBACK, args.port))
         self.sock.setblocking(False)
+        try:
+            self.sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+            self.kernel_stamps = sys.platform.startswith('linux')
+        except OSError:
+            self.kernel_stamps = False        # arrival = when this process read it
         self.bridge = (LOOPBACK, args.bridge_port)
-        self.log = _Log()
-        self.stats = {'samples': 0, 'resent': 0, 'commands': 0, 'rejected': 0,
-                      'stale': 0, 'missing': 0, 'late': 0, 'overruns': 0}
         self.channels = self.calibration.output_count
+        # volts -> newtons once per command: a matrix product, not a solve, at 10 kHz
+        self.newtons_per_volt = np.linalg.inv(self.calibration.output_matrix)
+        self.spin_ns = int(args.spin_us * 1e3)
+        self.log = _Log(args.samples, bool(args.log), self.calibration.channel_count,
+                        self.channels)
+        self.stats = {'resent': 0, 'commands': 0, 'rejected': 0, 'stale': 0,
+                      'watchdog_trips': 0}
+        self.count = 0            # samples fully recorded (row and plant step done)
+        self.sent = 0             # frames sent (0..sent-1)
+        self.start_ns = None      # perf-counter time of tick 0 (realtime)
+        self._pending = []        # (arrival ns, CommandFrame) received, not yet taken
 
-    def sense(self):
-        """Raw volts of the current sample and what they encode (the rig's reading)."""
-        reading = self.rig.reading()
+    # -- plant and frames ---------------------------------------------------------------
+    def frame(self, n: int, lockstep: bool) -> bytes:
+        """Sensor frame of sample n (the rig's current sample), its physics logged."""
+        rig = self.rig
+        assert rig.index == n
+        reading = rig.reading()
         raw = self.calibration.to_raw(reading.leg_force, reading.base_accel,
                                       reading.payload_accel)
         if self.args.noise_v > 0:
             raw = raw + self.rng.normal(0.0, self.args.noise_v, raw.size)
-        return (raw, reading.leg_force, reading.base_accel, reading.payload_accel,
-                self.rig.base_accel_input.copy())
-
-    def send(self, n, raw, lockstep):
-        data = protocol.encode_sensor(n, sample_stamp_ns(n, self.args.rate_hz), raw,
+        block, i = self.log.at(n)
+        if self.log.physics:
+            block['base_accel_input'][i] = rig.base_accel_input
+            block['base_accel'][i] = reading.base_accel
+            block['payload_accel'][i] = reading.payload_accel
+            block['sensor_force'][i] = reading.leg_force
+            block['raw'][i] = raw
+        return protocol.encode_sensor(n, sample_stamp_ns(n, self.args.rate_hz), raw,
                                       self.session,
                                       protocol.FLAG_LOCKSTEP if lockstep else 0)
+
+    def send(self, data: bytes) -> None:
         try:
             self.sock.sendto(data, self.bridge)
         except OSError:
             pass      # nobody listening yet (ICMP): the resend or the next tick goes again
 
-    def receive(self, timeout):
-        """Command frames that arrived within timeout (s), decoded; bad ones counted."""
-        got = []
-        ready, _, _ = select.select([self.sock], [], [], max(0.0, timeout))
-        if not ready:
-            return got
+    def hold(self, n: int, volts, force) -> None:
+        """Log what the actuators hold over [n, n+1) and step the plant under it."""
+        if self.log.physics:
+            block, i = self.log.at(n)
+            block['applied_v'][i] = volts
+            block['applied_force'][i] = force
+        self.rig.apply(force)
+        self.count = n + 1
+
+    # -- commands -------------------------------------------------------------------------
+    def drain(self) -> None:
+        """Read every datagram waiting on the socket (never blocks); keep valid commands of
+        this session with their arrival time, count the others."""
+        sock, channels = self.sock, self.channels
         while True:
             try:
-                data = self.sock.recv(65535)
+                data, ancillary, _, _ = sock.recvmsg(2048, 64)
             except BlockingIOError:
-                break
+                return
             except OSError:
                 continue
+            now = time.perf_counter_ns()
+            arrival = now
+            if ancillary:
+                # The kernel stamp is on CLOCK_REALTIME; the perf counter is CLOCK_MONOTONIC.
+                # Their offset moves only by NTP slewing, so reading it now is exact to
+                # well under a microsecond.
+                seconds, nanoseconds = _TIMESPEC.unpack_from(ancillary[0][2])
+                offset = time.time_ns() - time.perf_counter_ns()
+                arrival = min(now, seconds * 1_000_000_000 + nanoseconds - offset)
             try:
-                frame = protocol.decode_command(data, self.channels)
+                frame = protocol.decode_command(data, channels)
             except protocol.ProtocolError:
                 self.stats['rejected'] += 1
                 continue
@@ -197,91 +323,232 @@ class Emulator:
                 self.stats['stale'] += 1
                 continue
             self.stats['commands'] += 1
-            got.append(frame)
-        return got
+            self._pending.append((arrival, frame))
 
-    def record(self, n, a_n, base, payload, f_s, raw, volts, applied, answered, flags):
-        self.log.add(sequence=n, base_accel_input=a_n, base_accel=base,
-                     payload_accel=payload, sensor_force=f_s, raw=raw.astype(np.float32),
-                     applied_v=volts, applied_force=applied, answered=answered, flags=flags)
-        self.stats['samples'] = n + 1
+    def take(self, by_ns: int | None = None) -> list:
+        """The received commands that arrived by by_ns (all if None), oldest first; later
+        ones stay for the next tick."""
+        pending = self._pending
+        if not pending:
+            return pending
+        if by_ns is None or pending[-1][0] <= by_ns:
+            self._pending = []
+            return pending
+        taken = [p for p in pending if p[0] <= by_ns]
+        self._pending = [p for p in pending if p[0] > by_ns]
+        return taken
 
+    def first_arrival(self, k: int, arrival: int) -> bool:
+        """Note the arrival of an answer to sample k; True if it is the first."""
+        block, i = self.log.at(k)
+        if block['first_arrival_ns'][i] >= 0:
+            return False
+        block['first_arrival_ns'][i] = arrival
+        return True
+
+    def wait_until(self, deadline_ns: int) -> None:
+        """Receive commands until the perf counter reaches deadline_ns: select() while far
+        from it (an arriving command wakes it), then poll without blocking."""
+        sock, perf, spin = self.sock, time.perf_counter_ns, self.spin_ns
+        while True:
+            remaining = deadline_ns - perf()
+            if remaining <= 0:
+                return
+            if remaining > spin:
+                ready, _, _ = select.select([sock], [], [], (remaining - spin) * 1e-9)
+                if ready:
+                    self.drain()
+            else:
+                self.drain()
+
+    # -- modes ----------------------------------------------------------------------------
     def run_lockstep(self):
         total = self.args.samples or None
+        timeout_ns = int(self.args.resend_timeout_s * 1e9)
         n = 0
         while total is None or n < total:
-            raw, f_s, base, payload, a_n = self.sense()
-            self.send(n, raw, True)
-            sent = time.monotonic()
+            data = self.frame(n, True)
+            block, i = self.log.at(n)
+            block['send_ns'][i] = sent = time.perf_counter_ns()
+            self.send(data)
+            self.sent = n + 1
             answer = None
             while answer is None:
-                for frame in self.receive(self.args.resend_timeout_s):
-                    if frame.answered_sequence == n:
+                remaining = sent + timeout_ns - time.perf_counter_ns()
+                if remaining <= 0:
+                    sent = time.perf_counter_ns()
+                    self.send(data)
+                    self.stats['resent'] += 1
+                    continue
+                ready, _, _ = select.select([self.sock], [], [], remaining * 1e-9)
+                if ready:
+                    self.drain()
+                for arrival, frame in self.take():
+                    if frame.answered_sequence == n and answer is None:
+                        self.first_arrival(n, arrival)
                         answer = frame
                     else:
                         self.stats['stale'] += 1
-                if answer is None and time.monotonic() - sent >= self.args.resend_timeout_s:
-                    self.send(n, raw, True)
-                    self.stats['resent'] += 1
-                    sent = time.monotonic()
             volts = answer.values.astype(np.float32).astype(float)
-            applied = self.calibration.volts_to_newtons(volts)
-            self.record(n, a_n, base, payload, f_s, raw, volts, applied, True, answer.flags)
-            self.rig.apply(applied)
+            block['answered'][i] = True
+            block['command_sequence'][i] = n
+            block['flags'][i] = answer.flags
+            self.hold(n, volts, self.newtons_per_volt @ volts)
             n += 1
 
     def run_realtime(self):
         total = self.args.samples or None
-        period = 1.0 / self.args.rate_hz
-        volts = np.zeros(self.channels)
-        flags = 0
-        newest = -1           # newest sequence answered
-        start = time.monotonic()
+        rate = self.args.rate_hz
+        watchdog = self.args.watchdog_samples
+        perf = time.perf_counter_ns
+        log, stats = self.log, self.stats
+        zero_v, zero_f = np.zeros(self.channels), np.zeros(6)
+        newest, newest_v, newest_f, newest_flags = -1, zero_v, zero_f, 0
+        silent, tripped = 0, False     # ticks without a new command; watchdog state
+        _fine_timer_slack()
+        data = self.frame(0, False)
+        self.start_ns = start = perf()
         n = 0
-        while total is None or n < total:
-            raw, f_s, base, payload, a_n = self.sense()
-            self.send(n, raw, False)
-            deadline = start + (n + 1) * period
-            answered = False
-            while True:
-                remaining = deadline - time.monotonic()
-                for frame in self.receive(max(0.0, remaining)):
-                    k = frame.answered_sequence
-                    if k <= newest:
-                        self.stats['stale'] += 1
-                        continue
-                    if k < n:
-                        self.stats['late'] += 1
-                    newest = k
-                    volts, flags = frame.values.astype(float), frame.flags
-                    answered = answered or k == n
-                if remaining <= 0:
-                    break
-            if not answered:
-                self.stats['missing'] += 1
-            if time.monotonic() - deadline > period:
-                self.stats['overruns'] += 1
-            # The newest command is held over [n+1, n+2); record what held over [n, n+1).
-            self.record(n, a_n, base, payload, f_s, raw, self._held_v, self._held_f,
-                        answered, flags)
-            self.rig.apply(self._held_f)
-            self._held_v = volts.copy()
-            self._held_f = self.calibration.volts_to_newtons(volts)
+        while True:
+            due = start + round(n * 1e9 / rate)
+            self.wait_until(due)
+            final = total is not None and n == total   # one more tick judges the last answer
+            if not final:
+                block, i = log.at(n)
+                block['send_ns'][i] = perf()
+                self.send(data)
+                self.sent = n + 1
+            # What arrived by this tick: the commands read while waiting, and any that came
+            # in just before it and were not read yet.
+            self.drain()
+            fresh = False
+            for arrival, frame in self.take(due):
+                k = frame.answered_sequence
+                if k >= n:                   # answers a frame not yet sent by this tick
+                    stats['rejected'] += 1
+                    continue
+                if self.first_arrival(k, arrival) and k == n - 1:
+                    kb, ki = log.at(k)
+                    kb['answered'][ki] = True
+                if k <= newest:
+                    stats['stale'] += 1
+                    continue
+                newest, newest_v, newest_flags = k, frame.values, frame.flags
+                newest_f = None
+                fresh = True
+            if n > 0:
+                pb, pi = log.at(n - 1)
+                pb['flags'][pi] = newest_flags
+            if final:
+                break
+            if fresh:
+                silent = 0
+            elif newest >= 0:
+                silent += 1
+            trip = watchdog > 0 and newest >= 0 and silent >= watchdog
+            if trip and not tripped:
+                stats['watchdog_trips'] += 1
+            tripped = trip
+            block['command_sequence'][i] = newest
+            if trip:
+                block['watchdog'][i] = True
+                self.hold(n, zero_v, zero_f)
+            else:
+                if newest_f is None:
+                    newest_f = self.newtons_per_volt @ newest_v
+                self.hold(n, newest_v, newest_f)
             n += 1
+            if total is None or n < total:
+                data = self.frame(n, False)
 
     def run(self):
-        self._held_v, self._held_f = np.zeros(self.channels), np.zeros(6)
         if self.args.mode == 'lockstep':
             self.run_lockstep()
         else:
             self.run_realtime()
 
-    def save(self):
+    # -- results --------------------------------------------------------------------------
+    def summary(self) -> dict:
+        """The run's statistics over the samples fully done (JSON-ready).
+
+        answered_within_period + missing = samples; late counts the missing samples whose
+        answer came after the next tick. schedule_error_us (realtime): the lateness of every
+        send against its tick, us; late_sends: sends more than half a period late;
+        overruns: more than a whole period late. round_trip_us: send of n to the first
+        answer of n, over the samples that got one (on time or late).
+        """
+        count = self.count
+        a = self.log.arrays(count)
+        rate = self.args.rate_hz
+        answered = a['answered']
+        arrived = a['first_arrival_ns'] >= 0
+        out = {'mode': self.args.mode, 'rate_hz': rate, 'samples': count,
+               'session': self.session,
+               'answered_within_period': int(answered.sum()),
+               'missing': int(count - answered.sum()),
+               'late': int(np.count_nonzero(arrived & ~answered)),
+               'stale': self.stats['stale'], 'rejected': self.stats['rejected'],
+               'commands': self.stats['commands'], 'resent': self.stats['resent'],
+               'overruns': 0, 'late_sends': 0, 'watchdog_trips': self.stats['watchdog_trips'],
+               'watchdog_samples': self.args.watchdog_samples if self.args.mode == 'realtime'
+               else 0,
+               'watchdog_zeroed_samples': int(a['watchdog'].sum()),
+               'schedule_error_us': None,
+               'round_trip_us': _percentiles_us(
+                   a['first_arrival_ns'][arrived] - a['send_ns'][arrived]),
+               'round_trip_count': int(arrived.sum()),
+               'first_sequence': 0 if count else None,
+               'last_sequence': count - 1 if count else None,
+               'first_answered': int(np.flatnonzero(answered)[0]) if answered.any() else None,
+               'last_answered': int(np.flatnonzero(answered)[-1]) if answered.any() else None,
+               'arrival_clock': 'kernel' if self.kernel_stamps else 'process'}
+        if self.args.mode == 'realtime' and count:
+            due = self.start_ns + np.rint(np.arange(count) * 1e9 / rate).astype(np.int64)
+            lateness = a['send_ns'] - due
+            period = 1e9 / rate
+            out['schedule_error_us'] = _percentiles_us(lateness)
+            out['late_sends'] = int(np.count_nonzero(lateness > 0.5 * period))
+            out['overruns'] = int(np.count_nonzero(lateness > period))
+        return out
+
+    @staticmethod
+    def done_counts(summary: dict) -> dict:
+        """The counts for the final `done:` line."""
+        keys = ('samples', 'resent', 'commands', 'rejected', 'stale', 'missing', 'late',
+                'overruns', 'late_sends', 'watchdog_trips')
+        counts = {k: summary[k] for k in keys}
+        if summary['schedule_error_us']:
+            counts.update({f'schedule_{k}_us': v
+                           for k, v in summary['schedule_error_us'].items()})
+        return counts
+
+    def save(self, summary: dict) -> None:
+        if self.args.stats_json:
+            with open(self.args.stats_json, 'w') as f:
+                json.dump(summary, f, indent=1)
+                f.write('\n')
         if self.args.log:
-            self.log.save(self.args.log, sample_rate_hz=self.args.rate_hz,
-                          mode=self.args.mode, session=self.session,
-                          channel_names=np.array(self.calibration.names),
-                          **{'stat_' + k: v for k, v in self.stats.items()})
+            flat = {k: v for k, v in summary.items() if isinstance(v, (int, float))}
+            for group in ('schedule_error_us', 'round_trip_us'):
+                for k, v in (summary[group] or {}).items():
+                    flat[f'{group}_{k}'] = v
+            np.savez(self.args.log, **self.log.arrays(self.count),
+                     sample_rate_hz=self.args.rate_hz, mode=self.args.mode,
+                     session=self.session, start_ns=self.start_ns or 0,
+                     channel_names=np.array(self.calibration.names),
+                     **{'stat_' + k: v for k, v in flat.items()})
+
+
+def _fine_timer_slack() -> None:
+    """Let this process's sleeps end within 1 us of when asked (Linux's default timer
+    slack, 50 us, is half a period at 10 kHz). Best effort: elsewhere nothing changes."""
+    if not sys.platform.startswith('linux'):
+        return
+    try:
+        import ctypes
+        ctypes.CDLL(None, use_errno=True).prctl(29, 1000, 0, 0, 0)   # PR_SET_TIMERSLACK, ns
+    except (OSError, AttributeError):
+        pass
 
 
 def _interrupt(signum, frame):
@@ -304,10 +571,12 @@ def main(argv=None):
     except KeyboardInterrupt:
         pass
     finally:
-        emulator.save()
+        summary = emulator.summary()
+        emulator.save(summary)
         emulator.sock.close()
         print('iso_rig_emulator: done: ' + ', '.join(f'{k} {v}' for k, v in
-                                                     emulator.stats.items()), flush=True)
+                                                     emulator.done_counts(summary).items()),
+              flush=True)
     return 0
 
 
