@@ -19,7 +19,7 @@ from iso_controller.core.settings import ControllerSettings, build_law, start_co
 from iso_controller.core.simulate import simulate
 from iso_controller.core.supervisor import Supervisor
 from iso_plant_sim.sim_io import SimLoopIO
-from iso_plant_sim.simulated_rig import SimulatedRig
+from iso_controller.core.simulated_rig import SimulatedRig
 
 RATE = 10000.0
 SAMPLES = 4000

@@ -26,7 +26,7 @@ import numpy as np
 
 from iso_controller.core.loop import LoopSample
 
-from .simulated_rig import SimulatedRig
+from iso_controller.core.simulated_rig import SimulatedRig
 
 __all__ = ['SimLoopIO', 'CLOCKS']
 

@@ -45,8 +45,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu
 
 from iso_controller.core.mechanism import mechanism_model
-
-from .simulated_rig import SensorErrors, SimulatedRig
+from iso_controller.core.simulated_rig import SensorErrors, SimulatedRig
 
 _DOUBLE = ParameterType.PARAMETER_DOUBLE
 _INTEGER = ParameterType.PARAMETER_INTEGER
