@@ -26,8 +26,8 @@ from pathlib import Path
 import numpy as np
 
 from iso_controller import topics as contract
-from iso_daq_bridge.bags import (SENSOR_FRAME_TYPE, BagWriter, encode_sensor_frame, open_bag,
-                                 read_sensor_frames, write_session)
+from iso_bags import (SENSOR_FRAME_TYPE, BagWriter, encode_sensor_frame, open_bag,
+                      read_sensor_frames, write_session)
 
 
 def messages(count):
@@ -52,8 +52,8 @@ class _FakeNode:   # the write path needs no graph
 
 
 def recorder_path(tmp, data, storage):
-    from iso_daq_bridge.bags.monitor import IndexGapCounter
-    from iso_daq_bridge.cli.record import Recorder
+    from iso_bags.monitor import IndexGapCounter
+    from iso_bags.cli.record import Recorder
 
     path = Path(tempfile.mkdtemp(dir=tmp)) / 'bag'
     writer = BagWriter(path, storage=storage)
@@ -74,7 +74,7 @@ def recorder_path(tmp, data, storage):
 def end_to_end(tmp, data, storage):
     import rclpy
     from iso_interfaces.msg import SensorFrame
-    from iso_daq_bridge.cli.ros_common import sample_qos
+    from iso_bags.cli.ros_common import sample_qos
 
     path = Path(tempfile.mkdtemp(dir=tmp)) / 'bag'
     proc = subprocess.Popen(['iso_record', str(path), '--storage', storage, '--topics',
@@ -130,8 +130,8 @@ def bench_analysis(tmp, seconds):
     from iso_controller.core.rig import default_rig
     from iso_controller.core.settings import ControllerSettings, build_controller
     from iso_controller.core.simulate import simulate
-    from iso_daq_bridge.analysis import analyse_session
-    from iso_daq_bridge.cli.analyze import plot_payload, plot_transmissibility
+    from iso_bags.analysis import analyse_session
+    from iso_bags.cli.analyze import plot_payload, plot_transmissibility
 
     fs = 10000.0
     count = int(seconds * fs)

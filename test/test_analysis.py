@@ -22,8 +22,8 @@ from iso_controller.core.settings import ControllerSettings, build_controller
 from iso_controller.core.simulate import simulate
 
 from conftest import installed_executable
-from iso_daq_bridge.analysis import analyse_session, h1_estimate, modal_projection
-from iso_daq_bridge.bags import open_bag, read_sensor_frames, write_session
+from iso_bags import open_bag, read_sensor_frames, write_session
+from iso_bags.analysis import analyse_session, h1_estimate, modal_projection
 
 FS = 1000.0
 ETA = np.array([0.5, 0.5, 0.4, 0.6, 0.5, 0.5])
@@ -63,7 +63,7 @@ def test_known_frf_recovered_from_a_bag(tmp_path, model, ros_env):
     bag = write_session(tmp_path / 'eq27', FS, np.zeros_like(base), base, payload,
                         start_ns=10**18)
     out = tmp_path / 'out'
-    proc = subprocess.run([installed_executable('iso_daq_bridge', 'iso_analyze'), str(bag),
+    proc = subprocess.run([installed_executable('iso_bags', 'iso_analyze'), str(bag),
                            '--out', str(out), '--resolution-hz', '0.25'],
                           env=ros_env, capture_output=True, text=True, timeout=180)
     assert proc.returncode == 0, proc.stdout + proc.stderr
@@ -126,7 +126,7 @@ def test_open_and_closed_loop_compared(tmp_path, model, ros_env):
         bags[label] = write_session(tmp_path / label, settings.sample_rate_hz, r.sensor_force,
                                     r.base_accel, r.payload_accel)
     out = tmp_path / 'out'
-    proc = subprocess.run([installed_executable('iso_daq_bridge', 'iso_analyze'),
+    proc = subprocess.run([installed_executable('iso_bags', 'iso_analyze'),
                            str(bags['closed']), '--open-loop', str(bags['open']),
                            '--out', str(out), '--set', 'corner_frequency_hz=6'],
                           env=ros_env, capture_output=True, text=True, timeout=180)

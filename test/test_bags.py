@@ -14,9 +14,9 @@ from sensor_msgs.msg import Imu
 from iso_interfaces.msg import ActuatorCommand, ControllerStatus, SensorFrame
 
 from conftest import installed_executable
-from iso_daq_bridge.bags import (BagWriter, SuiteTypesError, TopicNotFoundError,
-                                 encode_actuator_command, encode_sensor_frame, open_bag,
-                                 read_actuator_commands, read_sensor_frames, suite_typestore)
+from iso_bags import (BagWriter, SuiteTypesError, TopicNotFoundError, encode_actuator_command,
+                      encode_sensor_frame, open_bag, read_actuator_commands, read_sensor_frames,
+                      suite_typestore)
 
 START_NS = 1_700_000_000_123_456_789
 
@@ -264,7 +264,7 @@ def test_tools_report_bad_bags_without_traceback(tmp_path, ros_env, tool, case, 
     elif damage is not None:
         _good_bag(bag, storage)
         damage(bag, storage)
-    args = [installed_executable('iso_daq_bridge', tool), str(bag)]
+    args = [installed_executable('iso_bags', tool), str(bag)]
     if tool == 'iso_analyze':
         args += ['--out', str(tmp_path / 'out'), '--no-plots']
     proc = subprocess.run(args, env=ros_env, capture_output=True, text=True, timeout=60)

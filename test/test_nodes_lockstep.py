@@ -89,11 +89,11 @@ def test_recorded_lockstep_bag_reruns_to_the_recorded_commands(ros_process, rclp
                                                                tmp_path):
     """Record a closed-loop run with iso_record, then re-run the bag's sensor stream through
     the controller library with the same settings: the same commands, to rounding."""
-    from iso_daq_bridge.bags import open_bag, read_actuator_commands, read_sensor_frames
-    from iso_daq_bridge.bags.rerun import compare_commands, rerun_controller
+    from iso_bags import open_bag, read_actuator_commands, read_sensor_frames
+    from iso_bags.rerun import compare_commands, rerun_controller
 
     bag = tmp_path / 'session'
-    recorder = ros_process([installed_executable('iso_daq_bridge', 'iso_record'), str(bag),
+    recorder = ros_process([installed_executable('iso_bags', 'iso_record'), str(bag),
                             '--topics', topics.SENSOR_FRAME_TOPIC,
                             topics.ACTUATOR_COMMAND_TOPIC, '--progress-s', '0'])
     run_lockstep(ros_process, rclpy_context, tmp_path, ['-p', 'status_rate_hz:=1.0'],

@@ -18,7 +18,7 @@ from iso_controller import topics as contract
 from iso_interfaces.msg import SensorFrame
 
 from conftest import installed_executable
-from iso_daq_bridge.bags import open_bag, read_sensor_frames
+from iso_bags import open_bag, read_sensor_frames
 
 RATE_HZ = 1000.0
 QOS = QoSProfile(depth=contract.SAMPLE_QUEUE_DEPTH, history=HistoryPolicy.KEEP_LAST,
@@ -27,7 +27,7 @@ LEGS = contract.LEG_FORCE_TOPICS[:2]
 
 
 def _start_recorder(ros_process, bag, *options, env=None):
-    proc = ros_process([installed_executable('iso_daq_bridge', 'iso_record'), str(bag),
+    proc = ros_process([installed_executable('iso_bags', 'iso_record'), str(bag),
                         '--rescan-s', '0.2', *options], env=env)
     proc.wait_for_output('recording to', timeout=20)
     return proc

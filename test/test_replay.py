@@ -16,8 +16,8 @@ from iso_controller import topics as contract
 from iso_interfaces.msg import SensorFrame
 
 from conftest import installed_executable
-from iso_daq_bridge.bags import (BagWriter, SENSOR_FRAME_TYPE, encode_sensor_frame)
-from iso_daq_bridge.bags.monitor import raw_sample_index
+from iso_bags import (BagWriter, SENSOR_FRAME_TYPE, encode_sensor_frame)
+from iso_bags.monitor import raw_sample_index
 
 RATE_HZ = 1000.0
 COUNT = 2000
@@ -69,7 +69,7 @@ def _replay_and_receive(ros_process, context, bag, expected, *options, timeout=3
                              raw=True)
     executor = EventsExecutor(context=context)
     executor.add_node(node)
-    proc = ros_process([installed_executable('iso_daq_bridge', 'iso_replay'), str(bag),
+    proc = ros_process([installed_executable('iso_bags', 'iso_replay'), str(bag),
                         '--wait-s', '0.5', '--wait-for-subscribers', *options])
     deadline = time.monotonic() + timeout
     while len(received['frames']) < expected and time.monotonic() < deadline:
@@ -123,7 +123,7 @@ def test_replay_start_offset_and_all_topics(ros_process, rclpy_context, bag):
 def test_replay_unknown_topic_is_an_error(ros_env, bag):
     import subprocess
 
-    proc = subprocess.run([installed_executable('iso_daq_bridge', 'iso_replay'), str(bag),
+    proc = subprocess.run([installed_executable('iso_bags', 'iso_replay'), str(bag),
                            '--topics', 'base/imu'], env=ros_env, capture_output=True,
                           text=True, timeout=60)
     assert proc.returncode == 2 and "no topic 'base/imu'" in proc.stderr

@@ -19,8 +19,7 @@ from iso_controller.core.settings import ControllerSettings, start_controller
 from iso_controller.core.simulate import simulate
 
 from conftest import installed_executable
-from iso_daq_bridge.bags import open_bag, read_actuator_commands, read_sensor_frames, \
-    write_session
+from iso_bags import open_bag, read_actuator_commands, read_sensor_frames, write_session
 
 SETTINGS = dict(eta=0.4, corner_frequency_hz=6.0, damping_ratio=0.8, sample_rate_hz=5000.0,
                 highpass_hz=0.5, lowpass_hz=800.0)
@@ -47,7 +46,7 @@ def session(tmp_path_factory):
 
 
 def _rerun(env, *args):
-    proc = subprocess.run([installed_executable('iso_daq_bridge', 'iso_rerun'), *map(str, args)],
+    proc = subprocess.run([installed_executable('iso_bags', 'iso_rerun'), *map(str, args)],
                           env=env, capture_output=True, text=True, timeout=120)
     assert 'Traceback' not in proc.stderr, proc.stderr
     return proc

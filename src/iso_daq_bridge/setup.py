@@ -32,10 +32,6 @@ setup(
     entry_points={
         'console_scripts': [
             'iso_daq_bridge = iso_daq_bridge.bridge_node:main',
-            'iso_record = iso_daq_bridge.cli.record:entry',
-            'iso_replay = iso_daq_bridge.cli.replay:entry',
-            'iso_rerun = iso_daq_bridge.cli.rerun:entry',
-            'iso_analyze = iso_daq_bridge.cli.analyze:entry',
         ],
     },
 )

@@ -55,7 +55,7 @@ def executable(package: str, name: str) -> str:
 def run_case(name: str, mode: str, settle_s: float, args, model, workdir: Path,
              bag_dir: Path, progress) -> demo_report.RunRecord:
     """One run: controller, recorder and simulator as processes; the bag is the result."""
-    from iso_daq_bridge.bags import BagError, open_bag, read_sensor_frames
+    from iso_bags import BagError, open_bag, read_sensor_frames
 
     fs = args.sample_rate_hz
     period = int(round(args.period_s * fs))
@@ -85,7 +85,7 @@ def run_case(name: str, mode: str, settle_s: float, args, model, workdir: Path,
                                   '--ros-args', '--params-file',
                                   str(workdir / f'{tag}_controller.yaml')],
                                  workdir / f'{tag}_controller.log'))
-        recorder = NodeProcess([executable('iso_daq_bridge', 'iso_record'), str(bag),
+        recorder = NodeProcess([executable('iso_bags', 'iso_record'), str(bag),
                             '--storage', args.storage, '--progress-s', '2'],
                            workdir / f'{tag}_recorder.log')
         processes.append(recorder)

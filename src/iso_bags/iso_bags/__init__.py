@@ -1,6 +1,9 @@
-"""Bag library of the suite: typestore, writer, reader and array helpers (no rclpy).
+"""The suite's bag tools. This package is the bag library (typestore, writer, reader and
+array helpers; no rclpy); ``iso_bags.analysis`` is the transmissibility analysis (numpy,
+scipy) and ``iso_bags.cli`` the command-line tools (iso_record, iso_replay, iso_rerun,
+iso_analyze).
 
-    from iso_daq_bridge.bags import open_bag, read_sensor_frames, BagWriter
+    from iso_bags import open_bag, read_sensor_frames, BagWriter
 """
 
 from .arrays import (ACTUATOR_COMMAND_TYPE, SENSOR_FRAME_TYPE, ActuatorCommands, SensorFrames,

@@ -24,7 +24,7 @@ from iso_controller.core.control_law import filter_response
 
 from ..analysis import (CLOSED_LOOP_BAND_HZ, DOF_NAMES, OPEN_LOOP_BAND_HZ, analyse_session,
                         compare_sessions)
-from ..bags import BagError, open_bag, read_sensor_frames
+from .. import BagError, open_bag, read_sensor_frames
 from .common import add_settings_options, model_from_args, run, settings_from_args
 
 PROG = 'iso_analyze'

@@ -13,7 +13,7 @@ import argparse
 import sys
 import time
 
-from ..bags import BagError, open_bag
+from .. import BagError, open_bag
 from .common import run
 
 PROG = 'iso_replay'

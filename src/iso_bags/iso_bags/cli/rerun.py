@@ -17,11 +17,11 @@ import sys
 
 from iso_controller import topics as contract
 
-from ..bags import (ACTUATOR_COMMAND_TYPE, SENSOR_FRAME_TYPE, BagError, BagWriter, append_file,
+from .. import (ACTUATOR_COMMAND_TYPE, SENSOR_FRAME_TYPE, BagError, BagWriter, append_file,
                     encode_actuator_command, open_bag, read_actuator_commands,
                     read_sensor_frames)
-from ..bags.errors import TopicNotFoundError
-from ..bags.rerun import compare_commands, rerun_controller
+from ..errors import TopicNotFoundError
+from ..rerun import compare_commands, rerun_controller
 from .common import add_settings_options, model_from_args, run, settings_from_args
 
 PROG = 'iso_rerun'

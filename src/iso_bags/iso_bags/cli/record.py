@@ -21,8 +21,8 @@ import time
 
 from iso_controller import topics as contract
 
-from ..bags import BagWriter, suite_typestore
-from ..bags.monitor import IndexGapCounter, raw_sample_index
+from .. import BagWriter, suite_typestore
+from ..monitor import IndexGapCounter, raw_sample_index
 from .common import run
 
 PROG = 'iso_record'

@@ -10,7 +10,7 @@ from iso_controller.core.mechanism import mechanism_model
 from iso_controller.core.rig import RigError, default_rig, load_rig
 from iso_controller.core.settings import ControllerSettings, SettingsError
 
-from ..bags.errors import BagError
+from ..errors import BagError
 
 __all__ = ['USER_ERRORS', 'run', 'add_settings_options', 'settings_from_args', 'model_from_args',
            'parse_set']
