@@ -18,12 +18,13 @@ import pytest
 from geometry_msgs.msg import Point
 
 from conftest import installed_executable
-from loop_support import (SAMPLE_RATE_HZ, excitation_parameters, identify_window, modal_sweep,
-                          spread, write_params)
+from loop_support import (SAMPLE_RATE_HZ, SWEEP_PERIOD_S, excitation_parameters,
+                          identify_window, write_params)
 from loop_probe import LoopProbe
 
 from iso_controller import topics
 from iso_controller.core.design import decentralized_damping
+from iso_controller.core.identify import isotropy_spread, modal_sweep
 from iso_controller.core.mechanism import mechanism_model
 from iso_controller.core.rig import default_rig
 from iso_controller.core.settings import ControllerSettings
@@ -54,7 +55,7 @@ def loop(ros_process, rclpy_context, tmp_path):
     probe.wait_for_publisher(topics.ACTUATOR_COMMAND_TOPIC)
     params = write_params(tmp_path / 'sim.yaml', 'iso_plant_sim', {
         'wait_for_subscribers': 2, 'publish_legs': False, 'publish_imu': False,
-        'clock_every': 0, **excitation_parameters(modal_sweep(model))})
+        'clock_every': 0, **excitation_parameters(modal_sweep(model, SWEEP_PERIOD_S))})
     sim = ros_process([installed_executable('iso_plant_sim', 'iso_plant_sim'),
                        '--ros-args', '--params-file', str(params)])
     yield probe, rig, model, controller, sim
@@ -72,7 +73,8 @@ def assert_isotropic(corner, damping, eta, corner_hz=5.0, tol=0.05):
     for name, values, design in (('corner', corner, corner_hz), ('damping', damping, 1.0),
                                  ('eta', eta, 0.5)):
         assert np.all(np.abs(values / design - 1.0) < tol), f'{name} per mode {values}'
-        assert spread(values) < tol, f'{name} spread {spread(values):.3f}: {values}'
+        spread = isotropy_spread(values)
+        assert spread < tol, f'{name} spread {spread:.3f}: {values}'
 
 
 def test_closed_loop_isotropy_payload_parameters_and_modes(loop):
@@ -146,7 +148,7 @@ def test_closed_loop_isotropy_payload_parameters_and_modes(loop):
     worst = max(np.max(np.abs(corner / 5.0 - 1)), np.max(np.abs(damping - 1)),
                 np.max(np.abs(eta / 0.5 - 1)))
     assert worst > 0.10, f'a 50 % heavier payload should break the design: {report}'
-    assert spread(eta) > 0.05
+    assert isotropy_spread(eta) > 0.05
 
     # -- tell the controller: isotropy is back ------------------------------------------------
     reply = probe.call(cli_payload, payload_request(heavier))

@@ -1,7 +1,7 @@
 """Transmissibility of a recorded session, per DOF and per mode (pure: numpy/scipy, no ROS).
 
-Modal coordinates are those of ``iso_controller.core.frequency``: a base acceleration a (the
-base plate's twist acceleration at the rig-frame origin) is the modal base motion
+Modal coordinates are the core's (``core.identify.modal_projection``): a base acceleration a
+(the base plate's twist acceleration at the rig-frame origin) is the modal base motion
 d_Phi = Phi^-1 T a (so ``modal_excitation(model)[:, j]`` is d_Phi = e_j), and a payload
 acceleration q_dd (at its centre of mass) is q_Phi = Phi^-1 q_dd. Mode i's transmissibility
 is q_Phi,i / d_Phi,i, the quantity of eqs. 12, 15 and 27 and of ``sampled_transmissibility``.
@@ -27,7 +27,9 @@ import math
 import numpy as np
 import scipy.signal
 
-from iso_controller.core.identify import identify_mode
+# ModalProjection and modal_projection are the core's, named here for the analysis' users
+from iso_controller.core.identify import (ModalProjection, identify_mode, isotropy_spread,
+                                          modal_projection)
 from iso_controller.core.mechanism import MechanismModel
 
 __all__ = ['ModalProjection', 'FrequencyResponse', 'ModeResult', 'SessionAnalysis',
@@ -43,26 +45,6 @@ DOF_NAMES = ('x', 'y', 'z', 'rx', 'ry', 'rz')
 #: need a wider band.
 CLOSED_LOOP_BAND_HZ = (2.0, 30.0)
 OPEN_LOOP_BAND_HZ = (2.0, 250.0)
-
-
-@dataclasses.dataclass(frozen=True)
-class ModalProjection:
-    """Matrices that take rig-frame accelerations (N, 6) to modal ones: x @ M.T."""
-
-    base: np.ndarray      # (6, 6): d_Phi = Phi^-1 T a_base
-    payload: np.ndarray   # (6, 6): q_Phi = Phi^-1 q_dd
-
-    def base_modal(self, base_accel: np.ndarray) -> np.ndarray:
-        return np.asarray(base_accel) @ self.base.T
-
-    def payload_modal(self, payload_accel: np.ndarray) -> np.ndarray:
-        return np.asarray(payload_accel) @ self.payload.T
-
-
-def modal_projection(model: MechanismModel) -> ModalProjection:
-    """The projection that matches ``core.frequency.modal_excitation`` (module docstring)."""
-    phi_inv = np.linalg.inv(model.Phi)
-    return ModalProjection(base=phi_inv @ model.T, payload=phi_inv)
 
 
 @dataclasses.dataclass
@@ -141,13 +123,8 @@ class SessionAnalysis:
 
     def isotropy(self) -> dict:
         """Spread across the modes, (max - min) / mean, of eta, corner and damping."""
-        out = {}
-        for key in ('eta', 'corner_hz', 'damping_ratio'):
-            values = np.array([getattr(m, key) for m in self.modes])
-            finite = values[np.isfinite(values)]
-            out[key] = float(np.ptp(finite) / abs(np.mean(finite))) \
-                if finite.size == values.size and np.mean(finite) != 0 else float('nan')
-        return out
+        return {key: isotropy_spread([getattr(m, key) for m in self.modes])
+                for key in ('eta', 'corner_hz', 'damping_ratio')}
 
     def summary(self) -> dict:
         return {'label': self.label, 'sample_rate_hz': self.sample_rate_hz,

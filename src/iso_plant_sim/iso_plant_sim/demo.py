@@ -26,6 +26,7 @@ import numpy as np
 import yaml
 
 from iso_controller import topics
+from iso_controller.core.identify import SWEEP_END_HZ, modal_sweep
 from iso_controller.core.mechanism import mechanism_model
 from iso_controller.core.rig import RigError, default_rig_path, load_rig
 from iso_controller.core.settings import ControllerSettings
@@ -69,7 +70,7 @@ def run_case(name: str, mode: str, settle_s: float, args, model, workdir: Path,
     frame_readers = 1 + (args.input == 'frame')
     sim_values = {'sample_rate_hz': fs, 'duration_s': total / fs,
                   'wait_for_subscribers': frame_readers, 'rig_file': str(args.rig or '')}
-    for axis, spec in demo_report.modal_sweep(model, args.period_s).items():
+    for axis, spec in modal_sweep(model, args.period_s).items():
         for field in ('kind', 'amplitude', 'start_hz', 'end_hz', 'duration_s'):
             sim_values[f'excitation.{axis}.{field}'] = getattr(spec, field)
     (workdir / f'{tag}_controller.yaml').write_text(yaml.safe_dump(controller_params))
@@ -128,7 +129,7 @@ def run_case(name: str, mode: str, settle_s: float, args, model, workdir: Path,
              f'bag {bag} ({len(frames)} frames); sim {sim_summary.split("done: ")[-1]}')
     return demo_report.RunRecord(name, settings, fs, period, base[window].copy(),
                                  payload[window].copy(), frames.applied_force[order][window],
-                                 wall, max_frequency_hz=0.9 * demo_report.SWEEP_END_HZ)
+                                 wall, max_frequency_hz=0.9 * SWEEP_END_HZ)
 
 
 def main(argv=None) -> int:

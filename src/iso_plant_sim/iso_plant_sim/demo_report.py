@@ -4,7 +4,8 @@ figures.
 Each run is excited by a periodic sweep along the base direction that moves every mode
 equally; the modal transmissibility is the DFT ratio over whole periods of a steady window
 (core/identify.py, periodic_modal_transmissibility), exact at the period's harmonics, and each
-mode's eta, corner frequency and damping ratio are identified from it (identify_mode).
+mode's eta, corner frequency and damping ratio are identified from it (identify_modes). The
+sweep, the identification and the spread are the core's, as the tests use them.
 """
 
 from __future__ import annotations
@@ -14,29 +15,14 @@ import math
 
 import numpy as np
 
-from iso_controller.core.control_law import filter_response
 from iso_controller.core.design import transmissibility_isotropic
-from iso_controller.core.excitation import AXES, AxisExcitation
-from iso_controller.core.frequency import modal_excitation
-from iso_controller.core.identify import identify_mode, periodic_modal_transmissibility
+from iso_controller.core.identify import (identify_modes, isotropy_spread,
+                                          periodic_modal_transmissibility)
 from iso_controller.core.settings import ControllerSettings
 
 TABLE_FREQUENCIES_HZ = (1.0, 5.0, 10.0, 50.0)
 IDENTIFICATION_BAND_HZ = {'isotropic': (1.0, 20.0), 'decentralized': (1.0, 200.0),
                           'off': (1.0, 200.0)}
-
-
-SWEEP_END_HZ = 250.0
-
-
-def modal_sweep(model, period_s: float, end_hz: float = SWEEP_END_HZ,
-                peak: float = 0.05) -> dict:
-    """{axis: AxisExcitation}: a repeating sweep 0..end_hz along the base direction that excites
-    every mode with the same modal amplitude; `peak` is the largest axis amplitude (SI)."""
-    direction = modal_excitation(model) @ np.ones(6)
-    direction = peak * direction / np.abs(direction).max()
-    return {axis: AxisExcitation('sweep', float(direction[i]), start_hz=0.0, end_hz=end_hz,
-                                 duration_s=period_s) for i, axis in enumerate(AXES)}
 
 
 @dataclasses.dataclass
@@ -73,20 +59,9 @@ def analyse_run(model, record: RunRecord) -> RunAnalysis:
                                                record.sample_rate_hz, record.period_samples)
     keep = f <= min(0.4 * record.sample_rate_hz, record.max_frequency_hz)
     f, modal = f[keep], modal[keep]
-    settings = record.settings
-    loop_filter = None if settings.mode == 'off' else \
-        filter_response(settings.filters(), 2j * math.pi * f)
-    band = IDENTIFICATION_BAND_HZ[settings.mode]
-    found = [identify_mode(f, modal[:, i], model.omega[i], model.c_over_k, loop_filter,
-                           band_hz=band) for i in range(6)]
-    return RunAnalysis(record, f, modal, np.array([m.eta for m in found]),
-                       np.array([m.corner_hz for m in found]),
-                       np.array([m.damping_ratio for m in found]))
-
-
-def spread(values) -> float:
-    values = np.asarray(values, dtype=float)
-    return float((values.max() - values.min()) / values.mean())
+    found = identify_modes(model, f, modal, record.settings,
+                           band_hz=IDENTIFICATION_BAND_HZ[record.settings.mode])
+    return RunAnalysis(record, f, modal, found.eta, found.corner_hz, found.damping_ratio)
 
 
 def design_magnitude(model, settings: ControllerSettings, f_hz) -> np.ndarray:
@@ -110,8 +85,9 @@ def table(model, analyses: list[RunAnalysis]) -> str:
             lines.append(f'{a.record.name if i == 0 else "":<14}{i + 1:>5}'
                          f'{model.natural_frequencies_hz[i]:>9.2f}{a.eta[i]:>8.3f}'
                          f'{a.corner_hz[i]:>9.3f}{a.damping_ratio[i]:>8.3f}{mags}')
-        lines.append(f'{"":<14}{"spread":>14}{100 * spread(a.eta):>7.1f}%'
-                     f'{100 * spread(a.corner_hz):>8.1f}%{100 * spread(a.damping_ratio):>7.1f}%')
+        lines.append(f'{"":<14}{"spread":>14}{100 * isotropy_spread(a.eta):>7.1f}%'
+                     f'{100 * isotropy_spread(a.corner_hz):>8.1f}%'
+                     f'{100 * isotropy_spread(a.damping_ratio):>7.1f}%')
     design = ControllerSettings()
     lines.append(f'{"eq. 27":<14}{"all":>5}{"":>9}{design.eta:>8.3f}'
                  f'{design.corner_frequency_hz:>9.3f}{design.damping_ratio:>8.3f}'
@@ -128,8 +104,9 @@ def summary(model, analyses: list[RunAnalysis]) -> dict:
             'wall_time_s': a.record.wall_time_s,
             'eta': a.eta.tolist(), 'corner_hz': a.corner_hz.tolist(),
             'damping_ratio': a.damping_ratio.tolist(),
-            'spread': {'eta': spread(a.eta), 'corner_hz': spread(a.corner_hz),
-                       'damping_ratio': spread(a.damping_ratio)},
+            'spread': {'eta': isotropy_spread(a.eta),
+                       'corner_hz': isotropy_spread(a.corner_hz),
+                       'damping_ratio': isotropy_spread(a.damping_ratio)},
             'magnitude': {f'{f:g}': a.magnitude_at(f).tolist() for f in TABLE_FREQUENCIES_HZ},
         }
     return out

@@ -10,16 +10,68 @@ Two ways, for two situations:
 * ``fit_second_order``, model-free: the shape of eq. 27, T(s) = eta w_c^2 (1 + c/k s) / (s^2 + 2 zeta w_c s + w_c^2), by
 linear least squares on T (s^2 + a1 s + a0) = b0 (1 + c/k s) (Levy's method), each frequency
 weighted by 1 / |T| so that the small high-frequency values count as much as the peak.
+
+Also the modal coordinates every identification uses (``modal_projection``), the periodic
+sweep that excites every mode equally (``modal_sweep``), all six modes at once
+(``identify_modes``) and the isotropy figure (``isotropy_spread``), so that the demo, the
+bag analysis and the tests measure the same thing the same way.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
+from .control_law import filter_response
+from .excitation import AXES, AxisExcitation
+from .frequency import modal_excitation
+
 __all__ = ['ModeIdentification', 'SecondOrderFit', 'fit_second_order', 'identify_mode',
-           'periodic_modal_transmissibility']
+           'ModalProjection', 'modal_projection', 'periodic_modal_transmissibility',
+           'ModesIdentification', 'identify_modes', 'isotropy_spread', 'modal_sweep',
+           'SWEEP_END_HZ']
+
+#: Upper end of the identification sweep, Hz: above the default rig's highest mode (115 Hz).
+SWEEP_END_HZ = 250.0
+
+
+@dataclasses.dataclass(frozen=True)
+class ModalProjection:
+    """Matrices that take rig-frame accelerations (N, 6) to modal ones: x @ M.T.
+
+    A base acceleration a (the base plate's twist acceleration at the rig-frame origin) is
+    the modal base motion d_Phi = Phi^-1 T a, so ``frequency.modal_excitation(model)[:, j]``
+    is d_Phi = e_j; a payload acceleration q_dd (at its centre of mass) is q_Phi =
+    Phi^-1 q_dd. Mode i's transmissibility is q_Phi,i / d_Phi,i (eqs. 7, 12, 15, 27).
+    """
+
+    base: np.ndarray      # (6, 6): d_Phi = Phi^-1 T a_base
+    payload: np.ndarray   # (6, 6): q_Phi = Phi^-1 q_dd
+
+    def base_modal(self, base_accel: np.ndarray) -> np.ndarray:
+        return np.asarray(base_accel) @ self.base.T
+
+    def payload_modal(self, payload_accel: np.ndarray) -> np.ndarray:
+        return np.asarray(payload_accel) @ self.payload.T
+
+
+def modal_projection(model) -> ModalProjection:
+    """The modal coordinates of a MechanismModel (see ModalProjection)."""
+    phi_inv = np.linalg.inv(model.Phi)
+    return ModalProjection(base=phi_inv @ model.T, payload=phi_inv)
+
+
+def modal_sweep(model, period_s: float, end_hz: float = SWEEP_END_HZ,
+                peak: float = 0.05) -> dict:
+    """{axis: AxisExcitation}: a repeating sweep 0..end_hz (period period_s) along the base
+    direction that excites every mode with the same modal amplitude; `peak` is the largest
+    axis amplitude (SI). Whole periods of it are what periodic_modal_transmissibility takes."""
+    direction = modal_excitation(model) @ np.ones(6)
+    direction = peak * direction / np.abs(direction).max()
+    return {axis: AxisExcitation('sweep', float(direction[i]), start_hz=0.0, end_hz=end_hz,
+                                 duration_s=period_s) for i, axis in enumerate(AXES)}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -136,11 +188,58 @@ def periodic_modal_transmissibility(model, base_accel, payload_accel, sample_rat
         raise ValueError(f'need at least one period ({period_samples} samples), '
                          f'got {base_accel.shape[0]}')
     count = periods * period_samples
-    phi_inv = np.linalg.inv(model.Phi)
-    base_modal = (phi_inv @ model.T @ base_accel[-count:].T).T
-    payload_modal = (phi_inv @ payload_accel[-count:].T).T
+    projection = modal_projection(model)
+    base_modal = projection.base_modal(base_accel[-count:])
+    payload_modal = projection.payload_modal(payload_accel[-count:])
     base_f = np.fft.rfft(base_modal, axis=0)[periods::periods]
     payload_f = np.fft.rfft(payload_modal, axis=0)[periods::periods]
     frequencies = np.arange(1, base_f.shape[0] + 1) * sample_rate_hz / period_samples
     with np.errstate(divide='ignore', invalid='ignore'):   # harmonics the input lacks
         return frequencies, payload_f / base_f
+
+
+@dataclasses.dataclass(frozen=True)
+class ModesIdentification:
+    """identify_mode of the six modes: per-mode results and their (6,) arrays."""
+
+    modes: tuple             # ModeIdentification, modes 1..6
+
+    @property
+    def eta(self) -> np.ndarray:
+        return np.array([m.eta for m in self.modes])
+
+    @property
+    def corner_hz(self) -> np.ndarray:
+        return np.array([m.corner_hz for m in self.modes])
+
+    @property
+    def damping_ratio(self) -> np.ndarray:
+        return np.array([m.damping_ratio for m in self.modes])
+
+
+def identify_modes(model, frequencies_hz, response, settings=None,
+                   band_hz=(1.0, 50.0)) -> ModesIdentification:
+    """identify_mode for each mode of a (F, 6) modal transmissibility.
+
+    Args:
+        model: the MechanismModel whose modes these are (omega, c_over_k).
+        settings: the ControllerSettings the loop ran with: their loop filter L(s) is
+            divided out, so the design values come out; None, or mode 'off' (no loop to
+            filter), leaves it in.
+        band_hz: the frequencies used.
+    """
+    f = np.asarray(frequencies_hz, dtype=float)
+    loop_filter = None if settings is None or settings.mode == 'off' else \
+        filter_response(settings.filters(), 2j * math.pi * f)
+    return ModesIdentification(tuple(
+        identify_mode(f, np.asarray(response)[:, i], model.omega[i], model.c_over_k,
+                      loop_filter, band_hz=band_hz) for i in range(6)))
+
+
+def isotropy_spread(values) -> float:
+    """(max - min) / |mean| of one parameter across the modes: 0 is perfectly isotropic;
+    nan if a value is not finite or the mean is zero."""
+    values = np.asarray(values, dtype=float)
+    if not np.all(np.isfinite(values)) or np.mean(values) == 0:
+        return float('nan')
+    return float(np.ptp(values) / abs(np.mean(values)))
