@@ -16,6 +16,7 @@ import numpy as np
 
 from iso_controller import topics as contract
 
+from .cdr import CDR_LE, body_offset, header_bytes
 from .errors import BagCorruptError
 from .reader import Bag
 
@@ -25,10 +26,8 @@ __all__ = ['SensorFrames', 'ActuatorCommands', 'read_sensor_frames', 'read_actua
 
 SENSOR_FRAME_TYPE = contract.MESSAGE_TYPES[contract.SENSOR_FRAME_TOPIC]
 ACTUATOR_COMMAND_TYPE = contract.MESSAGE_TYPES[contract.ACTUATOR_COMMAND_TOPIC]
-_CDR_LE = b'\x00\x01\x00\x00'
 _SENSOR_BODY = struct.Struct('<Q24d')      # index; leg, applied, base, payload
 _COMMAND_BODY = struct.Struct('<Q6d?')
-_HEADER = struct.Struct('<iII')
 
 
 @dataclasses.dataclass
@@ -78,22 +77,13 @@ class ActuatorCommands:
         return self.stamps_ns.size
 
 
-def _body_offset(raw) -> tuple[int, int, int]:
-    """(sec, nanosec, offset of the first field after the header) of a little-endian CDR
-    message that starts with std_msgs/Header."""
-    sec, nsec, length = _HEADER.unpack_from(raw, 4)
-    offset = 16 + length                    # 4 encapsulation + 12 + string incl. NUL
-    offset = 4 + ((offset - 4 + 7) & ~7)    # align to 8 relative to the CDR body
-    return sec, nsec, offset
-
-
 def _collect(bag: Bag, topic: str, msgtype: str, body: struct.Struct, generic):
     name = bag.topic(topic, msgtype)
     stamps, bag_times, rows = [], [], []
     for _, _, stamp, raw in bag.raw_messages([name]):
         try:
-            if raw[:4] == _CDR_LE:
-                sec, nsec, offset = _body_offset(raw)
+            if raw[:4] == CDR_LE:
+                sec, nsec, offset = body_offset(raw)
                 values = body.unpack_from(raw, offset)
             else:
                 msg = bag.typestore.deserialize_cdr(raw, msgtype)
@@ -131,18 +121,11 @@ def read_actuator_commands(bag: Bag, topic: str = contract.ACTUATOR_COMMAND_TOPI
     return ActuatorCommands(stamps, bag_times, index, force, safe)
 
 
-def _header_bytes(stamp_ns: int, frame_id: str) -> bytes:
-    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
-    name = frame_id.encode() + b'\x00'
-    head = _CDR_LE + _HEADER.pack(sec, nsec, len(name)) + name
-    return head + b'\x00' * ((-(len(head) - 4)) % 8)
-
-
 def encode_sensor_frame(stamp_ns: int, sample_index: int, leg_force, base_accel,
                         payload_accel, applied_force=(0.0,) * 6,
                         frame_id: str = contract.RIG_FRAME) -> bytes:
     """CDR bytes of an iso_interfaces/msg/SensorFrame (forces N, accelerations SI)."""
-    return _header_bytes(stamp_ns, frame_id) + _SENSOR_BODY.pack(
+    return header_bytes(stamp_ns, frame_id) + _SENSOR_BODY.pack(
         int(sample_index), *map(float, leg_force), *map(float, applied_force),
         *map(float, base_accel), *map(float, payload_accel))
 
@@ -150,5 +133,5 @@ def encode_sensor_frame(stamp_ns: int, sample_index: int, leg_force, base_accel,
 def encode_actuator_command(stamp_ns: int, sample_index: int, force, safe_state: bool = False,
                             frame_id: str = contract.RIG_FRAME) -> bytes:
     """CDR bytes of an iso_interfaces/msg/ActuatorCommand (force N)."""
-    return _header_bytes(stamp_ns, frame_id) + _COMMAND_BODY.pack(
+    return header_bytes(stamp_ns, frame_id) + _COMMAND_BODY.pack(
         int(sample_index), *map(float, force), bool(safe_state))

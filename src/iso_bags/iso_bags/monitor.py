@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import struct
 
-from .arrays import _CDR_LE, _body_offset
+from .cdr import CDR_LE, body_offset
 
 __all__ = ['IndexGapCounter', 'raw_sample_index']
 
@@ -20,9 +20,9 @@ def raw_sample_index(raw) -> int | None:
     """sample_index of a little-endian CDR message whose layout is Header then uint64
     (SensorFrame, ActuatorCommand); None if it cannot be read."""
     try:
-        if bytes(raw[:4]) != _CDR_LE:
+        if bytes(raw[:4]) != CDR_LE:
             return None
-        _, _, offset = _body_offset(raw)
+        _, _, offset = body_offset(raw)
         return _U64.unpack_from(raw, offset)[0]
     except (struct.error, ValueError):
         return None
