@@ -4,7 +4,8 @@ agrees with the core's exact sampled frequency response.
 Known FRF: per mode, eq. 27 (core.design.transmissibility_isotropic) with its own eta,
 corner and damping, simulated with scipy.signal from seeded random modal base motion,
 mapped to rig-frame base and payload accelerations with the rig's modes, and written as
-SensorFrame messages.
+SensorFrame messages, or as an in-process loop publishes them (every sample in
+SensorFrameBatch messages, every 100th on sensor_frame).
 """
 import json
 import subprocess
@@ -58,16 +59,18 @@ def _eq27_session(model, seconds=160.0, noise=1e-3, seed=7):
     return base, payload
 
 
-def test_known_frf_recovered_from_a_bag(tmp_path, model, ros_env):
+@pytest.mark.parametrize('batch', [None, 100], ids=['per-sample', 'in-process'])
+def test_known_frf_recovered_from_a_bag(tmp_path, model, ros_env, batch):
     base, payload = _eq27_session(model)
     bag = write_session(tmp_path / 'eq27', FS, np.zeros_like(base), base, payload,
-                        start_ns=10**18)
+                        start_ns=10**18, batch=batch)
     out = tmp_path / 'out'
     proc = subprocess.run([installed_executable('iso_bags', 'iso_analyze'), str(bag),
                            '--out', str(out), '--resolution-hz', '0.25'],
                           env=ros_env, capture_output=True, text=True, timeout=180)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     summary = json.loads((out / 'analysis.json').read_text())
+    assert summary['sessions'][0]['samples'] == base.shape[0]   # every sample, not every 100th
     modes = summary['sessions'][0]['modes']
     for i, mode in enumerate(modes):
         assert mode['corner_hz'] == pytest.approx(CORNER_HZ[i], rel=0.02), (i, mode)

@@ -1,5 +1,6 @@
 """Bag library: round trips (mcap, sqlite3, split), interoperability with rclpy and mcap's
-ros2 decoder, and the tools' errors on bad bags (subprocess: message, no traceback, exit 2).
+ros2 decoder, the batch messages of an in-process loop expanded to per-sample arrays, and the
+tools' errors on bad bags (subprocess: message, no traceback, exit 2).
 """
 import os
 import subprocess
@@ -11,12 +12,15 @@ from geometry_msgs.msg import WrenchStamped
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import Imu
 
-from iso_interfaces.msg import ActuatorCommand, ControllerStatus, SensorFrame
+from iso_interfaces.msg import (ActuatorCommand, ActuatorCommandBatch, ControllerStatus,
+                                SensorFrame, SensorFrameBatch)
 
 from conftest import installed_executable
-from iso_bags import (BagWriter, SuiteTypesError, TopicNotFoundError, encode_actuator_command,
-                      encode_sensor_frame, open_bag, read_actuator_commands, read_sensor_frames,
-                      suite_typestore)
+from iso_bags import (BagCorruptError, BagWriter, SuiteTypesError, TopicNotFoundError,
+                      encode_actuator_command, encode_actuator_command_batch,
+                      encode_sensor_frame, encode_sensor_frame_batch, open_bag,
+                      read_actuator_commands, read_sensor_frames, suite_typestore,
+                      write_session)
 
 START_NS = 1_700_000_000_123_456_789
 
@@ -194,6 +198,169 @@ def test_fast_codec_matches_rclpy(tmp_path):
     sent_cmd = [m[4] for m in messages if m[0] == '/actuator_command']
     np.testing.assert_array_equal(commands.force, [m.force for m in sent_cmd])
     assert list(commands.safe_state) == [m.safe_state for m in sent_cmd]
+
+
+# -- batches (in-process loop) ---------------------------------------------------------------
+
+SENSOR_BATCH = 'iso_interfaces/msg/SensorFrameBatch'
+COMMAND_BATCH = 'iso_interfaces/msg/ActuatorCommandBatch'
+
+
+def _batch_pair(first, count, rng, frame_id='rig', extras=True):
+    """(sensor channels (4, count, 6), command fields, rclpy SensorFrameBatch,
+    rclpy ActuatorCommandBatch) of `count` samples from index `first`."""
+    stamps = START_NS + first * 100_000 + np.arange(count, dtype=np.int64) * 100_000
+    ch = rng.standard_normal((4, count, 6))
+    cmd = {'force': rng.standard_normal((count, 6)), 'safe_state': rng.random(count) < 0.5,
+           'action': rng.integers(0, 4, count).astype(np.uint8) if extras else None,
+           'within_period': rng.random(count) < 0.5 if extras else None,
+           'latency_ns': rng.integers(0, 10**6, count) if extras else None}
+    frame = SensorFrameBatch(first_sample_index=first, count=count, stamp_ns=stamps.tolist(),
+                             leg_force=ch[0].ravel().tolist(),
+                             applied_force=ch[1].ravel().tolist(),
+                             base_accel=ch[2].ravel().tolist(),
+                             payload_accel=ch[3].ravel().tolist())
+    frame.header.stamp.sec, frame.header.stamp.nanosec = divmod(
+        int(stamps[0]) if count else 0, 1_000_000_000)
+    frame.header.frame_id = frame_id
+    command = ActuatorCommandBatch(first_sample_index=first, count=count,
+                                   stamp_ns=stamps.tolist(), force=cmd['force'].ravel().tolist(),
+                                   safe_state=cmd['safe_state'].tolist())
+    if extras:
+        command.action = cmd['action'].tolist()
+        command.within_period = cmd['within_period'].tolist()
+        command.latency_ns = cmd['latency_ns'].tolist()
+    command.header = frame.header
+    return stamps, ch, cmd, frame, command
+
+
+def _rosbags_batch(store, msg, typename):
+    """The rosbags message of an rclpy batch message, field by field."""
+    types = store.types
+    header = types['std_msgs/msg/Header'](
+        stamp=types['builtin_interfaces/msg/Time'](sec=msg.header.stamp.sec,
+                                                   nanosec=msg.header.stamp.nanosec),
+        frame_id=msg.header.frame_id)
+    sequences = {name: np.asarray(getattr(msg, name)) for name in msg.get_fields_and_field_types()
+                 if name not in ('header', 'first_sample_index', 'count')}
+    return types[typename](header=header, first_sample_index=msg.first_sample_index,
+                           count=msg.count, **sequences)
+
+
+@pytest.mark.parametrize('count', [0, 1, 3, 50])
+def test_batch_codec_matches_rclpy_and_rosbags(count):
+    """The fast batch encoders against rclpy's deserializer and rosbags' serializer, for
+    frame_ids of every length mod 8 (they move the 8-byte alignment) and empty batches (an
+    empty float64[] adds no alignment padding)."""
+    rng = np.random.default_rng(count)
+    store = suite_typestore()
+    for frame_id in ('', 'rig', 'payload_plate', 'x' * 13, 'ab'):
+        for extras in (True, False):
+            stamps, ch, cmd, frame, command = _batch_pair(42, count, rng, frame_id, extras)
+            raw = encode_sensor_frame_batch(42, stamps, ch[0], ch[2], ch[3],
+                                            applied_force=ch[1], frame_id=frame_id)
+            assert deserialize_message(raw, SensorFrameBatch) == frame
+            assert bytes(store.serialize_cdr(_rosbags_batch(store, frame, SENSOR_BATCH),
+                                             SENSOR_BATCH)) == raw
+            raw = encode_actuator_command_batch(42, stamps, cmd['force'], cmd['safe_state'],
+                                                cmd['action'], cmd['within_period'],
+                                                cmd['latency_ns'], frame_id=frame_id)
+            assert deserialize_message(raw, ActuatorCommandBatch) == command
+            assert bytes(store.serialize_cdr(_rosbags_batch(store, command, COMMAND_BATCH),
+                                             COMMAND_BATCH)) == raw
+
+
+def test_batches_read_as_samples_from_rclpy_and_rosbags_bytes(tmp_path):
+    """Batches serialized by rclpy (which may append unused bytes) and by rosbags, in one bag,
+    come out as the per-sample arrays SensorFrame messages would give, row by row."""
+    rng = np.random.default_rng(4)
+    store = suite_typestore()
+    spans = [(0, 7), (7, 0), (7, 1), (8, 30), (38, 5)]
+    expected = []
+    with BagWriter(tmp_path / 'bag', storage='sqlite3') as writer:
+        writer.add_topic('/sensor_frame_batch', SENSOR_BATCH)
+        writer.add_topic('/actuator_command_batch', COMMAND_BATCH)
+        for k, (first, count) in enumerate(spans):
+            stamps, ch, cmd, frame, command = _batch_pair(first, count, rng,
+                                                          frame_id='rig' * (k + 1))
+            expected.append((stamps, ch, cmd))
+            if k % 2:     # rosbags' bytes
+                frame_raw = store.serialize_cdr(_rosbags_batch(store, frame, SENSOR_BATCH),
+                                                SENSOR_BATCH)
+                command_raw = store.serialize_cdr(_rosbags_batch(store, command, COMMAND_BATCH),
+                                                  COMMAND_BATCH)
+            else:
+                frame_raw, command_raw = serialize_message(frame), serialize_message(command)
+            writer.write('/sensor_frame_batch', START_NS + k, frame_raw)
+            writer.write('/actuator_command_batch', START_NS + k, command_raw)
+    with open_bag(tmp_path / 'bag') as bag:
+        frames = read_sensor_frames(bag)
+        commands = read_actuator_commands(bag)
+    total = sum(c for _, c in spans)
+    assert frames.topic == '/sensor_frame_batch' and len(frames) == total
+    np.testing.assert_array_equal(frames.sample_index, np.arange(total))
+    np.testing.assert_array_equal(frames.stamps_ns, np.concatenate([e[0] for e in expected]))
+    np.testing.assert_array_equal(frames.bag_time_ns, np.repeat(
+        START_NS + np.arange(len(spans)), [c for _, c in spans]))
+    for k, name in enumerate(('leg_force', 'applied_force', 'base_accel', 'payload_accel')):
+        np.testing.assert_array_equal(getattr(frames, name),
+                                      np.concatenate([e[1][k] for e in expected]))
+    assert commands.topic == '/actuator_command_batch' and len(commands) == total
+    np.testing.assert_array_equal(commands.sample_index, np.arange(total))
+    for name in ('force', 'safe_state', 'action', 'within_period', 'latency_ns'):
+        np.testing.assert_array_equal(getattr(commands, name),
+                                      np.concatenate([e[2][name] for e in expected]))
+    assert commands.action.dtype == np.uint8 and commands.latency_ns.dtype == np.int64
+
+
+def test_batches_are_preferred_and_optional_fields_may_be_absent(tmp_path):
+    rng = np.random.default_rng(6)
+    count = 95
+    leg, base, payload, command = rng.standard_normal((4, count, 6))
+    plain = write_session(tmp_path / 'plain', 1000.0, leg, base, payload, command)
+    batched = write_session(tmp_path / 'batched', 1000.0, leg, base, payload, command,
+                            batch=10)
+    with open_bag(plain) as a, open_bag(batched) as b:
+        assert b.info.counts['/sensor_frame'] == 10 and b.info.counts['/sensor_frame_batch'] == 10
+        want, got = read_sensor_frames(a), read_sensor_frames(b)
+        want_cmd, got_cmd = read_actuator_commands(a), read_actuator_commands(b)
+        thinned = read_sensor_frames(b, 'sensor_frame')       # a topic named: that one
+        thinned_cmd = read_actuator_commands(b, '/actuator_command')
+    for name in ('stamps_ns', 'sample_index', 'leg_force', 'applied_force', 'base_accel',
+                 'payload_accel'):
+        np.testing.assert_array_equal(getattr(got, name), getattr(want, name))
+    for name in ('stamps_ns', 'sample_index', 'force', 'safe_state'):
+        np.testing.assert_array_equal(getattr(got_cmd, name), getattr(want_cmd, name))
+    assert got_cmd.action is None and got_cmd.latency_ns is None    # encoded without them
+    np.testing.assert_array_equal(thinned.sample_index, np.arange(0, count, 10))
+    np.testing.assert_array_equal(thinned_cmd.sample_index, np.arange(0, count, 10))
+    # a batch topic without messages: the per-sample topic is read
+    with BagWriter(tmp_path / 'empty_batch') as writer:
+        writer.add_topic('/sensor_frame_batch', SENSOR_BATCH)
+        writer.add_topic('/sensor_frame', 'iso_interfaces/msg/SensorFrame')
+        writer.write('/sensor_frame', START_NS, encode_sensor_frame(START_NS, 3, *leg[:3]))
+    with open_bag(tmp_path / 'empty_batch') as bag:
+        frames = read_sensor_frames(bag)
+    assert frames.topic == '/sensor_frame' and list(frames.sample_index) == [3]
+
+
+def test_malformed_batch_is_reported(tmp_path):
+    store = suite_typestore()
+    msg = store.deserialize_cdr(encode_sensor_frame_batch(
+        0, [1, 2, 3], *np.zeros((3, 3, 6))), SENSOR_BATCH)
+    msg.leg_force = np.zeros(12)                  # 3 samples need 18 values
+    with BagWriter(tmp_path / 'bag') as writer:
+        writer.add_topic('/sensor_frame_batch', SENSOR_BATCH)
+        writer.write('/sensor_frame_batch', START_NS, store.serialize_cdr(msg, SENSOR_BATCH))
+        writer.add_topic('/actuator_command_batch', COMMAND_BATCH)
+        writer.write('/actuator_command_batch', START_NS,
+                     encode_actuator_command_batch(0, [1, 2], np.zeros((2, 6)))[:60])
+    with open_bag(tmp_path / 'bag') as bag:
+        with pytest.raises(BagCorruptError, match='leg_force has 12 values for 3 samples'):
+            read_sensor_frames(bag)
+        with pytest.raises(BagCorruptError, match='ActuatorCommandBatch message on '
+                                                  '/actuator_command_batch is malformed'):
+            read_actuator_commands(bag)
 
 
 def test_reader_errors_are_typed(tmp_path):

@@ -39,10 +39,14 @@ def session(tmp_path_factory):
     bag = write_session(tmp / 'closed', settings.sample_rate_hz, result.sensor_force,
                         result.base_accel, result.payload_accel, result.command,
                         start_ns=START_NS)
+    # the same session as an in-process loop records it: batches, thinned per-sample topics
+    batched = write_session(tmp / 'in_process', settings.sample_rate_hz, result.sensor_force,
+                            result.base_accel, result.payload_accel, result.command,
+                            start_ns=START_NS, batch=64)
     params = tmp / 'params.yaml'
     params.write_text(yaml.safe_dump({'iso_controller': {'ros__parameters': dict(
         SETTINGS, input_topic='sensor_frame')}}))
-    return {'bag': bag, 'params': params, 'result': result, 'tmp': tmp}
+    return {'bag': bag, 'batched': batched, 'params': params, 'result': result, 'tmp': tmp}
 
 
 def _rerun(env, *args):
@@ -71,6 +75,25 @@ def test_rerun_reproduces_recorded_commands(session, ros_env, tmp_path):
     np.testing.assert_allclose(commands.force, session['result'].command, rtol=0,
                                atol=1e-9 * np.max(np.abs(session['result'].command)))
     np.testing.assert_array_equal(commands.stamps_ns, frames.stamps_ns)
+
+
+def test_rerun_of_an_in_process_session_uses_every_sample(session, ros_env, tmp_path):
+    """From the batch topics (4000 samples in 63 batches), not the thinned per-sample ones
+    (63 samples); --out copies the batches as they are."""
+    proc = _rerun(ros_env, session['batched'], '--params', session['params'], '--check', '1e-9',
+                  '--json', '--out', tmp_path / 'new')
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    report = json.loads(proc.stdout)
+    assert report['samples'] == 4000
+    diff = report['difference']
+    assert diff['matched'] == 4000 and diff['only_rerun'] == diff['only_recorded'] == 0
+    with open_bag(tmp_path / 'new') as bag:
+        assert bag.info.topics['/sensor_frame_batch'] == 'iso_interfaces/msg/SensorFrameBatch'
+        assert bag.info.counts['/sensor_frame_batch'] == 63
+        frames = read_sensor_frames(bag)
+        commands = read_actuator_commands(bag)
+    np.testing.assert_array_equal(frames.leg_force, session['result'].sensor_force)
+    np.testing.assert_array_equal(commands.sample_index, np.arange(4000))
 
 
 def test_rerun_with_other_settings_differs_and_fails_the_check(session, ros_env):

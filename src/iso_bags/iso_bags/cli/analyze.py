@@ -1,7 +1,8 @@
 """iso_analyze: transmissibility base -> payload of recorded sessions, per DOF and per mode.
 
-For each bag: H1 estimate with Welch averaging and coherence from the sensor_frame topic's
-six-axis accelerations, per rig DOF and per mode (the rig model's modes, the modal
+For each bag: H1 estimate with Welch averaging and coherence from the sensor samples' six-axis
+accelerations (sensor_frame_batch if the bag has it, as from an in-process loop, else
+sensor_frame), per rig DOF and per mode (the rig model's modes, the modal
 coordinates of core/frequency.py), and per mode eta, corner frequency and damping ratio with
 their spread across the modes (isotropy). With --open-loop BAG, each bag is compared with
 that open-loop session. Writes into --out: transmissibility_<label>.png (per mode, like the
@@ -35,7 +36,10 @@ def parse_args(argv=None):
     parser.add_argument('bags', nargs='+', help='bag directories (closed-loop sessions)')
     parser.add_argument('--open-loop', metavar='BAG', help='open-loop session to compare with')
     parser.add_argument('--out', default='out/analysis', help='output directory')
-    parser.add_argument('--topic', default=contract.SENSOR_FRAME_TOPIC)
+    parser.add_argument('--topic', default=None,
+                        help='SensorFrame or SensorFrameBatch topic (default: '
+                             f'{contract.SENSOR_FRAME_BATCH_TOPIC} if the bag has messages '
+                             f'on it, else {contract.SENSOR_FRAME_TOPIC})')
     parser.add_argument('--band-hz', type=float, nargs=2, default=CLOSED_LOOP_BAND_HZ,
                         metavar=('LOW', 'HIGH'), help='fit band of the sessions, Hz')
     parser.add_argument('--open-band-hz', type=float, nargs=2, default=OPEN_LOOP_BAND_HZ,
@@ -58,7 +62,8 @@ def _load(path: str, topic: str):
     with open_bag(path) as bag:
         frames = read_sensor_frames(bag, topic)
     if len(frames) < 64:
-        raise BagError(f'{path}: {len(frames)} sensor frames on {topic}: too few to analyse')
+        raise BagError(f'{path}: {len(frames)} sensor samples on {frames.topic}: too few to '
+                       'analyse')
     return frames
 
 

@@ -1,11 +1,13 @@
 """iso_rerun: re-run a bag's sensor stream through the controller with given settings.
 
-Reads the bag's SensorFrame messages (leg_force), feeds them sample by sample through
-``start_controller(model, settings)`` (as the node starts it), writes the new ActuatorCommand messages
-to a new bag (--out, with the sensor frames copied) or appends them to the input bag as a new
-storage file (--append, topic --command-topic), and reports the difference to the commands
-recorded in the bag. Exit status: 0; 1 if --check REL is given and the relative difference
-exceeds it; 2 on a user error (bad bag, bad settings).
+Reads the bag's sensor samples (leg_force; from the SensorFrameBatch topic if the bag has
+one with messages, as an in-process loop records it, else from SensorFrame), feeds them
+sample by sample through ``start_controller(model, settings)`` (as the node starts it),
+writes the new ActuatorCommand messages to a new bag (--out, with the sensor messages
+copied) or appends them to the input bag as a new storage file (--append, topic
+--command-topic), and reports the difference to the commands recorded in the bag. Exit
+status: 0; 1 if --check REL is given and the relative difference exceeds it; 2 on a user
+error (bad bag, bad settings).
 """
 
 from __future__ import annotations
@@ -17,9 +19,8 @@ import sys
 
 from iso_controller import topics as contract
 
-from .. import (ACTUATOR_COMMAND_TYPE, SENSOR_FRAME_TYPE, BagError, BagWriter, append_file,
-                    encode_actuator_command, open_bag, read_actuator_commands,
-                    read_sensor_frames)
+from .. import (ACTUATOR_COMMAND_TYPE, BagError, BagWriter, append_file,
+                encode_actuator_command, open_bag, read_actuator_commands, read_sensor_frames)
 from ..errors import TopicNotFoundError
 from ..rerun import compare_commands, rerun_controller
 from .common import add_settings_options, model_from_args, run, settings_from_args
@@ -36,9 +37,14 @@ def parse_args(argv=None):
                        help='add the new commands to the input bag as a new file')
     parser.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap',
                         help='storage of --out (default mcap)')
-    parser.add_argument('--sensor-topic', default=contract.SENSOR_FRAME_TOPIC)
-    parser.add_argument('--recorded-topic', default=contract.ACTUATOR_COMMAND_TOPIC,
-                        help='recorded commands to compare with')
+    parser.add_argument('--sensor-topic', default=None,
+                        help='SensorFrame or SensorFrameBatch topic (default: '
+                             f'{contract.SENSOR_FRAME_BATCH_TOPIC} if the bag has messages '
+                             f'on it, else {contract.SENSOR_FRAME_TOPIC})')
+    parser.add_argument('--recorded-topic', default=None,
+                        help='recorded commands to compare with (default: '
+                             f'{contract.ACTUATOR_COMMAND_BATCH_TOPIC} if the bag has '
+                             f'messages on it, else {contract.ACTUATOR_COMMAND_TOPIC})')
     parser.add_argument('--command-topic', default=None,
                         help='topic of the new commands (default: /actuator_command with '
                              '--out, /rerun/actuator_command with --append)')
@@ -55,12 +61,14 @@ def main(argv=None) -> int:
     with open_bag(args.bag) as bag:
         frames = read_sensor_frames(bag, args.sensor_topic)
         if len(frames) == 0:
-            raise BagError(f'{args.bag}: topic {args.sensor_topic} has no messages')
+            raise BagError(f'{args.bag}: topic {frames.topic} has no messages')
         try:
             recorded = read_actuator_commands(bag, args.recorded_topic)
         except TopicNotFoundError:
             recorded = None
-        sensor_name = bag.topic(args.sensor_topic, SENSOR_FRAME_TYPE)
+        # --out copies the sensor messages as recorded (per sample or in batches)
+        sensor_name = frames.topic
+        sensor_type = bag.info.topics[sensor_name]
         sensor_raw = list(bag.raw_messages([sensor_name])) if args.out else []
     bag_rate = frames.sample_rate_hz()
     settings, explicit = settings_from_args(args, sample_rate_hz=round(bag_rate, 6))
@@ -80,7 +88,7 @@ def main(argv=None) -> int:
     if args.out:
         topic = args.command_topic or '/' + contract.ACTUATOR_COMMAND_TOPIC
         with BagWriter(args.out, storage=args.storage) as writer:
-            writer.add_topic(sensor_name, SENSOR_FRAME_TYPE)
+            writer.add_topic(sensor_name, sensor_type)
             writer.add_topic(topic, ACTUATOR_COMMAND_TYPE)
             merged = sorted([(t, s, d) for t, _, s, d in sensor_raw]
                             + list(command_messages(topic)), key=lambda m: m[1])
@@ -106,7 +114,8 @@ def main(argv=None) -> int:
             print(f'wrote {len(frames)} commands to {written["topic"]} in {written["bag"]}')
         diff = report['difference']
         if diff is None:
-            print(f'no recorded commands on {args.recorded_topic}: nothing to compare')
+            print(f'no recorded commands on {args.recorded_topic or "the command topics"}: '
+                  'nothing to compare')
         else:
             print(f'difference to recorded commands ({diff["matched"]} matched, '
                   f'{diff["only_recorded"]} only recorded, {diff["only_rerun"]} only re-run): '
