@@ -2,7 +2,11 @@
 
 Topics appear after the recorder has started (it finds them by re-scanning the graph);
 SIGINT closes a complete bag that holds every message sent; SIGKILL leaves what was flushed.
+An in-process loop's batch topics: every sample in the bag and counted, a lost batch counted
+as its samples.
 """
+import ast
+import re
 import signal
 import sqlite3
 import time
@@ -15,10 +19,10 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 
 from iso_controller import topics as contract
-from iso_interfaces.msg import SensorFrame
+from iso_interfaces.msg import ActuatorCommandBatch, SensorFrame, SensorFrameBatch
 
 from conftest import installed_executable
-from iso_bags import open_bag, read_sensor_frames
+from iso_bags import open_bag, read_actuator_commands, read_sensor_frames
 
 RATE_HZ = 1000.0
 QOS = QoSProfile(depth=contract.SAMPLE_QUEUE_DEPTH, history=HistoryPolicy.KEEP_LAST,
@@ -164,3 +168,99 @@ def test_sigkill_leaves_what_was_flushed(tmp_path, ros_process, private_domain):
     db = next(bags['sqlite3'].glob('*.db3'))
     with sqlite3.connect(db) as con:
         assert con.execute('SELECT COUNT(*) FROM messages').fetchone()[0] == 3000
+
+
+def _closing_report(out: str, key: str) -> dict:
+    """The dict after '; <key> ' in the recorder's closing line."""
+    line = next(line for line in out.splitlines() if 'closed ' in line)
+    return ast.literal_eval(re.search(r'; ' + re.escape(key) + r' (\{[^}]*\})', line).group(1))
+
+
+def test_records_batches_and_counts_a_lost_batch(tmp_path, ros_process, rclpy_context):
+    """An in-process loop at 10 kHz: every sample in SensorFrameBatch / ActuatorCommandBatch
+    messages of 100 (100 per second), every 100th sample on sensor_frame. One sensor batch
+    is not sent: the recorder counts its 100 samples missing, the rest are all in the bag
+    and counted; the thinned sensor_frame's gaps are not losses."""
+    batch, batches, lost = 100, 60, 23
+    bag = tmp_path / 'in_process'
+    proc = _start_recorder(ros_process, bag)
+    node = rclpy.create_node('recorder_batch_source', context=rclpy_context)
+    frame_batches = node.create_publisher(SensorFrameBatch, contract.SENSOR_FRAME_BATCH_TOPIC,
+                                          QOS)
+    command_batches = node.create_publisher(ActuatorCommandBatch,
+                                            contract.ACTUATOR_COMMAND_BATCH_TOPIC, QOS)
+    frames = node.create_publisher(SensorFrame, contract.SENSOR_FRAME_TOPIC, QOS)
+    publishers = (frame_batches, command_batches, frames)
+    for topic in (contract.SENSOR_FRAME_BATCH_TOPIC, contract.ACTUATOR_COMMAND_BATCH_TOPIC,
+                  contract.SENSOR_FRAME_TOPIC):
+        proc.wait_for_output(f'subscribed /{topic}', timeout=20)
+    deadline = time.monotonic() + 20.0
+    while any(p.get_subscription_count() < 1 for p in publishers):
+        assert time.monotonic() < deadline, 'recorder subscriptions never matched'
+        time.sleep(0.05)
+    time.sleep(0.3)
+
+    count = batch * batches
+    index = np.arange(count)
+    stamps = [contract.sample_stamp_ns(n, 10_000.0, 1_700_000_000 * 10**9) for n in index]
+    leg_force = np.stack([index + 0.1 * i for i in range(6)], axis=1)
+    force = -2.0 * leg_force
+    action = (index % 4).astype(np.uint8)
+    latency = 1000 + index
+    t0 = time.perf_counter()
+    for b in range(batches):
+        rows = slice(b * batch, (b + 1) * batch)
+        header_stamp = divmod(stamps[rows.start], 10**9)
+        if b != lost:
+            msg = SensorFrameBatch(first_sample_index=rows.start, count=batch,
+                                   stamp_ns=stamps[rows], leg_force=leg_force[rows].ravel(),
+                                   applied_force=force[rows].ravel(),
+                                   base_accel=np.zeros(6 * batch),
+                                   payload_accel=-leg_force[rows].ravel())
+            msg.header.stamp.sec, msg.header.stamp.nanosec = header_stamp
+            msg.header.frame_id = contract.RIG_FRAME
+            frame_batches.publish(msg)
+        cmd = ActuatorCommandBatch(first_sample_index=rows.start, count=batch,
+                                   stamp_ns=stamps[rows], force=force[rows].ravel(),
+                                   safe_state=[False] * batch, action=action[rows].tolist(),
+                                   within_period=(index[rows] % 7 != 0).tolist(),
+                                   latency_ns=latency[rows].tolist())
+        cmd.header.stamp.sec, cmd.header.stamp.nanosec = header_stamp
+        command_batches.publish(cmd)
+        thin = SensorFrame(sample_index=rows.start, leg_force=leg_force[rows.start])
+        thin.header.stamp.sec, thin.header.stamp.nanosec = header_stamp
+        frames.publish(thin)
+        target = t0 + (b + 1) / 100.0
+        while time.perf_counter() < target:
+            pass
+    time.sleep(0.5)
+    code = proc.stop(timeout=15)
+    node.destroy_node()
+    out = proc.log_path.read_text()
+    assert code == 0, out
+    assert _closing_report(out, 'missing samples') == {
+        '/sensor_frame_batch': batch, '/actuator_command_batch': 0}, out
+    assert _closing_report(out, 'samples') == {
+        '/sensor_frame_batch': count - batch, '/actuator_command_batch': count,
+        '/sensor_frame': batches}, out
+    assert "thinned (every sample in a batch topic, gaps not counted) " \
+           "{'/sensor_frame': '/sensor_frame_batch'}" in out, out
+
+    with open_bag(bag) as b:
+        assert b.info.counts == {'/sensor_frame_batch': batches - 1,
+                                 '/actuator_command_batch': batches, '/sensor_frame': batches}
+        s = read_sensor_frames(b)
+        c = read_actuator_commands(b)
+    kept = (index < lost * batch) | (index >= (lost + 1) * batch)
+    assert s.topic == '/sensor_frame_batch'
+    np.testing.assert_array_equal(s.sample_index, index[kept])
+    np.testing.assert_array_equal(s.stamps_ns, np.array(stamps)[kept])
+    np.testing.assert_array_equal(s.leg_force, leg_force[kept])
+    np.testing.assert_array_equal(s.applied_force, force[kept])
+    np.testing.assert_array_equal(s.payload_accel, -leg_force[kept])
+    np.testing.assert_array_equal(c.sample_index, index)
+    np.testing.assert_array_equal(c.force, force)
+    np.testing.assert_array_equal(c.action, action)
+    np.testing.assert_array_equal(c.within_period, index % 7 != 0)
+    np.testing.assert_array_equal(c.latency_ns, latency)
+    assert not c.safe_state.any()

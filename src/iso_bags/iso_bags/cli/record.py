@@ -7,9 +7,12 @@ reliable (best effort for a topic whose every publisher is best effort). Bag tim
 message is its receive time (ns since epoch), as rosbag2 records it.
 
 SIGINT or SIGTERM: stop, write the pending messages, close the bag (complete and readable).
-SIGKILL: see docs/bags.md. Loss accounting: gaps in SensorFrame/ActuatorCommand sample_index,
-the largest writer backlog (messages received but not yet written), and with
+SIGKILL: see docs/bags.md. Loss accounting: gaps in SensorFrame/ActuatorCommand sample_index
+and in the samples of SensorFrameBatch/ActuatorCommandBatch (a lost batch is all its samples
+missing), the largest writer backlog (messages received but not yet written), and with
 --executor single the middleware's 'message lost' events (they hang the EventsExecutor).
+A per-sample topic whose batch topic (same namespace) brings samples carries every N-th
+sample only, by design: its gaps are not losses and are not counted ('thinned').
 """
 
 from __future__ import annotations
@@ -22,14 +25,12 @@ import time
 from iso_controller import topics as contract
 
 from .. import BagWriter, suite_typestore
-from ..monitor import IndexGapCounter, raw_sample_index
+from ..monitor import BATCH_OF, SAMPLE_SPAN_READERS, IndexGapCounter
 from .common import run
 
 PROG = 'iso_record'
 QUIET_S = 0.3        # at stop: the middleware is drained until this long without a message
 DRAIN_MAX_S = 10.0   # ... but no longer than this
-INDEXED_TYPES = (contract.MESSAGE_TYPES[contract.SENSOR_FRAME_TOPIC],
-                 contract.MESSAGE_TYPES[contract.ACTUATOR_COMMAND_TOPIC])
 
 
 def parse_args(argv=None):
@@ -113,8 +114,8 @@ class Recorder:
             reliable = not publishers or any(
                 p.qos_profile.reliability == ReliabilityPolicy.RELIABLE for p in publishers)
             self.writer.add_topic(topic, msgtype)
-            if msgtype in INDEXED_TYPES:
-                self.gaps[topic] = IndexGapCounter()
+            if msgtype in SAMPLE_SPAN_READERS:
+                self.gaps[topic] = IndexGapCounter(SAMPLE_SPAN_READERS[msgtype])
             callback = self._callback(topic)
             sub = None
             if self.lost_events_wanted:
@@ -158,16 +159,38 @@ class Recorder:
             counts[topic] += 1
             counter = gaps.get(topic)
             if counter is not None:
-                counter.add(raw_sample_index(data))
+                counter.add_raw(data)
         self.written = sum(counts.values())
 
+    def thinned(self) -> dict[str, str]:
+        """Per-sample topic -> the batch topic that carries all its samples: a recorded
+        batch topic of the matching type, in the same namespace, that has brought samples."""
+        types = self.writer.topics
+        out = {}
+        for topic in self.gaps:
+            batch_type = BATCH_OF.get(types.get(topic))
+            namespace = topic.rsplit('/', 1)[0]
+            for other, counter in self.gaps.items():
+                if types.get(other) == batch_type and counter.received \
+                        and other.rsplit('/', 1)[0] == namespace:
+                    out[topic] = other
+        return out
+
+    def counted(self) -> dict:
+        """The gap counters whose gaps are losses (every one but the thinned topics')."""
+        thinned = self.thinned()
+        return {t: g for t, g in self.gaps.items() if t not in thinned}
+
     def missing(self) -> int:
-        return sum(g.missing for g in self.gaps.values())
+        return sum(g.missing for g in self.counted().values())
 
     def report(self) -> dict:
+        counted = self.counted()
         return {'messages': self.written, 'per_topic': dict(self.counts),
-                'missing_samples': {t: g.missing for t, g in self.gaps.items()},
-                'source_restarts': {t: g.restarts for t, g in self.gaps.items()},
+                'samples': {t: g.received for t, g in self.gaps.items()},
+                'missing_samples': {t: g.missing for t, g in counted.items()},
+                'thinned': self.thinned(),
+                'source_restarts': {t: g.restarts for t, g in counted.items()},
                 'dds_lost': dict(self.lost_events), 'max_writer_backlog': self.max_backlog}
 
 
@@ -243,9 +266,12 @@ def main(argv=None) -> int:
         recorder.drain()
         writer.close()
         report = recorder.report()
+        thinned = (f'; thinned (every sample in a batch topic, gaps not counted) '
+                   f'{report["thinned"]}' if report['thinned'] else '')
         log(f'{PROG}: closed {args.output}: {report["messages"]} messages; per topic '
-            f'{report["per_topic"]}; missing samples {report["missing_samples"]}; '
-            f'DDS lost {report["dds_lost"]}; writer backlog max {report["max_writer_backlog"]}')
+            f'{report["per_topic"]}; samples {report["samples"]}; missing samples '
+            f'{report["missing_samples"]}{thinned}; DDS lost {report["dds_lost"]}; '
+            f'writer backlog max {report["max_writer_backlog"]}')
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
