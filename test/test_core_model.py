@@ -20,7 +20,7 @@ def model():
 
 
 def test_default_rig_has_the_papers_frequencies(model):
-    # DESIGN.md section 3; the paper's Sec. II.B quotes 42, 42, 82, 83, 115, 115 Hz.
+    # docs/control_law.md, Model; the paper's Sec. II.B quotes 42, 42, 82, 83, 115, 115 Hz.
     np.testing.assert_allclose(model.natural_frequencies_hz,
                                [42.08, 42.08, 82.03, 83.28, 114.65, 114.65], atol=0.01)
 
@@ -91,7 +91,7 @@ def test_eq26_gains_turn_eq22_into_eq27_for_every_mode(model):
     eq22 = transmissibility_pii(s, model.omega, model.c_over_k, gains)
     eq27 = transmissibility_isotropic(s, model.c_over_k, ETA, CORNER, ZETA)
     np.testing.assert_allclose(eq22, np.repeat(eq27[:, None], 6, axis=1), rtol=1e-10)
-    # Eq. 27's values quoted in DESIGN.md section 6.
+    # Eq. 27's values quoted in docs/control_law.md, Design.
     f = np.array([1.0, 5.0, 10.0, 50.0, 100.0])
     np.testing.assert_allclose(
         abs(transmissibility_isotropic(2j * math.pi * f, model.c_over_k, ETA, CORNER, ZETA)),

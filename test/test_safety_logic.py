@@ -220,6 +220,6 @@ def test_sensor_bias_leaves_the_payload_bounded(model):
           with_highpass[[9, 19, 29]], 'at 5/10 s without:', without[[4, 9]])
     # with the 2nd-order high-pass: a bounded offset, no drift over 30 s
     assert with_highpass[20:].max() <= 1.05 * with_highpass[5:20].max() + 1e-12
-    # without it the offset grows as t^2 (DESIGN.md section 4)
+    # without it the offset grows as t^2 (docs/control_law.md, on the high-pass)
     assert without[9] > 3.0 * without[4]
     assert without[9] > 10.0 * with_highpass.max()

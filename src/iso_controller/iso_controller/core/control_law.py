@@ -1,4 +1,4 @@
-"""The control law in the form a sampled loop can run (DESIGN.md section 4).
+"""The control law in the form a sampled loop can run (docs/control_law.md, The realisable law).
 
 The paper's law f = -P(s) f_s with P = Psi N Psi^-1 (eq. 17, 20) cannot be sampled: f_s
 contains the force the actuators apply, so the loop is algebraic. Substituting f_s = f - r,
@@ -43,8 +43,9 @@ class FilterSpec:
     Defaults are the paper's rig (Sec. V): 1 Hz high-pass, 600 Hz low-pass. The high-pass is
     2nd order because that is the least order that keeps a finite loop gain at DC against the
     double integrator of N_i: with it a sensor bias gives a bounded offset instead of a drift
-    growing as t^2 (DESIGN.md section 4). The low-pass keeps the controller away from the
-    flexible-joint resonances above 300 Hz; its phase lag is the price, measured in the tests.
+    growing as t^2 (docs/control_law.md, on the high-pass). The low-pass keeps the
+    controller away from the flexible-joint resonances above 300 Hz; its phase lag is the
+    price, measured in the tests.
     A corner of 0 disables that filter.
     """
 

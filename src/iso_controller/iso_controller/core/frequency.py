@@ -60,9 +60,9 @@ def sampled_transmissibility(plant: DiscretePlant, controller: DiscreteControlle
         ValueError: the sampled loop is unstable (no steady state exists).
     """
     loop = ClosedLoop(plant, controller, plant_delay_samples)
-    # Without a high-pass the loop keeps one marginal (z = 1) pole per mode that base
-    # motion cannot excite (DESIGN.md section 4), so only growth is refused here.
-    # (repeated, so rounding scatters them by ~sqrt(eps) around 1).
+    # Without a high-pass the loop keeps a double marginal (z = 1) pole per mode that base
+    # motion cannot excite (docs/control_law.md, on the high-pass), so only growth is
+    # refused here (repeated, so rounding scatters them by ~sqrt(eps) around 1).
     if np.max(np.abs(loop.eigenvalues())) > 1.0 + 1e-6:
         raise ValueError('the sampled closed loop is unstable: max |eigenvalue| = '
                          f'{np.max(np.abs(loop.eigenvalues())):.6f}')

@@ -1,6 +1,6 @@
 """Kinematics, dynamics and modes of a 6-UPS mechanism at equilibrium (paper Sec. II.A).
 
-Conventions (DESIGN.md section 2):
+Conventions (docs/control_law.md, Model):
     * pose q = [x, y, z, rx, ry, rz]: small translation of the payload's centre of mass (m)
       and small rotation vector (rad), rig-frame axes;
     * base motion d = [x, y, z, rx, ry, rz] of the base plate at the rig-frame origin O;

@@ -92,7 +92,7 @@ class Rig:
 
 
 def default_rig_path() -> Path:
-    """Path of the default rig file shipped with the package (DESIGN.md section 3)."""
+    """Path of the default rig file shipped with the package (docs/control_law.md, Model)."""
     return Path(str(resources.files('iso_controller') / 'rigs' / 'default_rig.yaml'))
 
 

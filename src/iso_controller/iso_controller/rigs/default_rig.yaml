@@ -1,4 +1,4 @@
-# Default 6-UPS rig (DESIGN.md section 3). It reproduces the paper's Sec. II.B natural
+# Default 6-UPS rig (docs/control_law.md, Model). It reproduces the paper's Sec. II.B natural
 # frequencies (42.08, 42.08, 82.03, 83.28, 114.65, 114.65 Hz); the paper's own parameter set
 # (its reference [26]) is not available.
 #
