@@ -23,4 +23,9 @@ iso_controller:
     delay_compensation: true
     loop_delay_samples: 1
     input: frame                  # one message per sample: what keeps up in real time
+    # A free-running loop over DDS misses and delays commands (docs/performance.md); without
+    # a limit the isotropic law then runs away and the supervisor's fault_force_n stop trips
+    # again and again. 50 N bounds the loop, as in the long-run measurement
+    # (bench/bench_long_run.py --force-limit).
+    force_limit_n: 50.0
     rig_file: ""
