@@ -20,11 +20,15 @@ Fixtures:
 Helpers:
   installed_executable(pkg, name)  path of install/<pkg>/lib/<pkg>/<name>
   inet_sockets(pid)                the (proto, address, port) a process has bound
+  start_udp_bridge(ros_process, *ros_args)
+                                   iso_daq_bridge (udp backend) on a port the kernel
+                                   chose: (process, port)
 """
 import atexit
 import hashlib
 import ipaddress
 import os
+import re
 import signal
 import sys
 from pathlib import Path
@@ -197,6 +201,25 @@ def ros_process(ros_env, tmp_path):
     yield start
     for proc in reversed(started):
         proc.stop()
+
+
+_BRIDGE_READY = re.compile(r'iso_daq_bridge ready: udp [^\s:]+:(\d+),')
+
+
+def start_udp_bridge(ros_process, *ros_args, name=None, env=None, timeout=15.0):
+    """Start iso_daq_bridge on the udp backend and wait until it is ready: (process, port).
+
+    The bridge gets udp_port 0, binds whatever port the kernel gives it and names that port
+    in its ready line. A port picked here (bind, close, pass the number on) could be taken
+    by another program, or another test session on this machine, before the bridge binds
+    it. ros_args: more `-p name:=value` pairs (after --ros-args).
+    """
+    proc = ros_process([installed_executable('iso_daq_bridge', 'iso_daq_bridge'),
+                        '--ros-args', '-p', 'udp_port:=0', *ros_args], name=name, env=env)
+    proc.wait_for_output('iso_daq_bridge ready', timeout)
+    found = _BRIDGE_READY.search(proc.output())
+    assert found, f'no udp port in the bridge\'s ready line:\n{proc.tail()}'
+    return proc, int(found.group(1))
 
 
 def inet_sockets(pid):

@@ -22,18 +22,12 @@ from iso_controller import topics
 from iso_daq_bridge import protocol
 from iso_interfaces.msg import ActuatorCommand, BridgeStatus, SensorFrame
 
-from conftest import installed_executable
+from conftest import start_udp_bridge
 
 QOS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
                  reliability=ReliabilityPolicy.RELIABLE)
 TIMEOUT = 20.0
 CHANNELS = 18
-
-
-def free_udp_port():
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(('127.0.0.1', 0))
-        return s.getsockname()[1]
 
 
 class Harness:
@@ -114,11 +108,8 @@ class Harness:
 
 @pytest.fixture
 def bridge(ros_process, rclpy_context):
-    port = free_udp_port()
-    proc = ros_process([installed_executable('iso_daq_bridge', 'iso_daq_bridge'),
-                        '--ros-args', '-p', f'udp_port:={port}', '-p', 'bias_window_samples:=0',
-                        '-p', 'status_rate_hz:=20.0', '-p', 'command_timeout_s:=0.0'])
-    proc.wait_for_output('iso_daq_bridge ready')
+    proc, port = start_udp_bridge(ros_process, '-p', 'bias_window_samples:=0',
+                                  '-p', 'status_rate_hz:=20.0', '-p', 'command_timeout_s:=0.0')
     harness = Harness(rclpy_context, port)
     yield proc, harness
     harness.close()

@@ -4,32 +4,22 @@ to zero within its N samples and holds them there; start a new controller: the l
 again. On a domain of its own (a killed participant stays in discovery for a while)."""
 import os
 import signal
-import socket
 import time
 
 import numpy as np
 
-from conftest import installed_executable
+from conftest import installed_executable, start_udp_bridge
 
 N = 10            # the bridge's watchdog_samples
 FS = 500.0
 
 
-def free_udp_port():
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(('127.0.0.1', 0))
-        return s.getsockname()[1]
-
-
 def test_killed_controller_on_the_rig_path(ros_process, private_domain, tmp_path):
     _, _, env = private_domain
-    port = free_udp_port()
-    bridge = ros_process([installed_executable('iso_daq_bridge', 'iso_daq_bridge'),
-                          '--ros-args', '-p', f'udp_port:={port}',
-                          '-p', f'watchdog_samples:={N}', '-p', f'sample_rate_hz:={FS}',
-                          '-p', 'bias_window_samples:=50',
-                          '-p', 'publish_standard_topics:=false'], env=env)
-    bridge.wait_for_output('iso_daq_bridge ready')
+    bridge, port = start_udp_bridge(ros_process,
+                                    '-p', f'watchdog_samples:={N}', '-p', f'sample_rate_hz:={FS}',
+                                    '-p', 'bias_window_samples:=50',
+                                    '-p', 'publish_standard_topics:=false', env=env)
     controller_cmd = [installed_executable('iso_controller', 'iso_controller_node'),
                       '--ros-args', '-p', f'sample_rate_hz:={FS}', '-p', 'lowpass_hz:=150.0',
                       '-p', 'loop_delay_samples:=1', '-p', 'input:=frame',

@@ -8,20 +8,17 @@ import numpy as np
 
 from iso_daq_bridge import protocol
 
-from conftest import installed_executable
-from test_bridge import Harness, free_udp_port
+from conftest import installed_executable, start_udp_bridge
+from test_bridge import Harness
 
 COUNT = 50
 
 
 def test_latency_log_has_a_consistent_row_per_sample_and_command(ros_process, rclpy_context,
                                                                    tmp_path):
-    port = free_udp_port()
     log = tmp_path / 'latency.npz'
-    proc = ros_process([installed_executable('iso_daq_bridge', 'iso_daq_bridge'),
-                        '--ros-args', '-p', f'udp_port:={port}', '-p', 'bias_window_samples:=0',
-                        '-p', 'command_timeout_s:=0.0', '-p', f'latency_log_file:={log}'])
-    proc.wait_for_output('iso_daq_bridge ready')
+    proc, port = start_udp_bridge(ros_process, '-p', 'bias_window_samples:=0',
+                                  '-p', 'command_timeout_s:=0.0', '-p', f'latency_log_file:={log}')
     h = Harness(rclpy_context, port)
     try:
         w = h.warm_up()
@@ -59,7 +56,7 @@ def test_latency_log_has_a_consistent_row_per_sample_and_command(ros_process, rc
 
 def test_bad_realtime_priority_stops_the_bridge_at_start(ros_process):
     proc = ros_process([installed_executable('iso_daq_bridge', 'iso_daq_bridge'),
-                        '--ros-args', '-p', f'udp_port:={free_udp_port()}',
+                        '--ros-args', '-p', 'udp_port:=0',
                         '-p', 'realtime_priority:=150'])
     assert proc.popen.wait(timeout=30) == 2, proc.output()
     assert 'realtime_priority' in proc.output() and 'Traceback' not in proc.output()
@@ -67,11 +64,8 @@ def test_bad_realtime_priority_stops_the_bridge_at_start(ros_process):
 
 def test_standard_topics_every_nth_sample_sensor_frame_every_sample(ros_process,
                                                                      rclpy_context):
-    port = free_udp_port()
-    proc = ros_process([installed_executable('iso_daq_bridge', 'iso_daq_bridge'),
-                        '--ros-args', '-p', f'udp_port:={port}', '-p', 'bias_window_samples:=0',
-                        '-p', 'standard_topics_every:=3'])
-    proc.wait_for_output('iso_daq_bridge ready')
+    proc, port = start_udp_bridge(ros_process, '-p', 'bias_window_samples:=0',
+                                  '-p', 'standard_topics_every:=3')
     h = Harness(rclpy_context, port)
     try:
         w = h.warm_up()
@@ -103,7 +97,7 @@ def test_standard_topics_every_nth_sample_sensor_frame_every_sample(ros_process,
 
 def test_bad_standard_topics_every_stops_the_bridge_at_start(ros_process):
     proc = ros_process([installed_executable('iso_daq_bridge', 'iso_daq_bridge'),
-                        '--ros-args', '-p', f'udp_port:={free_udp_port()}',
+                        '--ros-args', '-p', 'udp_port:=0',
                         '-p', 'standard_topics_every:=0'])
     assert proc.popen.wait(timeout=30) == 2, proc.output()
     assert 'standard_topics_every' in proc.output()

@@ -1,7 +1,6 @@
 """Watchdog over the whole rig path: emulator (realtime) <-> bridge <-> a command publisher
 in this process. Stop the commands mid-run: the emulator's outputs go to zero within the
 watchdog's N samples; resume them: the loop runs again."""
-import socket
 import time
 
 import numpy as np
@@ -13,7 +12,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from iso_controller import topics
 from iso_interfaces.msg import ActuatorCommand, BridgeStatus, SensorFrame
 
-from conftest import installed_executable
+from conftest import installed_executable, start_udp_bridge
 
 QOS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
                  reliability=ReliabilityPolicy.RELIABLE)
@@ -22,20 +21,11 @@ FS = 500.0
 FORCE = 24.0      # N per leg -> 0.1 V at the DAQ output
 
 
-def free_udp_port():
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(('127.0.0.1', 0))
-        return s.getsockname()[1]
-
-
 def test_watchdog_zeroes_outputs_and_the_loop_resumes(ros_process, rclpy_context, tmp_path):
-    port = free_udp_port()
-    bridge = ros_process([installed_executable('iso_daq_bridge', 'iso_daq_bridge'),
-                          '--ros-args', '-p', f'udp_port:={port}',
-                          '-p', f'watchdog_samples:={N}', '-p', f'sample_rate_hz:={FS}',
-                          '-p', 'bias_window_samples:=50', '-p', 'status_rate_hz:=10.0',
-                          '-p', 'publish_standard_topics:=false'])
-    bridge.wait_for_output('iso_daq_bridge ready')
+    bridge, port = start_udp_bridge(ros_process,
+                                    '-p', f'watchdog_samples:={N}', '-p', f'sample_rate_hz:={FS}',
+                                    '-p', 'bias_window_samples:=50', '-p', 'status_rate_hz:=10.0',
+                                    '-p', 'publish_standard_topics:=false')
     log = tmp_path / 'em.npz'
     emulator = ros_process([installed_executable('iso_plant_sim', 'iso_rig_emulator'),
                             '--mode', 'realtime', '--rate-hz', str(FS),

@@ -1,7 +1,6 @@
 """Start-up bias removal over the rig path: the emulator's sensors have offsets the bridge's
 calibration file does not know; after the bias window the bridge uses offsets equal to the
 emulator's within the noise, and publishes unbiased forces."""
-import socket
 import time
 from pathlib import Path
 
@@ -14,7 +13,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from iso_controller import topics
 from iso_interfaces.msg import BridgeStatus, SensorFrame
 
-from conftest import installed_executable
+from conftest import installed_executable, start_udp_bridge
 
 DEFAULT = Path(__file__).resolve().parent.parent / 'config' / 'calibration_default.yaml'
 QOS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
@@ -22,9 +21,6 @@ QOS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
 
 
 def test_bias_window_converges_to_the_true_offsets(ros_process, rclpy_context, tmp_path):
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(('127.0.0.1', 0))
-        port = s.getsockname()[1]
     true = np.round(np.linspace(-0.08, 0.08, 18), 4)
     data = yaml.safe_load(DEFAULT.read_text())
     for entry, off in zip(data['inputs'], true):
@@ -32,11 +28,9 @@ def test_bias_window_converges_to_the_true_offsets(ros_process, rclpy_context, t
     cal = tmp_path / 'true_calibration.yaml'
     cal.write_text(yaml.safe_dump(data))
     window = 400
-    bridge = ros_process([installed_executable('iso_daq_bridge', 'iso_daq_bridge'),
-                          '--ros-args', '-p', f'udp_port:={port}',
-                          '-p', f'bias_window_samples:={window}', '-p', 'status_rate_hz:=10.0',
-                          '-p', 'command_timeout_s:=0.001', '-p', 'publish_standard_topics:=false'])
-    bridge.wait_for_output('iso_daq_bridge ready')
+    bridge, port = start_udp_bridge(ros_process, '-p', f'bias_window_samples:={window}',
+                                    '-p', 'status_rate_hz:=10.0', '-p', 'command_timeout_s:=0.001',
+                                    '-p', 'publish_standard_topics:=false')
     node = rclpy.create_node('bias_test', context=rclpy_context)
     executor = EventsExecutor(context=rclpy_context)
     executor.add_node(node)

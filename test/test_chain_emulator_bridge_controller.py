@@ -39,11 +39,9 @@ actuator's ~80 N and the leg's reaction, so the float32 rounding of the command 
 """
 from __future__ import annotations
 
-import socket
-
 import numpy as np
 
-from conftest import installed_executable
+from conftest import installed_executable, start_udp_bridge
 from loop_support import excitation_parameters, write_params
 from loop_probe import LoopProbe
 
@@ -68,12 +66,6 @@ def sweep_axes(model, peak=0.05):
     return {axis: AxisExcitation('sweep', float(direction[i]), start_hz=0.0, end_hz=250.0,
                                  duration_s=PERIOD / RATE_HZ)
             for i, axis in enumerate(AXES)}
-
-
-def free_udp_port():
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(('127.0.0.1', 0))
-        return s.getsockname()[1]
 
 
 def start_controller(ros_process):
@@ -117,13 +109,10 @@ def run_chain(ros_process, context, tmp_path, axes):
     probe = LoopProbe(context, SAMPLES, name='probe_chain', sample_rate_hz=RATE_HZ)
     try:
         controller = start_controller(ros_process)
-        port = free_udp_port()
-        bridge = ros_process([installed_executable('iso_daq_bridge', 'iso_daq_bridge'),
-                              '--ros-args', '-p', f'udp_port:={port}',
-                              '-p', f'sample_rate_hz:={RATE_HZ}',
-                              '-p', 'bias_window_samples:=0', '-p', 'command_timeout_s:=0.0',
-                              '-p', 'publish_standard_topics:=false'], name='bridge')
-        bridge.wait_for_output('iso_daq_bridge ready')
+        bridge, port = start_udp_bridge(ros_process, '-p', f'sample_rate_hz:={RATE_HZ}',
+                                        '-p', 'bias_window_samples:=0',
+                                        '-p', 'command_timeout_s:=0.0',
+                                        '-p', 'publish_standard_topics:=false', name='bridge')
         # the graph is matched: the bridge sees the controller's commands, the controller
         # and this probe see the bridge's samples (a sample lost anyway is resent)
         probe.spin_until(lambda: probe.node.count_subscribers(topics.SENSOR_FRAME_TOPIC) >= 2
