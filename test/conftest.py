@@ -2,8 +2,9 @@
 
 DDS isolation, for every test in the session (set in pytest_configure, before
 any test module can initialise rclpy):
-  - ROS_DOMAIN_ID: one per test session (per xdist worker), in DOMAIN_RANGE,
-    or ISO_TEST_ROS_DOMAIN_ID if that is set.
+  - ROS_DOMAIN_ID: one per test session (per xdist worker) that is free on this
+    machine, in DOMAIN_RANGE, or ISO_TEST_ROS_DOMAIN_ID if that is set (see
+    claim_free_domain).
   - FASTRTPS_DEFAULT_PROFILES_FILE: config/fastdds_loopback.xml, so nothing a
     test starts binds or sends outside 127.0.0.1.
   - RMW_IMPLEMENTATION=rmw_fastrtps_cpp, ROS_AUTOMATIC_DISCOVERY_RANGE=
@@ -25,12 +26,14 @@ Helpers:
                                    chose: (process, port)
 """
 import atexit
-import hashlib
+import fcntl
 import ipaddress
 import os
+import random
 import re
 import signal
 import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -47,6 +50,72 @@ LOOPBACK_PROFILE = REPO_ROOT / 'config' / 'fastdds_loopback.xml'
 # ephemeral range (32768+), so a DDS port never collides with a socket that
 # some other program was given at random. 0..19 are left to people and tools.
 DOMAIN_RANGE = (20, 101)
+# The same port rule, read backwards to see which domains have participants.
+DDS_PORT_BASE, DDS_PORTS_PER_DOMAIN = 7400, 250
+
+# Open lock files of the domains this process claimed, domain -> fd; the flock on each
+# lasts as long as the fd, so until the process exits (fds are not inherited by children).
+_DOMAIN_LOCKS = {}
+
+
+def domain_lock_path(domain):
+    return Path(tempfile.gettempdir()) / f'iso_test_ros_domain_{domain}.lock'
+
+
+def _lock_domain(domain):
+    """Take the domain's lock file (exclusive, not waiting); False if someone holds it."""
+    path = domain_lock_path(domain)
+    try:
+        try:
+            fd = os.open(path, os.O_RDONLY)
+        except FileNotFoundError:
+            fd = os.open(path, os.O_RDONLY | os.O_CREAT, 0o666)
+    except OSError:
+        return False          # another user's lock file we may not open: theirs
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
+        return False
+    _DOMAIN_LOCKS[domain] = fd
+    return True
+
+
+def domains_with_dds_ports():
+    """Domains some process on this machine (this network namespace) has a Fast DDS port
+    bound in: catches participants that took no lock (people, tools, older checkouts)."""
+    busy = set()
+    for proto in ('udp', 'udp6'):
+        try:
+            lines = Path(f'/proc/net/{proto}').read_text().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            port = int(line.split()[1].rsplit(':', 1)[1], 16)
+            if port >= DDS_PORT_BASE:
+                busy.add((port - DDS_PORT_BASE) // DDS_PORTS_PER_DOMAIN)
+    return busy
+
+
+def claim_free_domain(exclude=()):
+    """A domain in DOMAIN_RANGE that no other test session on this machine uses, held for
+    the rest of this process.
+
+    A domain is taken by holding an exclusive flock on its lock file under the system
+    temp dir, so concurrent sessions (other checkouts, xdist workers) never share one;
+    domains with a DDS port bound by anyone are skipped too. The search starts at a random
+    domain so that sessions starting together do not all race for the lowest one.
+    """
+    low, high = DOMAIN_RANGE
+    count = high - low + 1
+    first = random.SystemRandom().randrange(count)
+    busy = domains_with_dds_ports() | set(exclude) | set(_DOMAIN_LOCKS)
+    for k in range(count):
+        domain = low + (first + k) % count
+        if domain not in busy and _lock_domain(domain):
+            return domain
+    raise pytest.UsageError(f'no free ROS domain in {low}..{high} on this machine (every '
+                            'one is locked or has DDS traffic); set ISO_TEST_ROS_DOMAIN_ID')
 
 
 def _session_domain_id():
@@ -55,15 +124,11 @@ def _session_domain_id():
         domain = int(override)
         if not 0 <= domain <= 232:
             raise pytest.UsageError(f'ISO_TEST_ROS_DOMAIN_ID={override}: must be 0..232')
+        # Asked for by name: used even if held elsewhere, but locked when free so that
+        # sessions picking a domain themselves keep off it.
+        _lock_domain(domain)
         return domain
-    # xdist workers share PYTEST_XDIST_TESTRUNUID and differ in PYTEST_XDIST_WORKER
-    # ('gw0', 'gw1', ...): consecutive domains for the workers of one run.
-    run_uid = os.environ.get('PYTEST_XDIST_TESTRUNUID')
-    seed = int(hashlib.sha1(run_uid.encode()).hexdigest(), 16) if run_uid else os.getpid()
-    worker = os.environ.get('PYTEST_XDIST_WORKER', 'gw0')
-    index = int(worker[2:]) if worker[2:].isdigit() else 0
-    low, high = DOMAIN_RANGE
-    return low + (seed + index) % (high - low + 1)
+    return claim_free_domain()
 
 
 ROS_DOMAIN_ID = _session_domain_id()
@@ -117,11 +182,12 @@ def rclpy_context():
 
 
 def private_domain_id():
-    """A second domain for a test whose processes die by SIGKILL: a killed participant
+    """A domain of its own for a test whose processes die by SIGKILL: a killed participant
     stays in the others' discovery until its lease runs out (Fast DDS: 20 s), and later
-    tests on the session domain would see its topics."""
-    low, high = DOMAIN_RANGE
-    return low + (ROS_DOMAIN_ID - low + (high - low + 1) // 2) % (high - low + 1)
+    tests on the session domain would see its topics. A new free domain per call (not the
+    session's, nor an earlier test's, whose killed participants may still be in
+    discovery), held until the session ends."""
+    return claim_free_domain(exclude={ROS_DOMAIN_ID})
 
 
 @pytest.fixture

@@ -1,4 +1,5 @@
 """The conftest fixtures themselves: domain id, environment, process groups, rclpy context."""
+import fcntl
 import os
 import signal
 import time
@@ -29,6 +30,29 @@ def test_session_domain_and_environment(ros_domain_id, ros_env):
         assert env['RMW_IMPLEMENTATION'] == 'rmw_fastrtps_cpp'
         assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'SYSTEM_DEFAULT'
         assert 'ROS_LOCALHOST_ONLY' not in env
+
+
+def _locked_elsewhere(domain):
+    """True if a fresh open file description cannot take the domain's lock."""
+    fd = os.open(conftest.domain_lock_path(domain), os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return True
+    finally:
+        os.close(fd)
+    return False
+
+
+def test_session_and_private_domains_are_held_against_other_sessions(ros_domain_id):
+    if not os.environ.get('ISO_TEST_ROS_DOMAIN_ID'):
+        assert _locked_elsewhere(ros_domain_id)
+    first, second = conftest.private_domain_id(), conftest.private_domain_id()
+    low, high = conftest.DOMAIN_RANGE
+    assert len({ros_domain_id, first, second}) == 3
+    for domain in (first, second):
+        assert low <= domain <= high
+        assert _locked_elsewhere(domain)
 
 
 def test_rclpy_context_is_on_the_session_domain(rclpy_context, ros_domain_id):
