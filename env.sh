@@ -74,6 +74,12 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT
 unset ROS_LOCALHOST_ONLY ROS_STATIC_PEERS  # LOCALHOST_ONLY=1 would switch rcl to LOCALHOST
 export ISO_WS_ROOT="$_iso_root"
 
+# What a ROS 2 Jazzy install's setup script sets (its ros_environment package) and tools
+# read: `ros2 doctor` fails its platform checks without them, and rosdep and some
+# launch files look at ROS_DISTRO. The venv's wheels are Jazzy's, so they are set, not
+# inherited.
+export ROS_DISTRO=jazzy ROS_VERSION=2 ROS_PYTHON_VERSION=3
+
 unset -f _iso_prepend
 [ -n "$_iso_nounset" ] && set -u
 unset _iso_root _iso_nounset
