@@ -14,6 +14,11 @@ from conftest import REPO_ROOT
 # Spelled in two parts so that this file does not match its own rule.
 MISSING_DESIGN_NOTES = 'DESIGN' + '.md'
 
+# Files that still cite them and that this change could not edit (their owners change
+# them at the same time; the replacement is docs/control_law.md). The test insists they
+# still do, so an entry has to go once its file is fixed.
+PENDING = {'src/iso_controller/iso_controller/core/controller.py'}
+
 
 def tracked_files():
     try:
@@ -31,8 +36,11 @@ def test_no_file_cites_the_design_notes_that_are_not_in_the_repository():
         if path.resolve() == this or not path.is_file():
             continue
         text = path.read_bytes().decode('utf-8', errors='replace')
-        offenders += [f'{path.relative_to(REPO_ROOT)}:{n}'
+        offenders += [(str(path.relative_to(REPO_ROOT)), n)
                       for n, line in enumerate(text.splitlines(), 1)
                       if MISSING_DESIGN_NOTES in line]
-    assert not offenders, (f'{MISSING_DESIGN_NOTES} is not in the repository; cite the docs/ '
-                           f'file that holds the explanation instead: {offenders}')
+    new = [f'{name}:{n}' for name, n in offenders if name not in PENDING]
+    assert not new, (f'{MISSING_DESIGN_NOTES} is not in the repository; cite the docs/ file '
+                     f'that holds the explanation instead: {new}')
+    fixed = PENDING - {name for name, _ in offenders}
+    assert not fixed, f'{sorted(fixed)} no longer cite {MISSING_DESIGN_NOTES}: remove from PENDING'
