@@ -1,7 +1,8 @@
 # Environment of the isolation-control workspace, for bash:
 #     source env.sh        (from any directory; run `make setup` first)
 # Activates .venv (the pinned ROS 2 Jazzy wheels), overlays the colcon install/
-# space, keeps all DDS traffic on loopback and puts the installed executables
+# space, keeps all DDS traffic on loopback (unless ISO_DDS_PROFILE says otherwise,
+# see below) and puts the installed executables
 # (install/<pkg>/lib/<pkg>/) on PATH. Everything is found relative to this file.
 # ROS_DOMAIN_ID is left as it is; unset means domain 0. Tests pick their own.
 
@@ -60,20 +61,69 @@ for _iso_var in LD_LIBRARY_PATH PYTHONPATH; do
 done
 unset _iso_var _iso_val
 
-# DDS: Fast DDS, loopback only. The XML profile (config/fastdds_loopback.xml)
-# does all of it: only a UDPv4 transport whitelisted to 127.0.0.1 plus shared
-# memory, unicast discovery to 127.0.0.1.
+# DDS: Fast DDS with an XML profile that names every address it may use.
+# ISO_DDS_PROFILE picks the profile:
+#   unset, empty or "loopback" (the default): config/fastdds_loopback.xml, only a
+#       UDPv4 transport whitelisted to 127.0.0.1 plus shared memory, unicast
+#       discovery to 127.0.0.1: nothing leaves the host.
+#   "lab": rig PC and workstations on a lab network (docs/lab_network.md; what
+#       that exposes: docs/safety.md). ISO_DDS_ADDRESS is this host's address on
+#       the rig network, ISO_DDS_PEERS the other hosts' (spaces or commas; may be
+#       empty on the rig PC). tools/dds_profile.py fills them into
+#       config/fastdds_lab_network.xml and writes the result under log/dds/
+#       (git-ignored; regenerated at every source, one file per setting, so two
+#       shells with different peers do not overwrite each other's).
+#   a path to an .xml file: that profile as it is (a hand-edited copy of
+#       config/fastdds_lab_network.xml, say).
+# Anything wrong keeps the loopback profile (fails closed: nothing leaves the
+# host) and makes `source env.sh` return 1.
 # ROS_AUTOMATIC_DISCOVERY_RANGE is SYSTEM_DEFAULT on purpose, not LOCALHOST:
 # with LOCALHOST, rmw_fastrtps_cpp 8.4 (Jazzy) adds a UDPv4 transport of its
 # own on top of the profile, which binds send sockets to 0.0.0.0 and to the
 # machine's other addresses and tries to listen on 0.0.0.0 (seen with ss and
 # strace). SYSTEM_DEFAULT leaves the profile alone (and ignores ROS_STATIC_PEERS).
+_iso_dds_status=0
+_iso_profile=
+case "${ISO_DDS_PROFILE:-loopback}" in
+    loopback)
+        _iso_profile="$_iso_root/config/fastdds_loopback.xml" ;;
+    lab)
+        if [ -z "${ISO_DDS_ADDRESS:-}" ]; then
+            echo "env.sh: ISO_DDS_PROFILE=lab needs ISO_DDS_ADDRESS, this host's address" \
+                 "on the rig network (docs/lab_network.md)" >&2
+        else
+            _iso_profile="$(python "$_iso_root/tools/dds_profile.py" \
+                --template "$_iso_root/config/fastdds_lab_network.xml" \
+                --address "$ISO_DDS_ADDRESS" --peer "${ISO_DDS_PEERS:-}" \
+                --out-dir "$_iso_root/log/dds")" || _iso_profile=
+        fi ;;
+    *)
+        if [ -f "$ISO_DDS_PROFILE" ]; then
+            # absolute: processes started from another directory must find it too
+            _iso_profile="$(cd "$(dirname "$ISO_DDS_PROFILE")" && pwd -P)/$(basename "$ISO_DDS_PROFILE")"
+        else
+            echo "env.sh: ISO_DDS_PROFILE=$ISO_DDS_PROFILE: not 'loopback', 'lab' or an" \
+                 "existing profile file" >&2
+        fi ;;
+esac
+if [ -z "$_iso_profile" ]; then
+    echo "env.sh: DDS stays on loopback (config/fastdds_loopback.xml)" >&2
+    _iso_profile="$_iso_root/config/fastdds_loopback.xml"
+    _iso_dds_status=1
+elif [ "$_iso_profile" != "$_iso_root/config/fastdds_loopback.xml" ]; then
+    echo "env.sh: DDS profile $_iso_profile (not loopback only; docs/safety.md)" >&2
+fi
 export RMW_IMPLEMENTATION=rmw_fastrtps_cpp
-export FASTRTPS_DEFAULT_PROFILES_FILE="$_iso_root/config/fastdds_loopback.xml"
+export FASTRTPS_DEFAULT_PROFILES_FILE="$_iso_profile"
 export ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT
 unset ROS_LOCALHOST_ONLY ROS_STATIC_PEERS  # LOCALHOST_ONLY=1 would switch rcl to LOCALHOST
 export ISO_WS_ROOT="$_iso_root"
 
 unset -f _iso_prepend
 [ -n "$_iso_nounset" ] && set -u
-unset _iso_root _iso_nounset
+unset _iso_root _iso_nounset _iso_profile
+if [ "$_iso_dds_status" != 0 ]; then
+    unset _iso_dds_status
+    return 1 2>/dev/null || true
+fi
+unset _iso_dds_status
