@@ -100,7 +100,8 @@ case "${ISO_DDS_PROFILE:-loopback}" in
     *)
         if [ -f "$ISO_DDS_PROFILE" ]; then
             # absolute: processes started from another directory must find it too
-            _iso_profile="$(cd "$(dirname "$ISO_DDS_PROFILE")" && pwd -P)/$(basename "$ISO_DDS_PROFILE")"
+            _iso_profile="$(cd "$(dirname "$ISO_DDS_PROFILE")" && pwd -P)"
+            _iso_profile="$_iso_profile/$(basename "$ISO_DDS_PROFILE")"
         else
             echo "env.sh: ISO_DDS_PROFILE=$ISO_DDS_PROFILE: not 'loopback', 'lab' or an" \
                  "existing profile file" >&2

@@ -139,7 +139,8 @@ def render(template_text, address=None, peers=(), shm=True, source='the template
     root.insert(0, note)
     ET.register_namespace('', NS)
     ET.indent(root, space='  ')
-    return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding='unicode') + '\n'
+    body = ET.tostring(root, encoding='unicode')
+    return f'<?xml version="1.0" encoding="UTF-8"?>\n{body}\n'
 
 
 def is_local_address(address):
