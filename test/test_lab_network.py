@@ -27,7 +27,10 @@ themselves keep it.
 
 Skips if not root or if `ip netns`/veth are unavailable. No timing is asserted: waits
 are generous, the only fixed window is how long (b) keeps looking after discovery
-demonstrably works. About 25 s.
+demonstrably works. About 20 s.
+
+The tests at the end need neither: what tools/dds_profile.py writes, and that env.sh
+defaults to loopback and keeps it (with a failed `source`) when the lab settings are wrong.
 """
 import json
 import os
@@ -201,3 +204,79 @@ def test_a_rig_on_the_loopback_profile_is_invisible_from_the_lab_network(
     assert '/actuator_command' not in remote['topics'], remote['topics']
     assert controller.poll() is None, controller.output()
     assert addresses(controller.pid) == {LOOPBACK}
+
+
+# -- the profile generator and env.sh's choice (no namespaces, no root) -------------------
+
+def _parsed(text):
+    import xml.etree.ElementTree as ET
+    root = ET.fromstring(text)
+    ns = {'d': dds_profile.NS}
+
+    def addresses_at(path):
+        return [e.text for e in root.findall(path + '//d:address', ns)]
+    rtps = 'd:profiles/d:participant/d:rtps'
+    return {
+        'whitelist': addresses_at('d:profiles/d:transport_descriptors/d:transport_descriptor'
+                                  '/d:interfaceWhiteList'),
+        'peers': addresses_at(f'{rtps}/d:builtin/d:initialPeersList'),
+        'metatraffic': addresses_at(f'{rtps}/d:builtin/d:metatrafficUnicastLocatorList'),
+        'default': addresses_at(f'{rtps}/d:defaultUnicastLocatorList'),
+        'transports': [e.text for e in root.findall(f'{rtps}/d:userTransports/d:transport_id',
+                                                    ns)],
+        'multicast': root.findall('.//d:metatrafficMulticastLocatorList', ns)
+        + root.findall('.//d:defaultMulticastLocatorList', ns),
+        'builtin': root.findtext(f'{rtps}/d:useBuiltinTransports', namespaces=ns),
+    }
+
+
+def test_the_lab_profile_names_one_address_and_its_peers():
+    text = dds_profile.render(LAB_TEMPLATE.read_text(), '10.213.0.1',
+                              dds_profile.split_peers(['10.213.0.2, 10.213.0.3']))
+    got = _parsed(text)
+    assert got['whitelist'] == ['10.213.0.1', LOOPBACK]
+    assert got['peers'] == [LOOPBACK, '10.213.0.2', '10.213.0.3']
+    assert got['metatraffic'] == got['default'] == ['10.213.0.1']
+    assert got['transports'] == ['iso_shm', 'iso_udpv4_lab']
+    assert got['builtin'] == 'false' and not got['multicast']
+    udp_only = _parsed(dds_profile.render(LAB_TEMPLATE.read_text(), '10.213.0.1', [],
+                                          shm=False))
+    assert udp_only['transports'] == ['iso_udpv4_lab'] and udp_only['peers'] == [LOOPBACK]
+
+
+@pytest.mark.parametrize('address', ['0.0.0.0', '127.0.0.1', '239.255.0.1',
+                                     '255.255.255.255', 'eth0', ''])
+def test_the_generator_refuses_an_address_that_would_defeat_the_whitelist(address):
+    with pytest.raises(dds_profile.ProfileError):
+        dds_profile.render(LAB_TEMPLATE.read_text(), address, ['10.213.0.2'])
+
+
+def _source_env(**variables):
+    env = {k: v for k, v in os.environ.items() if not k.startswith('ISO_DDS_')}
+    env.update(variables)
+    script = f'source "{REPO_ROOT / "env.sh"}"; echo "rc=$? $FASTRTPS_DEFAULT_PROFILES_FILE"'
+    proc = subprocess.run(['bash', '-c', script], env=env, capture_output=True, text=True,
+                          timeout=60)
+    rc, path = proc.stdout.strip().splitlines()[-1].split(' ', 1)
+    return rc, Path(path), proc.stderr
+
+
+def test_env_sh_defaults_to_loopback_and_fails_closed():
+    assert _source_env()[:2] == ('rc=0', LOOPBACK_PROFILE)
+    # lab without an address, or an address that is not one: loopback, and a failed source
+    for variables in ({'ISO_DDS_PROFILE': 'lab'},
+                      {'ISO_DDS_PROFILE': 'lab', 'ISO_DDS_ADDRESS': '0.0.0.0'},
+                      {'ISO_DDS_PROFILE': 'no-such-profile.xml'}):
+        rc, path, err = _source_env(**variables)
+        assert (rc, path) == ('rc=1', LOOPBACK_PROFILE), (variables, err)
+        assert 'DDS stays on loopback' in err
+
+
+def test_env_sh_generates_the_lab_profile_from_its_variables():
+    rc, path, err = _source_env(ISO_DDS_PROFILE='lab', ISO_DDS_ADDRESS='10.213.0.1',
+                                ISO_DDS_PEERS='10.213.0.2 10.213.0.3')
+    assert rc == 'rc=0', err
+    assert path.parent == REPO_ROOT / 'log' / 'dds'
+    got = _parsed(path.read_text())
+    assert got['whitelist'] == ['10.213.0.1', LOOPBACK]
+    assert got['peers'] == [LOOPBACK, '10.213.0.2', '10.213.0.3']
