@@ -4,7 +4,7 @@ counters, session restart, stale and unmatched commands), StreamMonitor and Watc
 
 The process tests (test_bridge*.py) show the same behaviour end to end; these pin down each
 rule on its own, with exact counts. Where today's behaviour differs from
-docs/udp_protocol.md, the test states the documented behaviour and is a strict xfail.
+docs/udp_protocol.md, the test states the documented behaviour.
 """
 import math
 
@@ -233,10 +233,6 @@ def test_out_of_order_frame_without_an_answer_is_dropped():
     assert eng.status()['out_of_order_frames'] == 1
 
 
-@pytest.mark.xfail(strict=True, reason='docs/udp_protocol.md (Sequence): only a duplicate of '
-                   'the newest frame is answered again; an older frame is out_of_order and '
-                   'dropped. The engine re-sends any cached answer, so an old answer can '
-                   'reach the target after a newer one')
 def test_out_of_order_frame_is_dropped_even_if_it_was_answered():
     eng = engine()
     feed(eng, 0)
@@ -276,10 +272,6 @@ def test_no_hold_when_the_command_comes_in_time_or_the_timeout_is_off():
     assert eng.status()['commands_missed'] == off.status()['commands_missed'] == 0
 
 
-@pytest.mark.xfail(strict=True, reason='docs/udp_protocol.md (Timing) and BridgeConfig say '
-                   'the HOLD answer is for an unanswered lockstep frame; the engine also '
-                   'answers a real-time frame with HOLD once the stream pauses for '
-                   'command_timeout_s, and counts it as a missed command')
 def test_a_real_time_frame_is_not_answered_with_hold():
     eng = engine(command_timeout_s=0.05)
     feed(eng, 0, lockstep=False, now_s=0.0)

@@ -39,9 +39,7 @@ ROSDEP_KEYS = {
 # Declarations missing from package.xml files this change could not edit (their owners
 # change them at the same time). The test insists they are still missing, so the entry
 # has to go once the package.xml is fixed.
-PENDING = {
-    'iso_daq_bridge': {'python3-ruamel.yaml', 'python3-rosbags-pip'},
-}
+PENDING: dict = {}
 
 
 def python_packages():

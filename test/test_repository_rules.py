@@ -17,7 +17,7 @@ MISSING_DESIGN_NOTES = 'DESIGN' + '.md'
 # Files that still cite them and that this change could not edit (their owners change
 # them at the same time; the replacement is docs/control_law.md). The test insists they
 # still do, so an entry has to go once its file is fixed.
-PENDING = {'src/iso_controller/iso_controller/core/controller.py'}
+PENDING: set = set()
 
 
 def tracked_files():

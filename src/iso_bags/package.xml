@@ -20,7 +20,7 @@
   <exec_depend>iso_controller</exec_depend>
   <!-- the typestore finds the installed iso_interfaces .msg files through the ament index -->
   <exec_depend>ament_index_python</exec_depend>
-  <exec_depend>rosbags</exec_depend>
+  <exec_depend>python3-rosbags-pip</exec_depend>
   <exec_depend>python3-ruamel.yaml</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>

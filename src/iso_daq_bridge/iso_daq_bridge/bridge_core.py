@@ -160,8 +160,11 @@ class BridgeEngine:
                                       arrival_ns, bool(frame.flags & protocol.FLAG_LOCKSTEP))
         if not verdict.accepted:
             c[verdict.reason] += 1
-            cached = self._answers.get((frame.session, frame.sequence))
-            if cached is not None:      # the target lost our answer: send it again
+            cached = self._answers.get((frame.session, frame.sequence)) \
+                if verdict.reason == 'duplicate' else None
+            if cached is not None:      # the target lost our answer: send it again (only for
+                #                          a repeat of the newest frame: an old answer
+                #                          resent after a newer one would be applied stale)
                 c['commands_resent'] += 1
                 return None, [cached]
             last = self._last_sample
@@ -212,7 +215,9 @@ class BridgeEngine:
                                         protocol.FLAG_WATCHDOG | protocol.FLAG_SAFE))
             c['watchdog_zero_outputs'] += 1
             self._awaiting = None
-        else:
+        elif lockstep:
+            # Only a lockstep target waits for an answer; a free-running one holds its
+            # output itself, so it gets no HOLD frame from us.
             self._awaiting = (frame.session, frame.sequence, now_s)
         c['samples_published'] += 1
         sample = Sample(frame.sequence, stamp, physical[0:6], physical[6:12], physical[12:18],

@@ -6,7 +6,7 @@ the sensors were sampled). Two things make the sampled loop match the continuous
 
 * delay compensation: the zero-order hold delays the force by half a sample and the loop by
   loop_delay more; extrapolating r by a = 0.5 + loop_delay samples, r + a (r - r_prev),
-  cancels that to first order (DESIGN.md section 4);
+  cancels that to first order (docs/control_law.md, the section on delay);
 * bumpless law changes: a new law (live parameters, new payload) starts from the state it
   would have had if it had always run on the recorded input, and the remaining difference
   in output is faded out over blend_time_s, so the actuators never see a jump.
