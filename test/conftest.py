@@ -269,18 +269,20 @@ def ros_process(ros_env, tmp_path):
         proc.stop()
 
 
-_BRIDGE_READY = re.compile(r'iso_daq_bridge ready: udp [^\s:]+:(\d+),')
+_BRIDGE_READY = re.compile(r'iso_daq_bridge ready(?: \(in-process loop\))?: udp [^\s:]+:(\d+),')
 
 
-def start_udp_bridge(ros_process, *ros_args, name=None, env=None, timeout=15.0):
-    """Start iso_daq_bridge on the udp backend and wait until it is ready: (process, port).
+def start_udp_bridge(ros_process, *ros_args, name=None, env=None, timeout=15.0,
+                     executable=('iso_daq_bridge', 'iso_daq_bridge')):
+    """Start iso_daq_bridge (or iso_rig: executable=('iso_daq_bridge', 'iso_rig')) on the
+    udp backend and wait until it is ready: (process, port).
 
     The bridge gets udp_port 0, binds whatever port the kernel gives it and names that port
     in its ready line. A port picked here (bind, close, pass the number on) could be taken
     by another program, or another test session on this machine, before the bridge binds
     it. ros_args: more `-p name:=value` pairs (after --ros-args).
     """
-    proc = ros_process([installed_executable('iso_daq_bridge', 'iso_daq_bridge'),
+    proc = ros_process([installed_executable(*executable),
                         '--ros-args', '-p', 'udp_port:=0', *ros_args], name=name, env=env)
     proc.wait_for_output('iso_daq_bridge ready', timeout)
     found = _BRIDGE_READY.search(proc.output())

@@ -23,8 +23,8 @@ from iso_controller.core.settings import ControllerSettings, build_controller
 from iso_controller.core.simulate import simulate
 
 from conftest import installed_executable
-from iso_bags import open_bag, read_sensor_frames, write_session
-from iso_bags.analysis import analyse_session, h1_estimate, modal_projection
+from iso_bags import write_session
+from iso_bags.analysis import analyse_session, h1_estimate
 
 FS = 1000.0
 ETA = np.array([0.5, 0.5, 0.4, 0.6, 0.5, 0.5])

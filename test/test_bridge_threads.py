@@ -6,7 +6,6 @@ import time
 
 import numpy as np
 
-from iso_daq_bridge import protocol
 
 from conftest import installed_executable, start_udp_bridge
 from test_bridge import Harness

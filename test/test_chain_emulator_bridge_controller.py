@@ -51,7 +51,6 @@ from iso_controller.core.frequency import modal_excitation
 from iso_controller.core.identify import periodic_modal_transmissibility
 from iso_controller.core.mechanism import mechanism_model
 from iso_controller.core.rig import default_rig
-from iso_daq_bridge import protocol
 
 RATE_HZ = 5000.0
 PERIOD = int(RATE_HZ)           # sweep period 1 s: harmonics every 1 Hz

@@ -1,8 +1,6 @@
 """The nidaqmx backend without hardware: channel plan, scaling, and the no-driver failure."""
-import copy
 from pathlib import Path
 
-import numpy as np
 import pytest
 import yaml
 

@@ -18,7 +18,7 @@ import pytest
 from geometry_msgs.msg import Point
 
 from conftest import installed_executable
-from loop_support import (SAMPLE_RATE_HZ, SWEEP_PERIOD_S, excitation_parameters,
+from loop_support import (SWEEP_PERIOD_S, excitation_parameters,
                           identify_window, write_params)
 from loop_probe import LoopProbe
 

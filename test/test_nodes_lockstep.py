@@ -6,7 +6,6 @@ loop (the same plant, the same controller, the same disturbance) to rounding.
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from conftest import installed_executable
 from loop_support import SAMPLE_RATE_HZ, base_excitation, excitation_parameters, write_params

@@ -6,7 +6,6 @@ over topics is in test_faults_nodes.py.
 """
 from __future__ import annotations
 
-import math
 
 import numpy as np
 import pytest

@@ -56,6 +56,7 @@ def run_summary(runtime, **extra) -> dict:
         'records_lost': runtime.records.lost,
         'latency_us': {'p50': p50 / 1e3, 'p99': p99 / 1e3, 'max': p100 / 1e3},
         'faults': runtime.supervisor.faults,
+        'elapsed_s': runtime.elapsed_s,
         **extra,
     }
 

@@ -190,7 +190,7 @@ class BridgeNode:
             self.lock = contextlib.nullcontext()
             self.latency_log = None
             node.get_logger().info(
-                f"iso_daq_bridge (in-process loop): {self.backend.describe()}, calibration "
+                f"iso_daq_bridge ready (in-process loop): {self.backend.describe()}, calibration "
                 f"{self.calibration.name}, bias window {self.engine.bias.window} samples, "
                 f"watchdog {config.watchdog_samples} samples")
             return
@@ -310,7 +310,6 @@ class BridgeNode:
 
     # -- reporting ------------------------------------------------------------------------
     def report(self):
-        from builtin_interfaces.msg import Time
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
         with self.lock:

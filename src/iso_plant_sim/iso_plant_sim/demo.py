@@ -25,7 +25,6 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from iso_controller import topics
 from iso_controller.core.identify import SWEEP_END_HZ, modal_sweep
 from iso_controller.core.mechanism import mechanism_model
 from iso_controller.core.rig import RigError, default_rig_path, load_rig

@@ -10,7 +10,6 @@ import json
 import math
 import sys
 
-import numpy as np
 
 from ..core.design import DesignError, decentralized_damping, isotropic_gains
 from ..core.mechanism import mechanism_model

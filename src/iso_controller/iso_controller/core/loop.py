@@ -234,6 +234,8 @@ class LoopRuntime:
         self._last_safe = False
         self._stop = False
         self.running = False
+        self.first_sample_s = None          # perf_counter of the first and last sample seen
+        self.last_sample_s = None
 
     # -- the ROS side's hand-off -----------------------------------------------------------
     def submit(self, change: Callable[['LoopRuntime'], object]) -> None:
@@ -248,6 +250,13 @@ class LoopRuntime:
 
     def stop(self) -> None:
         self._stop = True
+
+    @property
+    def elapsed_s(self) -> float:
+        """Wall time from the first to the last sample seen, s."""
+        if self.first_sample_s is None:
+            return 0.0
+        return self.last_sample_s - self.first_sample_s
 
     def latency_percentiles(self, *q: float) -> list[float]:
         """Percentiles of the recent arrival-to-command-sent latencies, ns (0 before any)."""
@@ -270,6 +279,9 @@ class LoopRuntime:
                     if getattr(io, 'done', False):
                         break                  # a source with an end (a timed simulation)
                     continue
+                self.last_sample_s = time.perf_counter()
+                if self.first_sample_s is None:
+                    self.first_sample_s = self.last_sample_s
                 if len(samples) > 1:
                     self.counters.overrun_wakeups += 1
                     step_from = len(samples) - 1 - self.max_catch_up \

@@ -1,0 +1,253 @@
+"""The rig's free-running loop, in-process against the two-process topic path, in one run.
+
+    source env.sh && export ROS_DOMAIN_ID=<a free domain>
+    python bench/bench_rig_loop.py --rates 1000 2000 5000 10000 --seconds 20 --json FILE
+
+Per rate and path, iso_rig_emulator plays a free-running target at that rate on
+127.0.0.1 (its own absolute schedule, the exact plant, a watchdog of 20 samples) with the
+paper's design (eta 0.5, corner 5 Hz, zeta 1, loop_delay_samples 1):
+
+  in_process  iso_rig (bridge and controller in one process, the loop in its own thread)
+  topics      iso_daq_bridge (no standard topics) + iso_controller_node (input frame), two
+              processes over DDS, as before the in-process loop
+
+Figures (the first second, start-up and bias window, excluded):
+  within_period  fraction of the target's samples whose command arrived before its next
+                 tick (the target's count)
+  p50_us, p99_us arrival of the frame (kernel stamp) to the command sent, in the process
+                 that answers it (iso_rig's loop; the bridge's latency log for topics)
+  missed         the target's samples with no answer by the next tick
+  watchdog_trips the target's watchdog trips (20 samples without a fresh command)
+The in-process 10 kHz run is recorded with iso_record and its per-mode eta, corner and
+zeta are identified from the bag (a repeating modal sweep of period --period-s). A lockstep
+row (path in_process_lockstep) gives iso_sim_rig's lockstep steps per second at 10 kHz.
+
+Prints a table and, with --json, writes {"load_average": [...], "runs": [...]}.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from iso_plant_sim.processes import NodeProcess
+
+
+def executable(package, name):
+    from ament_index_python.packages import get_package_prefix
+    return str(Path(get_package_prefix(package)) / 'lib' / package / name)
+
+
+def controller_parameters(rate):
+    return {'sample_rate_hz': float(rate), 'loop_delay_samples': 1,
+            'lowpass_hz': float(min(600.0, 0.3 * rate))}
+
+
+def excitation_file(path, period_s):
+    from iso_controller.core.identify import modal_sweep
+    from iso_controller.core.mechanism import mechanism_model
+    from iso_controller.core.rig import default_rig
+    sweep = modal_sweep(mechanism_model(default_rig()), period_s, end_hz=100.0)
+    path.write_text(yaml.safe_dump({axis: {
+        'kind': spec.kind, 'amplitude': spec.amplitude, 'start_hz': spec.start_hz,
+        'end_hz': spec.end_hz, 'duration_s': spec.duration_s} for axis, spec in sweep.items()}))
+    return path
+
+
+def wait_port(proc, timeout=20.0):
+    import re
+    proc.wait_for_output('iso_daq_bridge ready', timeout)
+    found = re.search(r'iso_daq_bridge ready(?: \(in-process loop\))?: udp [^\s:]+:(\d+),',
+                      proc.output())
+    return int(found.group(1))
+
+
+def target_figures(stats, rate):
+    return {'within_period': stats['answered_within_period'] / max(stats['samples'], 1),
+            'missed': stats['missing'], 'watchdog_trips': stats['watchdog_trips'],
+            'target_samples': stats['samples'],
+            'schedule_error_us': stats['schedule_error_us'],
+            'round_trip_us': stats['round_trip_us']}
+
+
+def run_emulator(work, port, rate, seconds, excitation):
+    stats = work / 'emulator.json'
+    emulator = NodeProcess([executable('iso_plant_sim', 'iso_rig_emulator'), '--mode',
+                            'realtime', '--rate-hz', str(rate), '--bridge-port', str(port),
+                            '--samples', str(int(seconds * rate)), '--excitation-file',
+                            str(excitation), '--stats-json', str(stats)],
+                           work / 'emulator.log', name='emulator')
+    emulator.popen.wait(timeout=seconds + 60)
+    return json.loads(stats.read_text())
+
+
+def run_in_process(work, rate, seconds, excitation, record, period_s):
+    summary = work / 'rig.json'
+    params = work / 'rig.yaml'
+    params.write_text(yaml.safe_dump({
+        'iso_controller': {'ros__parameters': controller_parameters(rate)},
+        'iso_daq_bridge': {'ros__parameters': {
+            'sample_rate_hz': float(rate), 'udp_port': 0, 'bias_window_samples': int(rate / 10),
+            'loop.summary_file': str(summary)}}}))
+    rig = NodeProcess([executable('iso_daq_bridge', 'iso_rig'), '--ros-args', '--params-file',
+                       str(params)], work / 'rig.log', name='iso_rig')
+    recorder = None
+    try:
+        port = wait_port(rig)
+        if record:
+            recorder = NodeProcess([executable('iso_bags', 'iso_record'), str(work / 'bag'),
+                                    '--rescan-s', '0.2'], work / 'record.log', name='record')
+            recorder.wait_for_output('subscribed /actuator_command_batch', 30)
+            time.sleep(1.5)
+        stats = run_emulator(work, port, rate, seconds, excitation)
+        time.sleep(0.3)
+    finally:
+        rig.stop()
+        if recorder is not None:
+            recorder.stop(timeout=60)
+    loop = json.loads(summary.read_text())
+    row = {'path': 'in_process', 'rate_hz': rate, **target_figures(stats, rate),
+           'p50_us': loop['latency_us']['p50'], 'p99_us': loop['latency_us']['p99'],
+           'loop': {k: loop[k] for k in ('samples', 'answered', 'within_period', 'missed',
+                                         'faults', 'records_lost')}}
+    if record:
+        row['modes'] = identify_from_bag(work / 'bag', rate, period_s)
+    return row
+
+
+def identify_from_bag(bag, rate, period_s):
+    from iso_bags import open_bag, read_sensor_frames
+    from iso_controller.core.identify import identify_modes, periodic_modal_transmissibility
+    from iso_controller.core.mechanism import mechanism_model
+    from iso_controller.core.rig import default_rig
+    from iso_controller.core.settings import ControllerSettings
+    with open_bag(bag) as session:
+        frames = read_sensor_frames(session)
+    index = np.asarray(frames.sample_index, dtype=np.int64)
+    period = int(round(period_s * rate))
+    # the last contiguous run of whole periods, aligned to the sweep's start
+    breaks = np.flatnonzero(np.diff(index) != 1)
+    start = breaks[-1] + 1 if breaks.size else 0
+    first = start + (-index[start]) % period
+    periods = (len(index) - first) // period - 1        # skip one period of settling
+    if periods < 1:
+        return None
+    keep = slice(len(index) - periods * period, len(index))
+    model = mechanism_model(default_rig())
+    f, modal = periodic_modal_transmissibility(model, frames.base_accel[keep],
+                                               frames.payload_accel[keep], rate, period)
+    found = identify_modes(model, f, modal, ControllerSettings(**controller_parameters(rate)),
+                           band_hz=(1.0, 20.0))
+    return [{'eta': float(m.eta), 'corner_hz': float(m.corner_hz),
+             'zeta': float(m.damping_ratio)} for m in found.modes]
+
+
+def run_topics(work, rate, seconds, excitation):
+    latency_log = work / 'bridge_latency.npz'
+    bridge = NodeProcess([executable('iso_daq_bridge', 'iso_daq_bridge'), '--ros-args',
+                          '-p', f'sample_rate_hz:={float(rate)}', '-p', 'udp_port:=0',
+                          '-p', 'publish_standard_topics:=false',
+                          '-p', f'bias_window_samples:={int(rate / 10)}',
+                          '-p', f'latency_log_file:={latency_log}'],
+                         work / 'bridge.log', name='bridge')
+    params = work / 'controller.yaml'
+    params.write_text(yaml.safe_dump({'iso_controller': {'ros__parameters': {
+        **controller_parameters(rate), 'input': 'frame'}}}))
+    controller = NodeProcess([executable('iso_controller', 'iso_controller_node'),
+                              '--ros-args', '--params-file', str(params)],
+                             work / 'controller.log', name='controller')
+    try:
+        port = wait_port(bridge)
+        controller.wait_for_output('isotropic control', 20)
+        time.sleep(1.5)
+        stats = run_emulator(work, port, rate, seconds, excitation)
+    finally:
+        controller.stop()
+        bridge.stop()
+    row = {'path': 'topics', 'rate_hz': rate, **target_figures(stats, rate),
+           'p50_us': None, 'p99_us': None}
+    if latency_log.exists():
+        log = np.load(latency_log)
+        arrival = dict(zip(log['sensor_sequence'].tolist(), log['sensor_arrival_ns'].tolist()))
+        skip = int(rate)
+        lat = [sent - arrival[seq] for seq, sent in
+               zip(log['command_sequence'].tolist(), log['command_sent_ns'].tolist())
+               if seq in arrival and seq >= skip]
+        if lat:
+            row['p50_us'], row['p99_us'] = (float(v) / 1e3 for v in np.percentile(lat, [50, 99]))
+    return row
+
+
+def run_lockstep(work, seconds):
+    summary = work / 'sim.json'
+    params = work / 'sim.yaml'
+    params.write_text(yaml.safe_dump({
+        'iso_plant_sim': {'ros__parameters': {
+            'sample_rate_hz': 10000.0, 'clock_mode': 'lockstep', 'duration_s': float(seconds),
+            'excitation.z.kind': 'sweep', 'excitation.z.amplitude': 0.1,
+            'loop.summary_file': str(summary)}},
+        'iso_controller': {'ros__parameters': {'sample_rate_hz': 10000.0}}}))
+    sim = NodeProcess([executable('iso_plant_sim', 'iso_sim_rig'), '--ros-args',
+                       '--params-file', str(params)], work / 'sim.log', name='iso_sim_rig')
+    sim.popen.wait(timeout=seconds * 20 + 60)
+    loop = json.loads(summary.read_text())
+    return {'path': 'in_process_lockstep', 'rate_hz': 10000.0,
+            'steps_per_s': loop['samples'] / loop['elapsed_s']}
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    p.add_argument('--rates', type=float, nargs='+', default=[1000, 2000, 5000, 10000])
+    p.add_argument('--seconds', type=float, default=20.0)
+    p.add_argument('--paths', nargs='+', default=['in_process', 'topics'])
+    p.add_argument('--period-s', type=float, default=1.0, help='modal sweep period')
+    p.add_argument('--lockstep-seconds', type=float, default=5.0)
+    p.add_argument('--json', help='write the figures here')
+    p.add_argument('--keep', help='keep the logs and bags in this folder')
+    args = p.parse_args(argv)
+    root = Path(args.keep or tempfile.mkdtemp(prefix='bench_rig_loop_'))
+    excitation = excitation_file(root / 'excitation.yaml', args.period_s)
+    result = {'load_average': [list(os.getloadavg())], 'runs': []}
+    print(f"{'path':<20} {'rate':>6} {'within':>8} {'p50 us':>8} {'p99 us':>8} "
+          f"{'missed':>7} {'wdog':>5}  load")
+    for rate in args.rates:
+        for path in args.paths:
+            work = root / f'{path}_{int(rate)}'
+            work.mkdir(parents=True, exist_ok=True)
+            if path == 'in_process':
+                row = run_in_process(work, rate, args.seconds, excitation,
+                                     record=rate >= 10000, period_s=args.period_s)
+            else:
+                row = run_topics(work, rate, args.seconds, excitation)
+            row['load_average'] = list(os.getloadavg())
+            result['runs'].append(row)
+            fmt = (lambda v: f'{v:8.0f}' if v is not None else '       -')
+            print(f"{path:<20} {rate:6.0f} {row['within_period']:8.4f} {fmt(row['p50_us'])} "
+                  f"{fmt(row['p99_us'])} {row['missed']:7d} {row['watchdog_trips']:5d}  "
+                  f"{row['load_average'][0]:.2f}", flush=True)
+            if row.get('modes'):
+                for i, m in enumerate(row['modes']):
+                    print(f"    mode {i + 1}: eta {m['eta']:.3f} corner {m['corner_hz']:.3f} Hz "
+                          f"zeta {m['zeta']:.3f}")
+    if args.lockstep_seconds:
+        work = root / 'lockstep'
+        work.mkdir(exist_ok=True)
+        row = run_lockstep(work, args.lockstep_seconds)
+        result['runs'].append(row)
+        print(f"in_process_lockstep 10000 Hz: {row['steps_per_s']:.0f} steps/s")
+    result['load_average'].append(list(os.getloadavg()))
+    if args.json:
+        Path(args.json).write_text(json.dumps(result, indent=1))
+    if not args.keep:
+        shutil.rmtree(root, ignore_errors=True)
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,232 @@
+"""iso_rig: the bridge and the controller in one process, the loop closed in its own thread,
+against iso_rig_emulator over real UDP on 127.0.0.1, DDS on loopback around it.
+
+  * lockstep: the loop's commands equal an offline run of the same engine and controller
+    on the frames the emulator sent (1e-9), and every sample reaches the batch topics;
+  * free-running: the emulator on its own schedule, the paper's design; what holds at any
+    load: every sample is answered or counted as missed, none unaccounted, the loop stays
+    bounded, and the bag iso_record wrote holds every sample the loop saw;
+  * live changes: a parameter and a payload reach the loop without a bump, a refused value
+    keeps the old law;
+  * process death: SIGKILL the loop's process and the emulator's own watchdog zeroes its
+    outputs.
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import time
+
+import numpy as np
+
+from batch_probe import BatchProbe
+from conftest import installed_executable, start_udp_bridge
+
+from iso_bags import open_bag, read_actuator_commands, read_sensor_frames
+from iso_controller.core.mechanism import mechanism_model
+from iso_controller.core.rig import default_rig
+from iso_controller.core.settings import ControllerSettings, start_controller
+from iso_daq_bridge import protocol
+from iso_daq_bridge.bridge_core import BridgeConfig, BridgeEngine
+from iso_daq_bridge.bridge_node import default_calibration_path
+from iso_daq_bridge.calibration import load_calibration
+from iso_interfaces.srv import SetPayload
+
+EMULATOR = ('iso_plant_sim', 'iso_rig_emulator')
+RIG = ('iso_daq_bridge', 'iso_rig')
+
+
+def write_params(path, controller: dict, bridge: dict):
+    import yaml
+    path.write_text(yaml.safe_dump({'iso_controller': {'ros__parameters': controller},
+                                    'iso_daq_bridge': {'ros__parameters': bridge}}))
+    return path
+
+
+def start_rig(ros_process, tmp_path, rate, controller=None, bridge=None, env=None):
+    params = write_params(tmp_path / 'rig.yaml',
+                          {'sample_rate_hz': rate, **(controller or {})},
+                          {'sample_rate_hz': rate, **(bridge or {})})
+    return start_udp_bridge(ros_process, '--params-file', str(params), executable=RIG,
+                            env=env)
+
+
+def start_emulator(ros_process, port, *args, env=None):
+    proc = ros_process([installed_executable(*EMULATOR), '--bridge-port', str(port), *args],
+                       env=env)
+    proc.wait_for_output('iso_rig_emulator:', timeout=20)
+    return proc
+
+
+# -- lockstep --------------------------------------------------------------------------------
+LOCK_RATE = 10000.0
+LOCK_SAMPLES = 3000
+
+
+def test_lockstep_in_process_equals_the_offline_engine_and_controller(
+        ros_process, rclpy_context, tmp_path):
+    bridge_config = {'stamp_source': 'sequence', 'bias_window_samples': 0,
+                     'command_timeout_s': 0.0}
+    rig, port = start_rig(ros_process, tmp_path, LOCK_RATE,
+                          controller={'loop_delay_samples': 0}, bridge=bridge_config)
+    probe = BatchProbe(rclpy_context)
+    try:
+        probe.wait_for_publisher()
+        log = tmp_path / 'emulator.npz'
+        emulator = start_emulator(ros_process, port, '--mode', 'lockstep', '--rate-hz',
+                                  str(LOCK_RATE), '--samples', str(LOCK_SAMPLES),
+                                  '--excitation', 'random', '--amplitude', '0.05',
+                                  '--start-hz', '1', '--end-hz', '300', '--log', str(log))
+        assert emulator.popen.wait(timeout=120) == 0, emulator.tail()
+        probe.spin_until(lambda: probe.samples() >= LOCK_SAMPLES, 20.0, 'every sample')
+        got = probe.arrays()
+    finally:
+        probe.close()
+    assert rig.poll() is None, rig.tail()
+    np.testing.assert_array_equal(got['index'], np.arange(LOCK_SAMPLES))
+    np.testing.assert_array_equal(got['frame_index'], np.arange(LOCK_SAMPLES))
+
+    record = np.load(log)
+    assert record['answered'].all() and not record['flags'].any()
+    # Offline: the same engine and controller on the very frames the emulator sent.
+    calibration = load_calibration(default_calibration_path())
+    engine = BridgeEngine(calibration, BridgeConfig(sample_rate_hz=LOCK_RATE, bias_window=0,
+                                                    stamp_source='sequence',
+                                                    command_timeout_s=0.0))
+    controller = start_controller(mechanism_model(default_rig()),
+                                  ControllerSettings(sample_rate_hz=LOCK_RATE))
+    volts = np.empty((LOCK_SAMPLES, calibration.output_count))
+    commands = np.empty((LOCK_SAMPLES, 6))
+    for n in range(LOCK_SAMPLES):
+        frame = protocol.SensorFrame(n, n * 100_000, record['raw'][n].astype(float), 1,
+                                     protocol.FLAG_LOCKSTEP)
+        sample, _ = engine.on_sensor(frame, 0, 0.0)
+        commands[n] = controller.step(sample.leg_force, sample.applied_force)
+        out, = engine.answer(1, n, commands[n], False)
+        volts[n] = out.volts.astype(np.float32)
+    scale = np.max(np.abs(volts))
+    assert np.max(np.abs(record['applied_v'] - volts)) / scale < 1e-9
+    assert np.max(np.abs(got['command'] - commands)) / np.max(np.abs(commands)) < 1e-9
+
+
+# -- free-running ----------------------------------------------------------------------------
+FREE_RATE = 2000.0
+FREE_SAMPLES = 8000          # 4 s
+FORCE_LIMIT = 50.0
+
+
+def test_free_running_in_process_accounts_for_every_sample(ros_process, tmp_path):
+    summary_file = tmp_path / 'rig_summary.json'
+    rig, port = start_rig(
+        ros_process, tmp_path, FREE_RATE,
+        controller={'loop_delay_samples': 1, 'force_limit_n': FORCE_LIMIT},
+        bridge={'bias_window_samples': 200, 'loop.summary_file': str(summary_file)})
+    bag = tmp_path / 'session'
+    recorder = ros_process([installed_executable('iso_bags', 'iso_record'), str(bag),
+                            '--rescan-s', '0.2'])
+    for topic in ('sensor_frame_batch', 'actuator_command_batch'):
+        recorder.wait_for_output(f'subscribed /{topic}', timeout=30)
+    time.sleep(1.5)                                   # matching completes after discovery
+    stats = tmp_path / 'emulator.json'
+    emulator = start_emulator(ros_process, port, '--mode', 'realtime', '--rate-hz',
+                              str(FREE_RATE), '--samples', str(FREE_SAMPLES),
+                              '--excitation', 'sweep', '--amplitude', '0.1', '--end-hz',
+                              '400', '--stats-json', str(stats))
+    assert emulator.popen.wait(timeout=60) == 0, emulator.tail()
+    time.sleep(0.5)
+    assert rig.stop() == 0, rig.tail()
+    assert recorder.stop() == 0, recorder.tail()
+
+    summary = json.loads(summary_file.read_text())
+    target = json.loads(stats.read_text())
+    # The loop: every sample it saw answered or counted as missed; nothing lost to ROS.
+    assert summary['samples'] == summary['answered'] + summary['missed']
+    assert summary['samples'] >= FREE_SAMPLES - 200 - summary['bridge']['missing_samples'] - 5
+    assert summary['records_lost'] == 0
+    # The target: every sample it took answered within its period or counted missing.
+    assert target['samples'] == FREE_SAMPLES
+    assert target['answered_within_period'] + target['missing'] == target['samples']
+    # The bag holds every sample the loop saw, in order, and the loop stayed bounded.
+    with open_bag(bag) as session:
+        frames, commands = read_sensor_frames(session), read_actuator_commands(session)
+    assert len(commands.force) == summary['samples'] == len(frames.leg_force)
+    index = np.asarray(commands.sample_index, dtype=np.int64)
+    np.testing.assert_array_equal(np.diff(index), 1)
+    assert np.all(np.isfinite(commands.force))
+    assert np.max(np.abs(commands.force)) <= FORCE_LIMIT + 1e-9
+    assert np.all(np.isfinite(frames.payload_accel))
+    assert np.max(np.abs(frames.payload_accel[:, :3])) < 100.0      # m/s^2: no divergence
+
+
+# -- live changes ----------------------------------------------------------------------------
+def test_live_changes_reach_the_loop_without_a_bump(ros_process, rclpy_context, tmp_path):
+    rate, samples = 5000.0, 25000
+    rig, port = start_rig(ros_process, tmp_path, rate, controller={'loop_delay_samples': 0},
+                          bridge={'stamp_source': 'sequence', 'bias_window_samples': 0,
+                                  'command_timeout_s': 0.0})
+    probe = BatchProbe(rclpy_context)
+    try:
+        probe.wait_for_publisher()
+        emulator = start_emulator(ros_process, port, '--mode', 'lockstep', '--rate-hz',
+                                  str(rate), '--samples', str(samples), '--excitation',
+                                  'sine', '--frequency-hz', '8', '--amplitude', '0.2')
+        probe.spin_until(lambda: probe.samples() > 3000, 60.0, 'the loop running')
+        refused = probe.set_parameters('iso_controller', eta=1.5)
+        assert not refused[0].successful and 'eta' in refused[0].reason
+        before_change = probe.samples()
+        accepted = probe.set_parameters('iso_controller', corner_frequency_hz=7.0)
+        assert accepted[0].successful, accepted[0].reason
+        probe.spin_until(lambda: probe.samples() > before_change + 3000, 60.0, 'more samples')
+        rig_now = default_rig()
+        request = SetPayload.Request(mass=rig_now.mass * 1.2)
+        request.center_of_mass.x, request.center_of_mass.y, request.center_of_mass.z = \
+            (float(v) for v in rig_now.center_of_mass)
+        request.inertia = [float(v) for v in (np.asarray(rig_now.inertia) * 1.2).ravel()]
+        before_payload = probe.samples()
+        reply = probe.call(SetPayload, '/iso_controller/set_payload', request)
+        assert reply.success, reply.message
+        probe.spin_until(lambda: probe.samples() > before_payload + 3000, 60.0,
+                         'more samples')
+        assert emulator.popen.wait(timeout=120) == 0
+        probe.spin(0.5)
+        got = probe.arrays()
+    finally:
+        probe.close()
+    assert rig.poll() is None, rig.tail()
+    force = got['command']
+    np.testing.assert_array_equal(got['index'], np.arange(len(force)))
+    steps = np.abs(np.diff(force, axis=0)).max(axis=1)
+    typical = np.percentile(steps[1000:], 99.9)
+    # no step of the command anywhere (changes included) beyond 1.5x the largest ordinary
+    assert steps[1000:].max() < 1.5 * typical + 1e-6, (steps.argmax(), steps.max(), typical)
+
+
+# -- process death ----------------------------------------------------------------------------
+def test_killing_the_loop_process_zeroes_the_target_by_its_watchdog(
+        ros_process, private_domain, tmp_path):
+    _, _, env = private_domain
+    rate, watchdog = 1000.0, 20
+    rig, port = start_rig(ros_process, tmp_path, rate,
+                          controller={'loop_delay_samples': 1, 'lowpass_hz': 300.0,
+                                      'force_limit_n': FORCE_LIMIT},
+                          bridge={'bias_window_samples': 100}, env=env)
+    log = tmp_path / 'emulator.npz'
+    emulator = start_emulator(ros_process, port, '--mode', 'realtime', '--rate-hz', str(rate),
+                              '--samples', '5000', '--excitation', 'sine', '--frequency-hz',
+                              '20', '--watchdog-samples', str(watchdog), '--log', str(log),
+                              env=env)
+    time.sleep(2.5)                                   # bias window, then the loop closed
+    os.killpg(rig.pid, signal.SIGKILL)
+    rig.stop()
+    assert emulator.popen.wait(timeout=30) == 0, emulator.tail()
+    record = np.load(log)
+    volts, received = record['applied_v'], record['command_sequence']
+    live = np.any(volts != 0.0, axis=1)
+    assert live.sum() > 500, 'the loop never closed'
+    # the tick at which the last command (the newest sequence ever held) came in
+    last_command = int(np.flatnonzero(received == received[-1])[0])
+    assert last_command < len(live) - 1000, 'the kill came too late in the run'
+    # zero from `watchdog` ticks without a fresh command on, and held to the end
+    assert not live[last_command + watchdog:].any()
+    assert record['watchdog'][last_command + watchdog:].all()
