@@ -31,11 +31,12 @@ COLCON_BUILD_ARGS ?=
 PYTEST_ARGS ?=
 DEMO_ARGS ?=
 
-.PHONY: help setup test demo demo-offline clean distclean
+.PHONY: help setup lint test demo demo-offline clean distclean
 
 help:
 	@echo "make setup      venv + pinned requirements + colcon build (idempotent)"
-	@echo "make test       setup, then pytest over test/"
+	@echo "make lint       ruff over src/ test/ bench/ tools/ (rules in ruff.toml)"
+	@echo "make test       setup, lint, then pytest over test/"
 	@echo "make demo       setup, then the demo over real topics: iso_demo (DEMO_ARGS='...')"
 	@echo "make demo-offline  setup, then the same cases without ROS: iso_demo_offline"
 	@echo "make clean      remove build/ install/ log/"
@@ -72,7 +73,11 @@ $(STAMP_BUILD): $(STAMP_CMAKE) $(SRC_INPUTS)
 		--event-handlers console_direct- $(COLCON_BUILD_ARGS)
 	@touch $@
 
-test: setup
+lint: setup
+	@echo "== ruff check (ruff.toml)"
+	@.venv/bin/ruff check --quiet src test bench tools
+
+test: setup lint
 	@set +e; source ./env.sh || exit 1; \
 	python -m pytest $(PYTEST_ARGS); rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "make test: pytest collected no tests (exit 5): failing" >&2; fi; \

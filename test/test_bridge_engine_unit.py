@@ -143,11 +143,14 @@ def test_command_for_the_newest_sample_is_converted_clipped_and_applied():
     (out,) = eng.on_command(stamp(0), forces(24.0), False, 0.0)
     assert (out.answered_sequence, out.session, out.flags) == (0, 1, 0)
     np.testing.assert_allclose(out.volts, np.full(6, 24.0 * V_PER_N))
-    # the next sample reports the force held over its interval
+    # A free-running target applies the newest command it has at its tick: the answer to
+    # sample 0 is held over [1, 2), so sample 1 still reports zero and sample 2 reports it.
     sample, _ = feed(eng, 1)
+    np.testing.assert_allclose(sample.applied_force, forces(0.0))
+    sample, _ = feed(eng, 2)
     np.testing.assert_allclose(sample.applied_force, forces(24.0))
     # beyond the +-10 V output range: clipped and counted
-    (out,) = eng.on_command(stamp(1), forces(5000.0), True, 0.0)
+    (out,) = eng.on_command(stamp(2), forces(5000.0), True, 0.0)
     np.testing.assert_allclose(out.volts, np.full(6, 10.0))
     assert out.flags == protocol.FLAG_SAFE            # the controller's safe_state
     s = eng.status()
@@ -413,3 +416,12 @@ def test_watchdog_of_one_sample_trips_on_every_sample_without_a_command():
     assert w.sample() and w.trips == 1
     w.fresh()
     assert w.sample() and w.trips == 2
+
+
+def test_a_lockstep_frame_reports_the_answer_to_the_previous_one_as_applied():
+    """A lockstep target applies the answer to sample n over [n, n+1): sample n+1 reports it."""
+    eng = engine()
+    feed(eng, 0, lockstep=True)
+    eng.on_command(stamp(0), forces(24.0), False, 0.0)
+    sample, _ = feed(eng, 1, lockstep=True)
+    np.testing.assert_allclose(sample.applied_force, forces(24.0))

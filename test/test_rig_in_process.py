@@ -230,3 +230,18 @@ def test_killing_the_loop_process_zeroes_the_target_by_its_watchdog(
     # zero from `watchdog` ticks without a fresh command on, and held to the end
     assert not live[last_command + watchdog:].any()
     assert record['watchdog'][last_command + watchdog:].all()
+
+
+# -- start-up refusals --------------------------------------------------------------------------
+def test_rates_that_disagree_and_a_missing_driver_are_refused_in_one_line(ros_process,
+                                                                          tmp_path):
+    params = write_params(tmp_path / 'bad.yaml', {'sample_rate_hz': 10000.0},
+                          {'sample_rate_hz': 5000.0, 'udp_port': 0})
+    rig = ros_process([installed_executable(*RIG), '--ros-args', '--params-file', str(params)])
+    assert rig.popen.wait(timeout=30) == 2
+    assert 'cannot start' in rig.output() and 'must agree' in rig.output()
+    assert 'Traceback' not in rig.output()
+    ni = ros_process([installed_executable(*RIG), '--ros-args', '-p', 'backend:=nidaqmx'])
+    assert ni.popen.wait(timeout=30) == 2
+    assert 'cannot start' in ni.output() and 'nidaqmx' in ni.output().lower()
+    assert 'Traceback' not in ni.output()
