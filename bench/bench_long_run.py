@@ -202,8 +202,8 @@ def main():
         if not loads or t - loads[-1][0] >= 60.0:
             loads.append((t, os.getloadavg()[0]))
     try:
-        result = long_run(lambda cmd, name: bench_process(cmd, name, log_dir), exes, seconds, monitor,
-                          warmup=args.warmup, force_limit=args.force_limit,
+        result = long_run(lambda cmd, name: bench_process(cmd, name, log_dir), exes, seconds,
+                          monitor, warmup=args.warmup, force_limit=args.force_limit,
                           probe=probe, progress=progress)
     finally:
         monitor.close()
@@ -216,7 +216,8 @@ def main():
                 f'{b.get("late", float("nan")):6.0f} {b.get("rss_sim", float("nan")):7.1f} '
                 f'{b.get("rss_ctrl", float("nan")):7.1f}')
         if args.probe:
-            line += f' {b.get("probe_p50", float("nan")):9.3f} {b.get("probe_p99", float("nan")):7.3f}'
+            line += (f' {b.get("probe_p50", float("nan")):9.3f}'
+                     f' {b.get("probe_p99", float("nan")):7.3f}')
         print(line)
     g, w, e = result['rss_growth'], result['rss_warmup'], result['rss_end']
     print(f'\nRSS after {args.warmup:g} s warm-up -> end (growth): simulator {w["sim"]:.1f} -> '

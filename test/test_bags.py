@@ -179,8 +179,9 @@ def test_fast_codec_matches_rclpy(tmp_path):
         # rclpy leaves padding bytes uninitialised: compare decoded, and with rosbags' bytes
         assert deserialize_message(raw, SensorFrame) == ref
         store = suite_typestore()
-        assert bytes(store.serialize_cdr(store.deserialize_cdr(raw, 'iso_interfaces/msg/SensorFrame'),
-                                         'iso_interfaces/msg/SensorFrame')) == raw
+        assert bytes(store.serialize_cdr(
+            store.deserialize_cdr(raw, 'iso_interfaces/msg/SensorFrame'),
+            'iso_interfaces/msg/SensorFrame')) == raw
         cmd = ActuatorCommand(sample_index=7, force=values[:6], safe_state=True)
         cmd.header = ref.header
         assert deserialize_message(encode_actuator_command(START_NS, 7, values[:6], True,

@@ -49,7 +49,8 @@ def run_config(ros_process, rclpy_context, config, seconds, capacity, sample_rat
         probe.wait_for_publisher(topics.ACTUATOR_COMMAND_TOPIC)
         sim = ros_process([installed_executable('iso_plant_sim', 'iso_plant_sim'),
                            '--ros-args', '--params-file', str(CONFIG / config),
-                           '-p', f'duration_s:={seconds}', '-p', f'wait_for_subscribers:={frame_subscribers}'])
+                           '-p', f'duration_s:={seconds}',
+                           '-p', f'wait_for_subscribers:={frame_subscribers}'])
         probe.spin_until(lambda: sim.poll() is not None, 120.0, 'the simulator to finish')
         assert sim.returncode == 0, sim.output()
         probe.spin_for(0.5)

@@ -35,7 +35,8 @@ def test_yaml_1_1_exponent_strings_are_read_as_numbers(rig_dict):
 
 
 @pytest.mark.parametrize('section, key, value, fragment', [
-    ('legs', 'base_joints', [[0, 0, 0]] * 5, "'legs.base_joints' has shape (5, 3), expected (6, 3)"),
+    ('legs', 'base_joints', [[0, 0, 0]] * 5,
+     "'legs.base_joints' has shape (5, 3), expected (6, 3)"),
     ('legs', 'payload_joints', [[0, 0]] * 6, "'legs.payload_joints' has shape (6, 2)"),
     ('legs', 'stiffness', 0.0, "'legs.stiffness' must be positive"),
     ('legs', 'stiffness', -3e6, "'legs.stiffness' must be positive"),

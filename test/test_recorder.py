@@ -149,7 +149,7 @@ def test_sigkill_leaves_what_was_flushed(tmp_path, ros_process, private_domain):
         proc._signal_group(signal.SIGKILL)
         proc.popen.wait(timeout=10)
     node.destroy_node()
-    for s, bag in bags.items():
+    for bag in bags.values():
         assert not (bag / 'metadata.yaml').exists()
     # mcap: a stream reader gets every flushed message, then hits the missing summary
     from mcap.exceptions import McapError

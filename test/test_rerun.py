@@ -1,9 +1,9 @@
 """iso_rerun: a closed-loop bag made by the core's offline loop is reproduced to 1e-9.
 
 The bag: core.simulate (sample by sample, lifted=False) of the default rig with a controller
-from start_controller (as the node starts it), under seeded random base excitation, written as SensorFrame +
-ActuatorCommand with stamps from topics.sample_stamp_ns. The re-run reads only the bag, the
-parameter file and the rig.
+from start_controller (as the node starts it), under seeded random base excitation, written as
+SensorFrame + ActuatorCommand with stamps from topics.sample_stamp_ns. The re-run reads only
+the bag, the parameter file and the rig.
 """
 import json
 import subprocess

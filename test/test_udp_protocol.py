@@ -48,7 +48,8 @@ def test_command_round_trip_float32():
     (lambda d: d[:20], 'truncated'),
     (lambda d: b'', 'truncated'),
     (lambda d: b'XXXX' + d[4:], 'bad_magic'),
-    (lambda d: protocol.encode_command(1, [0.0] * 4), 'bad_magic'),    # a command, not a sensor frame
+    # a command, not a sensor frame
+    (lambda d: protocol.encode_command(1, [0.0] * 4), 'bad_magic'),
     (lambda d: d[:4] + struct.pack('<H', 2) + d[6:], 'wrong_version'),
     (lambda d: d[:-4], 'wrong_length'),
     (lambda d: d + b'\0\0', 'wrong_length'),

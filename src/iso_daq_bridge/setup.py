@@ -10,7 +10,8 @@ data_files = [
 ]
 # The calibration and parameter files of the repository's config/ (setup.py runs in the
 # package directory, two levels below it).
-config_files = sorted(glob('../../config/calibration*.yaml') + glob('../../config/daq_bridge*.yaml'))
+config_files = sorted(glob('../../config/calibration*.yaml')
+                      + glob('../../config/daq_bridge*.yaml'))
 if config_files:
     data_files.append(('share/' + package_name + '/config', config_files))
 # Launch files, once there are any (setup.py runs in the package directory).

@@ -22,7 +22,9 @@ __all__ = [
     'ACTUATOR_COMMAND_TYPE', 'SENSOR_FRAME_TYPE', 'ACTUATOR_COMMAND_BATCH_TYPE',
     'SENSOR_FRAME_BATCH_TYPE', 'ActuatorCommands', 'SensorFrames', 'encode_actuator_command',
     'encode_sensor_frame', 'encode_actuator_command_batch', 'encode_sensor_frame_batch',
-    'read_actuator_commands', 'read_sensor_frames', 'BagCorruptError', 'BagError', 'BagNotFoundError', 'BagWriteError',
+    'read_actuator_commands', 'read_sensor_frames', 'BagCorruptError', 'BagError',
+    'BagNotFoundError', 'BagWriteError',
     'SuiteTypesError', 'TopicNotFoundError', 'Bag', 'BagInfo', 'open_bag', 'resolve_topic',
-    'suite_type_names', 'suite_typestore', 'STORAGES', 'BagWriter', 'append_file', 'write_messages', 'write_session',
+    'suite_type_names', 'suite_typestore', 'STORAGES', 'BagWriter', 'append_file', 'write_messages',
+    'write_session',
 ]

@@ -184,13 +184,14 @@ class BagWriter:
             for entry in info['topics_with_message_count']:
                 name = entry['topic_metadata']['name']
                 counts[name] = counts.get(name, 0) + entry['message_count']
-        starts = [f['starting_time']['nanoseconds_since_epoch'] for f in files if f['message_count']]
+        starts = [f['starting_time']['nanoseconds_since_epoch']
+                  for f in files if f['message_count']]
         ends = [f['starting_time']['nanoseconds_since_epoch'] + f['duration']['nanoseconds']
                 for f in files if f['message_count']]
         start = min(starts) if starts else first['starting_time']['nanoseconds_since_epoch']
         end = max(ends) if ends else start
         topics = []
-        for topic, (msgtype, qos) in self._topics.items():
+        for topic, (_msgtype, qos) in self._topics.items():
             meta = next(e['topic_metadata'] for e in first['topics_with_message_count']
                         if e['topic_metadata']['name'] == topic)
             topics.append({'topic_metadata': dict(meta, offered_qos_profiles=dump_qos_v9(qos)),
@@ -260,7 +261,8 @@ def append_file(bag_path, topics: dict[str, str], messages, typestore=None) -> P
     storage = info['storage_identifier']
     index = 0
     while any((bag_path / f'{bag_path.name}_append{index}{ext}').exists()
-              for ext in _EXTENSIONS.values()) or (bag_path / f'{bag_path.name}_append{index}').exists():
+              for ext in _EXTENSIONS.values()) or (
+                  bag_path / f'{bag_path.name}_append{index}').exists():
         index += 1
     staging = bag_path / f'{bag_path.name}_append{index}'
     with BagWriter(staging, storage=storage, typestore=typestore) as writer:

@@ -264,8 +264,8 @@ class BridgeEngine:
             self.last_refusal = str(exc)
             return []
         applied = self.last_applied
-        if self.newest is None or key[0] != self.newest[0] or (applied is not None and key[0] == applied[0]
-                                        and key[1] <= applied[1]):
+        if self.newest is None or key[0] != self.newest[0] or (
+                applied is not None and key[0] == applied[0] and key[1] <= applied[1]):
             # answers a sample a command was already applied for, or an older one (the
             # bridge's own WATCHDOG/HOLD answers do not count: a fresh command wins)
             c['commands_stale'] += 1

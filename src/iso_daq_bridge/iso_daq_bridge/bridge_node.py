@@ -108,8 +108,9 @@ class _LatencyLog:
     """Per-sample timestamps (CLOCK_REALTIME ns, the clock of the kernel's receive stamps)
     for latency_log_file, written at shutdown (.npz): sensor_sequence, sensor_arrival_ns
     (kernel stamp), sensor_start_ns (the bridge starts on the frame), sensor_frame_ns
-    (sensor_frame published), sensor_done_ns (every topic published); command_sequence (answered), command_callback_ns (callback entry),
-    command_sent_ns (UDP frame sent). At most `capacity` of each."""
+    (sensor_frame published), sensor_done_ns (every topic published); command_sequence
+    (answered), command_callback_ns (callback entry), command_sent_ns (UDP frame sent). At
+    most `capacity` of each."""
 
     def __init__(self, capacity: int = 500_000):
         self.sensor = np.zeros((capacity, 5), dtype=np.int64)

@@ -94,7 +94,8 @@ def plot_transmissibility(path: Path, session, c_over_k: float, open_loop=None) 
         if math.isfinite(mode.corner_hz):
             w = 2 * np.pi * mode.corner_hz
             s = 2j * np.pi * f[keep]
-            model = mode.eta * w ** 2 * (1 + c_over_k * s) / (s ** 2 + 2 * mode.damping_ratio * w * s + w ** 2)
+            model = (mode.eta * w ** 2 * (1 + c_over_k * s)
+                     / (s ** 2 + 2 * mode.damping_ratio * w * s + w ** 2))
             ax.loglog(f[keep], np.abs(model), 'k:', lw=1.0,
                       label=f'eq. 27 fit: eta {mode.eta:.2f}, f_c {mode.corner_hz:.2f} Hz, '
                             f'zeta {mode.damping_ratio:.2f}')

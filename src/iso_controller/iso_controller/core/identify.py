@@ -7,7 +7,8 @@ Two ways, for two situations:
   L N_eff = (1 + c/k s) w_i^2 (1/T - 1) / s^2 - 1, divide by the known filter L(s), fit
   N_eff = g_P + g_I/s + g_II/s^2, and read eta, w_c and zeta_a off eqs. 23-25. The loop's
   filters and delays then show up as what they do to the design, not as a misfit.
-* ``fit_second_order``, model-free: the shape of eq. 27, T(s) = eta w_c^2 (1 + c/k s) / (s^2 + 2 zeta w_c s + w_c^2), by
+* ``fit_second_order``, model-free: the shape of eq. 27,
+T(s) = eta w_c^2 (1 + c/k s) / (s^2 + 2 zeta w_c s + w_c^2), by
 linear least squares on T (s^2 + a1 s + a0) = b0 (1 + c/k s) (Levy's method), each frequency
 weighted by 1 / |T| so that the small high-frequency values count as much as the peak.
 

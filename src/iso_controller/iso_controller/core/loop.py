@@ -40,8 +40,8 @@ import numpy as np
 from .controller import DiscreteController
 from .supervisor import HOLD, RESUME, RUN, ZERO, Supervisor
 
-__all__ = ['ACTIONS', 'MISSED_POLICIES', 'LoopIO', 'LoopRuntime', 'LoopSample', 'RecordBatch', 'SampleRecords',
-           'ACTION_RUN', 'ACTION_HOLD', 'ACTION_ZERO', 'ACTION_MISSED']
+__all__ = ['ACTIONS', 'MISSED_POLICIES', 'LoopIO', 'LoopRuntime', 'LoopSample', 'RecordBatch',
+           'SampleRecords', 'ACTION_RUN', 'ACTION_HOLD', 'ACTION_ZERO', 'ACTION_MISSED']
 
 #: Per-sample actions, as in iso_interfaces/ActuatorCommandBatch.
 ACTION_RUN, ACTION_HOLD, ACTION_ZERO, ACTION_MISSED = 0, 1, 2, 3

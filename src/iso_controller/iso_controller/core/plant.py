@@ -122,7 +122,8 @@ class DiscretePlant:
         """Gamma(omega) such that x[n+1] = Phi x[n] + ... + Gamma a e^{j omega t_n} exactly.
 
         For a base acceleration a e^{j omega t}: the integral over one period of
-        e^{A (dt - tau)} B_a e^{j omega tau} d tau = (j omega I - A)^-1 (e^{j omega dt} I - Phi) B_a.
+        e^{A (dt - tau)} B_a e^{j omega tau} d tau
+        = (j omega I - A)^-1 (e^{j omega dt} I - Phi) B_a.
         """
         n = self.states
         return np.linalg.solve(1j * omega * np.eye(n) - self._a,

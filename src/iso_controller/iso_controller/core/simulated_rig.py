@@ -74,7 +74,8 @@ class SensorErrors:
     def __post_init__(self):
         bias = np.asarray(self.force_bias_n, dtype=float)
         if bias.shape != (6,) or not np.all(np.isfinite(bias)):
-            raise ValueError(f'force_bias_n must be six finite numbers (N), got {self.force_bias_n}')
+            raise ValueError(
+                f'force_bias_n must be six finite numbers (N), got {self.force_bias_n}')
         for name in ('force_noise_std_n', 'accel_noise_std'):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
