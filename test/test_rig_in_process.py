@@ -78,7 +78,10 @@ def test_lockstep_in_process_equals_the_offline_engine_and_controller(
                                   str(LOCK_RATE), '--samples', str(LOCK_SAMPLES),
                                   '--excitation', 'random', '--amplitude', '0.05',
                                   '--start-hz', '1', '--end-hz', '300', '--log', str(log))
-        assert emulator.popen.wait(timeout=120) == 0, emulator.tail()
+        # keep taking the batches while the emulator runs (a probe that does not spin
+        # drops the oldest once its history is full)
+        probe.spin_until(lambda: emulator.poll() is not None, 120.0, 'the emulator')
+        assert emulator.poll() == 0, emulator.tail()
         probe.spin_until(lambda: probe.samples() >= LOCK_SAMPLES, 20.0, 'every sample')
         got = probe.arrays()
     finally:
@@ -188,7 +191,8 @@ def test_live_changes_reach_the_loop_without_a_bump(ros_process, rclpy_context, 
         assert reply.success, reply.message
         probe.spin_until(lambda: probe.samples() > before_payload + 3000, 60.0,
                          'more samples')
-        assert emulator.popen.wait(timeout=120) == 0
+        probe.spin_until(lambda: emulator.poll() is not None, 120.0, 'the emulator')
+        assert emulator.poll() == 0, emulator.tail()
         probe.spin(0.5)
         got = probe.arrays()
     finally:
