@@ -60,7 +60,7 @@ def recorder_path(tmp, data, storage):
     writer.add_topic('/sensor_frame', SENSOR_FRAME_TYPE)
     rec = Recorder(_FakeNode(), writer, ['sensor_frame'], log=lambda *_: None)
     rec.gaps['/sensor_frame'] = IndexGapCounter()
-    receive = rec._callback('/sensor_frame')
+    receive = rec.callback_for('/sensor_frame')
     t0 = time.perf_counter()
     for raw in data:            # what the subscription callback does, then the drain
         receive(raw)

@@ -70,6 +70,9 @@ def wait_port(proc, timeout=20.0):
 
 
 def target_figures(stats, rate):
+    if stats is None:
+        return {'within_period': float('nan'), 'missed': -1, 'watchdog_trips': -1,
+                'target_samples': 0, 'completed': False}
     return {'within_period': stats['answered_within_period'] / max(stats['samples'], 1),
             'missed': stats['missing'], 'watchdog_trips': stats['watchdog_trips'],
             'target_samples': stats['samples'],
@@ -84,17 +87,23 @@ def run_emulator(work, port, rate, seconds, excitation):
                             '--samples', str(int(seconds * rate)), '--excitation-file',
                             str(excitation), '--stats-json', str(stats)],
                            work / 'emulator.log', name='emulator')
-    emulator.popen.wait(timeout=seconds + 60)
+    try:
+        emulator.popen.wait(timeout=2 * seconds + 30)
+    except Exception:  # noqa: BLE001 - a target that cannot keep its schedule: stop it
+        emulator.stop(timeout=10)
+    if not stats.exists():
+        return None
     return json.loads(stats.read_text())
 
 
-def run_in_process(work, rate, seconds, excitation, record, period_s):
+def run_in_process(work, rate, seconds, excitation, record, period_s, busy_poll_s=None):
     summary = work / 'rig.json'
     params = work / 'rig.yaml'
     params.write_text(yaml.safe_dump({
         'iso_controller': {'ros__parameters': controller_parameters(rate)},
         'iso_daq_bridge': {'ros__parameters': {
             'sample_rate_hz': float(rate), 'udp_port': 0, 'bias_window_samples': int(rate / 10),
+            'loop.busy_poll_s': busy_poll_s if busy_poll_s is not None else 1.0 / rate,
             'loop.summary_file': str(summary)}}}))
     rig = NodeProcess([executable('iso_daq_bridge', 'iso_rig'), '--ros-args', '--params-file',
                        str(params)], work / 'rig.log', name='iso_rig')
@@ -211,8 +220,11 @@ def main(argv=None):
     p.add_argument('--lockstep-seconds', type=float, default=5.0)
     p.add_argument('--json', help='write the figures here')
     p.add_argument('--keep', help='keep the logs and bags in this folder')
+    p.add_argument('--busy-poll-s', type=float, default=None,
+                   help="iso_rig's loop.busy_poll_s (default: one sample period)")
     args = p.parse_args(argv)
     root = Path(args.keep or tempfile.mkdtemp(prefix='bench_rig_loop_'))
+    root.mkdir(parents=True, exist_ok=True)
     excitation = excitation_file(root / 'excitation.yaml', args.period_s)
     result = {'load_average': [list(os.getloadavg())], 'runs': []}
     print(f"{'path':<20} {'rate':>6} {'within':>8} {'p50 us':>8} {'p99 us':>8} "
@@ -223,14 +235,15 @@ def main(argv=None):
             work.mkdir(parents=True, exist_ok=True)
             if path == 'in_process':
                 row = run_in_process(work, rate, args.seconds, excitation,
-                                     record=rate >= 10000, period_s=args.period_s)
+                                     record=rate >= 10000, period_s=args.period_s,
+                                     busy_poll_s=args.busy_poll_s)
             else:
                 row = run_topics(work, rate, args.seconds, excitation)
             row['load_average'] = list(os.getloadavg())
             result['runs'].append(row)
             fmt = (lambda v: f'{v:8.0f}' if v is not None else '       -')
-            print(f"{path:<20} {rate:6.0f} {row['within_period']:8.4f} {fmt(row['p50_us'])} "
-                  f"{fmt(row['p99_us'])} {row['missed']:7d} {row['watchdog_trips']:5d}  "
+            print(f"{path:<20} {rate:6.0f} {row['within_period']:8.4f} {fmt(row.get('p50_us'))} "
+                  f"{fmt(row.get('p99_us'))} {row['missed']:7d} {row['watchdog_trips']:5d}  "
                   f"{row['load_average'][0]:.2f}", flush=True)
             if row.get('modes'):
                 for i, m in enumerate(row['modes']):

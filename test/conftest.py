@@ -234,8 +234,6 @@ class RosProcess(NodeProcess):
         except TimeoutError as error:
             raise AssertionError(str(error)) from None
 
-    _signal_group = NodeProcess.signal_group
-
     def stop(self, timeout=5.0):
         code = super().stop(timeout)
         _LIVE.discard(self)
@@ -249,7 +247,7 @@ _LIVE = set()
 def _kill_leftovers():
     # Only if pytest itself is torn down abnormally: fixture teardown stops the rest.
     for proc in list(_LIVE):
-        proc._signal_group(signal.SIGKILL)
+        proc.signal_group(signal.SIGKILL)
 
 
 @pytest.fixture

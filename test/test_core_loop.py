@@ -229,8 +229,7 @@ def test_law_change_is_bumpless(model, gains):
     assert steps[2999] < 2.0 * typical
 
     def naive(controller, law):                        # what bumpless avoids
-        controller._set_law(law)
-        controller._x = np.zeros(law.states)
+        controller.switch_law(law)
     jumpy = np.abs(np.diff(_run_with_swap(model, law_a, law_b, naive), axis=0)).max(axis=1)
     assert jumpy[2999] > 10.0 * typical
 
@@ -285,5 +284,5 @@ def test_lifted_run_leaves_the_controller_as_a_stepwise_run_does(model, gains):
         simulate(DiscretePlant(model, 10_000.0), controller, base[12_345:], lifted=lifted)
         controllers.append(controller)
     assert controllers[0].samples == controllers[1].samples == base.shape[0]
-    a, b = (c._ordered_history() for c in controllers)
+    a, b = (c.input_history() for c in controllers)
     assert np.max(np.abs(a - b)) < 1e-9 * np.max(np.abs(a))

@@ -146,7 +146,7 @@ def test_sigkill_leaves_what_was_flushed(tmp_path, ros_process, private_domain):
             time.sleep(0.1)
     time.sleep(1.5)
     for proc in procs.values():
-        proc._signal_group(signal.SIGKILL)
+        proc.signal_group(signal.SIGKILL)
         proc.popen.wait(timeout=10)
     node.destroy_node()
     for bag in bags.values():

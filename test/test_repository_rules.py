@@ -14,10 +14,6 @@ from conftest import REPO_ROOT
 # Spelled in two parts so that this file does not match its own rule.
 MISSING_DESIGN_NOTES = 'DESIGN' + '.md'
 
-# Files that still cite them and that this change could not edit (their owners change
-# them at the same time; the replacement is docs/control_law.md). The test insists they
-# still do, so an entry has to go once its file is fixed.
-PENDING: set = set()
 
 
 def tracked_files():
@@ -39,8 +35,41 @@ def test_no_file_cites_the_design_notes_that_are_not_in_the_repository():
         offenders += [(str(path.relative_to(REPO_ROOT)), n)
                       for n, line in enumerate(text.splitlines(), 1)
                       if MISSING_DESIGN_NOTES in line]
-    new = [f'{name}:{n}' for name, n in offenders if name not in PENDING]
+    new = [f'{name}:{n}' for name, n in offenders]
     assert not new, (f'{MISSING_DESIGN_NOTES} is not in the repository; cite the docs/ file '
                      f'that holds the explanation instead: {new}')
-    fixed = PENDING - {name for name, _ in offenders}
-    assert not fixed, f'{sorted(fixed)} no longer cite {MISSING_DESIGN_NOTES}: remove from PENDING'
+
+
+# Underscored names of the standard library and of namedtuples that are public API.
+_PUBLIC_UNDERSCORED = {'_exit', '_asdict', '_replace', '_fields', '_make', '_getframe'}
+
+
+def test_no_module_reads_another_objects_underscored_names():
+    """Encapsulation: `obj._name` only on self or cls (or the class's own name inside
+    it), and no `from module import _name`. A module that needs another's internals gets a
+    public method or property instead."""
+    import ast
+    offenders = []
+    for path in tracked_files():
+        if path.suffix != '.py' or not path.is_file():
+            continue
+        tree = ast.parse(path.read_text(), filename=str(path))
+        classes = {node.name for node in ast.walk(tree) if isinstance(node, ast.ClassDef)}
+        where = str(path.relative_to(REPO_ROOT))
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Attribute):
+                name = node.attr
+                owner = node.value
+                if not name.startswith('_') or name.startswith('__') \
+                        or name in _PUBLIC_UNDERSCORED:
+                    continue
+                if isinstance(owner, ast.Name) and owner.id in ({'self', 'cls'} | classes):
+                    continue
+                if isinstance(owner, ast.Call) and getattr(owner.func, 'id', '') == 'super':
+                    continue
+                offenders.append(f'{where}:{node.lineno} .{name}')
+            elif isinstance(node, ast.ImportFrom):
+                offenders += [f'{where}:{node.lineno} import {alias.name}'
+                              for alias in node.names
+                              if alias.name.startswith('_') and not alias.name.startswith('__')]
+    assert not offenders, offenders

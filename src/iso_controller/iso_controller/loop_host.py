@@ -25,6 +25,9 @@ LOOP_PARAMETERS = {
     'loop.switch_interval_s': (1e-4, 'GIL switch interval, s: the longest another Python '
                                      'thread holds the loop off (0: the default 5 ms)'),
     'loop.summary_file': ('', 'write a JSON run summary here at shutdown (empty: none)'),
+    'loop.busy_poll_s': (0.0, 'iso_rig, udp backend: poll the socket without sleeping for up '
+                              'to this long before blocking, s (0: block at once); wakes the '
+                              'loop in microseconds instead of tens, at the cost of a core'),
 }
 
 

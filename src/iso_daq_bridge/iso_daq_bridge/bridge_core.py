@@ -72,26 +72,37 @@ class BridgeConfig:
             raise ValueError(f'bias_window must be >= 0, got {self.bias_window}')
 
 
-@dataclasses.dataclass(frozen=True)
 class Sample:
-    """One calibrated sample: stamp ns, leg forces N, plate accelerations (m/s^2, rad/s^2)."""
+    """One calibrated sample: stamp ns, leg forces N, plate accelerations (m/s^2, rad/s^2),
+    the force the actuators held over the interval ending at it (N), saturation.
 
-    sequence: int
-    stamp_ns: int
-    leg_force: np.ndarray
-    base_accel: np.ndarray
-    payload_accel: np.ndarray
-    saturated: bool
-    applied_force: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(6))
-    session: int = 0
+    A plain class with slots, not a dataclass: one is made per sample on the loop's path,
+    and a frozen dataclass costs several times as much to build."""
+
+    __slots__ = ('sequence', 'stamp_ns', 'leg_force', 'base_accel', 'payload_accel',
+                 'saturated', 'applied_force', 'session')
+
+    def __init__(self, sequence, stamp_ns, leg_force, base_accel, payload_accel, saturated,
+                 applied_force=None, session=0):
+        self.sequence, self.stamp_ns = sequence, stamp_ns
+        self.leg_force, self.base_accel, self.payload_accel = leg_force, base_accel, \
+            payload_accel
+        self.saturated = saturated
+        self.applied_force = np.zeros(6) if applied_force is None else applied_force
+        self.session = session
 
 
 Output = collections.namedtuple('Output', 'answered_sequence session volts flags')
 
 
 class BridgeEngine:
-    def __init__(self, calibration: Calibration, config: BridgeConfig = BridgeConfig()):
+    def __init__(self, calibration: Calibration, config: BridgeConfig = BridgeConfig(),
+                 by_stamp: bool = True):
+        """by_stamp: commands come with the stamp of the sample they answer (on_command,
+        over topics); False when they come by (session, sequence) only (answer(), the
+        in-process loop), so no stamp map is kept."""
         config.check()
+        self.by_stamp = by_stamp
         self.config = config
         self.file_calibration = calibration
         self.calibration = calibration
@@ -205,9 +216,10 @@ class BridgeEngine:
                                        protocol.FLAG_BIAS)]
         physical = self.calibration.to_physical(raw)
         stamp = self._stamp(frame)
-        self._stamps[stamp] = (frame.session, frame.sequence)
-        if len(self._stamps) > _STAMP_HISTORY:
-            self._stamps.popitem(last=False)
+        if self.by_stamp:
+            self._stamps[stamp] = (frame.session, frame.sequence)
+            if len(self._stamps) > _STAMP_HISTORY:
+                self._stamps.popitem(last=False)
         outputs = []
         if self.watchdog.sample():
             # No fresh command for watchdog_samples samples: zero, answered at once.

@@ -171,7 +171,7 @@ class BridgeNode:
             bias_window=None if int(p['bias_window_samples']) < 0
             else int(p['bias_window_samples']))
         try:
-            self.engine = BridgeEngine(self.calibration, config)
+            self.engine = BridgeEngine(self.calibration, config, by_stamp=not in_process)
         except ValueError as exc:
             raise BackendError(f'parameters: {exc}') from None
         self.backend = self._make_backend(p)
@@ -245,7 +245,7 @@ class BridgeNode:
                               int(p['nidaqmx_ao_channels_per_device']))
 
     # -- paths ----------------------------------------------------------------------------
-    def _write(self, outputs):
+    def write_outputs(self, outputs):
         """Send outputs to the backend; call with self.lock held."""
         self.sender.send(outputs)
 
@@ -256,7 +256,7 @@ class BridgeNode:
             outputs = self.engine.on_command(stamp, msg.force, msg.safe_state,
                                              time.monotonic())
             if outputs:
-                self._write(outputs)
+                self.write_outputs(outputs)
         if outputs:
             sent = time.time_ns()
             self.command_latency.add((sent - start) / 1000.0)
@@ -300,7 +300,7 @@ class BridgeNode:
                     continue
                 sample, outputs = engine.on_sensor(item, arrival_ns, now)
                 if outputs:
-                    self._write(outputs)
+                    self.write_outputs(outputs)
             if sample is not None:
                 frame_ns = self._publish(sample)
                 done = time.time_ns()
@@ -460,7 +460,7 @@ def main(argv=None):
                 with bridge.lock:
                     ticks = engine.on_tick(now)
                     if ticks:
-                        bridge._write(ticks)
+                        bridge.write_outputs(ticks)
                 if now >= next_report or engine.watchdog.tripped != bridge.last_state:
                     bridge.last_state = engine.watchdog.tripped
                     next_report = now + period

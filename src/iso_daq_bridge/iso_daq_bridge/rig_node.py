@@ -57,6 +57,11 @@ def main(argv=None) -> int:
             bridge = BridgeNode(context, in_process=True)
             declare_loop_parameters(bridge.node)
             options = realtime_options(bridge.node)
+            busy_poll = float(bridge.node.get_parameter('loop.busy_poll_s').value)
+            if busy_poll < 0 or busy_poll > 1.0:
+                raise ValueError(f'loop.busy_poll_s must be in [0, 1] s, got {busy_poll}')
+            if hasattr(bridge.backend, 'busy_poll_s'):
+                bridge.backend.busy_poll_s = busy_poll
             io = BridgeLoopIO(bridge.engine, bridge.backend, bridge.sender)
             controller = ControllerNode(
                 context=context,

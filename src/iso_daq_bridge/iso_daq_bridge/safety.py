@@ -44,6 +44,9 @@ class Verdict:
     late: bool = False
 
 
+_ACCEPTED = Verdict(True)
+
+
 class StreamMonitor:
     """Sequence and timing checks of the sensor stream.
 
@@ -94,6 +97,8 @@ class StreamMonitor:
             if offset - self._offset_ns > self.late_threshold_ns:
                 late = True
                 self.late += 1
+        if not (gap or restarted or late):
+            return _ACCEPTED                 # the common case, without building a Verdict
         return Verdict(True, gap=gap, restarted=restarted, late=late)
 
 

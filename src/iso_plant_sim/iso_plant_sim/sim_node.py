@@ -193,7 +193,7 @@ class PlantSimNode(Node):
         self.create_service(SetPayload, '~/set_true_payload', self._on_set_true_payload)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
-        self.create_timer(1.0, self._publish_diagnostics)
+        self.create_timer(1.0, self.publish_diagnostics)
         self._pending_changes = None
 
         self._make_messages()
@@ -211,13 +211,23 @@ class PlantSimNode(Node):
             'modes ' + ', '.join(f'{f:.2f}' for f in self.rig.plant.model.natural_frequencies_hz)
             + ' Hz')
 
+    @property
+    def frame_publisher(self):
+        """The sensor_frame publisher (None when not publishing, or in-process)."""
+        return getattr(self, '_frame_pub', None)
+
+    @property
+    def dropped_legs(self) -> frozenset:
+        """Legs (0-based) whose force sensor is cut (drop_legs)."""
+        return self._dropped_legs
+
     def _init_in_process(self) -> None:
         """What the in-process simulator keeps: parameters, the payload service, diagnostics."""
         self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS_TOPIC, 10)
         self.create_service(SetPayload, '~/set_true_payload', self._on_set_true_payload)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
-        self.create_timer(1.0, self._publish_diagnostics)
+        self.create_timer(1.0, self.publish_diagnostics)
         self._pending_changes = None
         self.latency = RecentTimes(1)
         self.watchdog_tripped = False
@@ -389,7 +399,7 @@ class PlantSimNode(Node):
         self.get_logger().info(response.message)
         return response
 
-    def _publish_diagnostics(self) -> None:
+    def publish_diagnostics(self) -> None:
         s = self.stats
         if self.sim_io is not None:            # in-process: the loop's side keeps the counts
             self.watchdog_tripped = self.sim_io.watchdog_tripped
@@ -419,9 +429,10 @@ class PlantSimNode(Node):
 def wait_for_subscribers(node: PlantSimNode, executor) -> None:
     """Hold the first sample until sensor_frame has wait_for_subscribers subscribers."""
     wanted = node.get_parameter('wait_for_subscribers').value
-    if not wanted or node._frame_pub is None:
+    if not wanted or node.frame_publisher is None:
         return
-    while rclpy.ok(context=node.context) and node._frame_pub.get_subscription_count() < wanted:
+    while rclpy.ok(context=node.context) \
+            and node.frame_publisher.get_subscription_count() < wanted:
         executor.spin_once(timeout_sec=0.05)
     settle = time.monotonic() + 1.0              # matching completes after the count
     while time.monotonic() < settle:
@@ -493,7 +504,7 @@ def run_realtime(node: PlantSimNode, executor) -> None:
                 node.stats['watchdog_trips'] += 1
                 node.get_logger().error(f'no fresh command for {since_fresh} samples: '
                                         'actuators to zero')
-                node._publish_diagnostics()
+                node.publish_diagnostics()
             node.rig.apply(np.zeros(6) if node.watchdog_tripped else held)
             if node.max_samples is not None and node.rig.index >= node.max_samples:
                 node.done = True
@@ -518,7 +529,7 @@ def serve(node: PlantSimNode, executor) -> None:
                 f'done: {node.rig.index} samples ({node.rig.index / node.sample_rate_hz:g} s); '
                 + ', '.join(f'{k} {v}' for k, v in node.stats.items()) + '; '
                 + ', '.join(f'{k} {v}' for k, v in latency_summary(node.latency).items()))
-            node._publish_diagnostics()
+            node.publish_diagnostics()
             end = time.monotonic() + 0.2
             while time.monotonic() < end:
                 executor.spin_once(timeout_sec=0.05)

@@ -116,7 +116,7 @@ class Recorder:
             self.writer.add_topic(topic, msgtype)
             if msgtype in SAMPLE_SPAN_READERS:
                 self.gaps[topic] = IndexGapCounter(SAMPLE_SPAN_READERS[msgtype])
-            callback = self._callback(topic)
+            callback = self.callback_for(topic)
             sub = None
             if self.lost_events_wanted:
                 events = SubscriptionEventCallbacks(message_lost=self._lost(topic))
@@ -133,7 +133,7 @@ class Recorder:
             self.log(f'subscribed {topic} [{msgtype}]'
                      + ('' if reliable else ' (best effort, as its publishers)'))
 
-    def _callback(self, topic):
+    def callback_for(self, topic):
         pending = self.pending
         clock = time.time_ns
 

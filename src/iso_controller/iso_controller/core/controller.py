@@ -208,6 +208,17 @@ class DiscreteController:
         idx = np.arange(end_sample - count, end_sample) % size
         return self._history[idx]
 
+    def input_history(self) -> np.ndarray:
+        """The recorded inputs r_hat (oldest first, at most history_s of them), (N, 6) N."""
+        return self._ordered_history().copy()
+
+    def switch_law(self, law: DiscreteLaw, law_state=None) -> None:
+        """Change the law abruptly, its state set to law_state (zero by default): no
+        replay, no fade. What swap_law avoids; for a controller known to be at rest."""
+        self._set_law(law)
+        self._x = np.zeros(law.states) if law_state is None else np.array(law_state, float)
+        self._offset = None
+
     def prepare_swap(self, law: DiscreteLaw, concurrent: bool = True) -> 'PreparedSwap':
         """The expensive half of a bumpless law change, safe to run in another thread while
         this controller keeps stepping: the new law's state after replaying the recorded

@@ -50,10 +50,10 @@ ACTIONS = {ACTION_RUN: 'run', ACTION_HOLD: 'hold', ACTION_ZERO: 'zero',
 _ACTION_OF = {RUN: ACTION_RUN, RESUME: ACTION_RUN, HOLD: ACTION_HOLD, ZERO: ACTION_ZERO}
 
 _ALL_VALID = np.ones(6, dtype=bool)
+_ALL_VALID.setflags(write=False)     # shared by every complete sample
 MISSED_POLICIES = ('step', 'hold')
 
 
-@dataclasses.dataclass
 class LoopSample:
     """One sensor sample as the loop sees it (SI units, legs and axes in rig order).
 
@@ -63,17 +63,21 @@ class LoopSample:
     its own delayed command); base_accel, payload_accel: (6,) m/s^2 and rad/s^2; valid:
     (6,) bool per leg; arrival_ns: when the sample reached this process (CLOCK_REALTIME,
     the kernel's receive stamp where there is one); key: whatever the IO needs to answer it.
+
+    A plain class with slots: one is built per sample on the loop's path.
     """
 
-    index: int
-    stamp_ns: int
-    leg_force: np.ndarray
-    applied_force: np.ndarray | None
-    base_accel: np.ndarray
-    payload_accel: np.ndarray
-    arrival_ns: int
-    valid: np.ndarray = dataclasses.field(default_factory=lambda: _ALL_VALID)
-    key: object = None
+    __slots__ = ('index', 'stamp_ns', 'leg_force', 'applied_force', 'base_accel',
+                 'payload_accel', 'arrival_ns', 'valid', 'key')
+
+    def __init__(self, index, stamp_ns, leg_force, applied_force, base_accel, payload_accel,
+                 arrival_ns, valid=None, key=None):
+        self.index, self.stamp_ns = index, stamp_ns
+        self.leg_force, self.applied_force = leg_force, applied_force
+        self.base_accel, self.payload_accel = base_accel, payload_accel
+        self.arrival_ns = arrival_ns
+        self.valid = _ALL_VALID if valid is None else valid
+        self.key = key
 
 
 class LoopIO(Protocol):
@@ -308,7 +312,7 @@ class LoopRuntime:
         c.samples += 1
         c.missed += 1
         if step and not self._last_safe and self.supervisor.state == 'running' \
-                and sample.valid.all():
+                and (sample.valid is _ALL_VALID or sample.valid.all()):
             try:
                 self.controller.step(sample.leg_force, sample.applied_force)
             except ValueError:
@@ -319,7 +323,9 @@ class LoopRuntime:
         c = self.counters
         c.samples += 1
         supervisor, controller = self.supervisor, self.controller
-        action = supervisor.on_sample(sample.valid)
+        valid = sample.valid
+        action = RUN if valid is _ALL_VALID and supervisor.state == 'running' \
+            and supervisor.clean else supervisor.on_sample(valid)
         safe = False
         if action == RESUME:
             controller.restart()

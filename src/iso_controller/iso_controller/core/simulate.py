@@ -17,7 +17,6 @@ Two ways to run it, with the same result up to rounding (tested):
 
 from __future__ import annotations
 
-import collections
 import dataclasses
 
 import numpy as np
@@ -102,22 +101,30 @@ class ClosedLoop:
         x[self._offsets[4]:self._offsets[4] + 6] = self.plant.last_velocity
         x[self._offsets[4] + 6:] = self.plant.last_base_accel
         if self.controller is not None:
-            c = self.controller
-            if c._offset is not None:
+            c = self.controller.state()
+            if c.fading:
                 raise ValueError('the controller is fading after a law change; the lifted '
                                  'loop cannot represent that, run sample by sample')
-            x[self._offsets[1]:self._offsets[2]] = c._x
-            commands = list(c._commands)
+            x[self._offsets[1]:self._offsets[2]] = c.law_state
+            commands = list(c.commands)
             for k in range(self.history):
                 if k < len(commands):
                     x[self._offsets[2] + 6 * k:self._offsets[2] + 6 * k + 6] = commands[k]
             applied = commands[-1] if self.plant_delay == self.controller_delay else None
-            if c._r_prev is not None:
-                x[self._offsets[3]:self._offsets[4]] = c._r_prev
+            if c.r_prev is not None:
+                x[self._offsets[3]:self._offsets[4]] = c.r_prev
             elif applied is not None:
                 # The first sample has no previous r: the controller extrapolates nothing.
                 x[self._offsets[3]:self._offsets[4]] = self.plant.passive_force()
         return x
+
+    def parts(self, x) -> dict:
+        """A loop state X split into its named parts (views): plant, law, commands (newest
+        first, one row per held sample), r_prev, last_velocity, last_base_accel."""
+        o = self._offsets
+        return {'plant': x[o[0]:o[1]], 'law': x[o[1]:o[2]],
+                'commands': x[o[2]:o[3]].reshape(self.history, 6), 'r_prev': x[o[3]:o[4]],
+                'last_velocity': x[o[4]:o[4] + 6], 'last_base_accel': x[o[4] + 6:]}
 
     def eigenvalues(self) -> np.ndarray:
         return np.linalg.eigvals(self.A)
@@ -153,16 +160,14 @@ def simulate(plant: DiscretePlant, controller: DiscreteController | None, base_a
     base_accel = np.asarray(base_accel, dtype=float)
     if base_accel.ndim != 2 or base_accel.shape[1] != 6:
         raise ValueError(f'base_accel must have shape (N, 6), got {base_accel.shape}')
-    linear = controller is None or (controller.force_limit is None
-                                    and controller._offset is None
-                                    and controller._ramp is None)
+    linear = controller is None or controller.is_linear
     if lifted is None:
         lifted = linear
     if lifted and not linear:
         raise ValueError('the lifted path needs a linear loop (no force limit)')
     if lifted and controller is not None \
             and plant_delay_samples != controller.loop_delay_samples \
-            and controller._r_prev is None:
+            and controller.state().r_prev is None:
         lifted = False                   # first-sample special case; rare, keep it exact
     if lifted:
         return _simulate_lifted(plant, controller, base_accel, plant_delay_samples)
@@ -199,22 +204,13 @@ def _simulate_lifted(plant, controller, base_accel, plant_delay):
     inputs = np.hstack([base_accel, _next_rows(base_accel)])
     outputs, x_end = simulate_lti(loop.A, loop.B, loop.C, loop.D, inputs, x0)
     # Hand the final state back to the objects so a run can be continued either way.
-    plant.state = x_end[loop._offsets[0]:loop._offsets[1]].copy()
-    plant.last_velocity = x_end[loop._offsets[4]:loop._offsets[4] + 6].copy()
-    plant.last_base_accel = x_end[loop._offsets[4] + 6:].copy()
+    end = loop.parts(x_end)
+    plant.state = end['plant'].copy()
+    plant.last_velocity = end['last_velocity'].copy()
+    plant.last_base_accel = end['last_base_accel'].copy()
     if controller is not None:
-        controller._x = x_end[loop._offsets[1]:loop._offsets[2]].copy()
-        hist = x_end[loop._offsets[2]:loop._offsets[3]]
-        controller._commands = collections.deque(
-            [hist[6 * k:6 * k + 6].copy() for k in range(controller.loop_delay_samples + 1)],
-            maxlen=controller.loop_delay_samples + 1)
-        controller._r_prev = x_end[loop._offsets[3]:loop._offsets[4]].copy()
-        # Keep the controller's input history, which a later law change replays.
-        history = controller._history
-        recent = outputs[-history.shape[0]:, 18:24]
-        slots = (controller._samples + np.arange(base_accel.shape[0] - recent.shape[0],
-                                                 base_accel.shape[0])) % history.shape[0]
-        history[slots] = recent
-        controller._samples += base_accel.shape[0]
+        # and the controller's input history, which a later law change replays
+        controller.set_state(end['law'], end['commands'][:controller.loop_delay_samples + 1],
+                             end['r_prev'], inputs=outputs[:, 18:24])
     return SimulationResult(plant.sample_rate_hz, base_accel, outputs[:, 6:12],
                             outputs[:, 0:6], outputs[:, 12:18])

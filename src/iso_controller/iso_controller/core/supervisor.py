@@ -52,6 +52,11 @@ class Supervisor:
         self._clean = True                   # no leg has a bad run in progress
 
     @property
+    def clean(self) -> bool:
+        """No leg has a run of bad samples in progress (a complete sample changes nothing)."""
+        return self._clean
+
+    @property
     def in_fault(self) -> bool:
         return self.state == 'fault'
 

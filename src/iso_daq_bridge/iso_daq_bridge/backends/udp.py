@@ -35,6 +35,7 @@ class UdpBackend:
         self.reply_to = self.target
         self.sock = None
         self._timestamps = False
+        self.busy_poll_s = 0.0        # see poll()
 
     def open(self) -> None:
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -74,10 +75,25 @@ class UdpBackend:
         return data, address, time.time_ns()
 
     def poll(self, timeout_s: float):
-        """Frames that arrived, waiting up to timeout_s for the first."""
+        """Frames that arrived, waiting up to timeout_s for the first. With busy_poll_s set,
+        the first busy_poll_s of the wait poll the socket without sleeping: a thread that
+        sleeps in select() takes tens of microseconds to wake when the datagram comes,
+        a spinning one a few (at the cost of a busy core while it spins)."""
+        spin = min(self.busy_poll_s, timeout_s)
+        if spin > 0:
+            end = time.perf_counter() + spin
+            items = self._read_all()
+            while not items and time.perf_counter() < end:
+                items = self._read_all()
+            if items:
+                return items
+            timeout_s -= spin
         ready, _, _ = select.select([self.sock], [], [], max(0.0, timeout_s))
         if not ready:
             return []
+        return self._read_all()
+
+    def _read_all(self):
         items = []
         for _ in range(_MAX_BATCH):
             try:
