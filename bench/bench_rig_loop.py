@@ -82,7 +82,7 @@ def target_figures(stats, rate):
 
 def run_emulator(work, port, rate, seconds, excitation):
     stats = work / 'emulator.json'
-    emulator = NodeProcess([executable('iso_plant_sim', 'iso_rig_emulator'), '--mode',
+    emulator = NodeProcess([executable('iso_daq_bridge', 'iso_rig_emulator'), '--mode',
                             'realtime', '--rate-hz', str(rate), '--bridge-port', str(port),
                             '--samples', str(int(seconds * rate)), '--excitation-file',
                             str(excitation), '--stats-json', str(stats)],

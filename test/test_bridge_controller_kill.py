@@ -31,7 +31,7 @@ def test_killed_controller_on_the_rig_path(ros_process, private_domain, tmp_path
     controller.wait_for_output('decentralized control')
     time.sleep(1.0)                                   # let it match the bridge
     log = tmp_path / 'emulator.npz'
-    emulator = ros_process([installed_executable('iso_plant_sim', 'iso_rig_emulator'),
+    emulator = ros_process([installed_executable('iso_daq_bridge', 'iso_rig_emulator'),
                             '--mode', 'realtime', '--rate-hz', str(FS), '--excitation', 'sine',
                             '--frequency-hz', '20', '--bridge-port', str(port),
                             '--log', str(log)], env=env)

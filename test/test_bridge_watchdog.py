@@ -27,7 +27,7 @@ def test_watchdog_zeroes_outputs_and_the_loop_resumes(ros_process, rclpy_context
                                     '-p', 'bias_window_samples:=50', '-p', 'status_rate_hz:=10.0',
                                     '-p', 'publish_standard_topics:=false')
     log = tmp_path / 'em.npz'
-    emulator = ros_process([installed_executable('iso_plant_sim', 'iso_rig_emulator'),
+    emulator = ros_process([installed_executable('iso_daq_bridge', 'iso_rig_emulator'),
                             '--mode', 'realtime', '--rate-hz', str(FS),
                             '--bridge-port', str(port), '--log', str(log)])
     emulator.wait_for_output('iso_rig_emulator: realtime')

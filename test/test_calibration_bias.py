@@ -41,7 +41,7 @@ def test_bias_window_converges_to_the_true_offsets(ros_process, rclpy_context, t
     deadline = time.monotonic() + 1.0
     while time.monotonic() < deadline:
         executor.spin_once(timeout_sec=0.01)
-    ros_process([installed_executable('iso_plant_sim', 'iso_rig_emulator'),
+    ros_process([installed_executable('iso_daq_bridge', 'iso_rig_emulator'),
                  '--mode', 'lockstep', '--rate-hz', '1000', '--calibration', str(cal),
                  '--noise-v', '0.002', '--samples', str(window + 200),
                  '--bridge-port', str(port)])

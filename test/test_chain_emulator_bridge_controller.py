@@ -122,7 +122,7 @@ def run_chain(ros_process, context, tmp_path, axes):
         excitation = tmp_path / 'excitation.yaml'
         write_excitation(excitation, axes)
         log = tmp_path / 'emulator.npz'
-        emulator = ros_process([installed_executable('iso_plant_sim', 'iso_rig_emulator'),
+        emulator = ros_process([installed_executable('iso_daq_bridge', 'iso_rig_emulator'),
                                 '--mode', 'lockstep', '--rate-hz', str(RATE_HZ),
                                 '--samples', str(SAMPLES), '--bridge-port', str(port),
                                 '--excitation-file', str(excitation), '--log', str(log)],

@@ -52,7 +52,7 @@ def test_lockstep_equals_the_offline_loop(ros_process, tmp_path):
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(('127.0.0.1', 0))
     log = tmp_path / 'em.npz'
-    proc = ros_process([installed_executable('iso_plant_sim', 'iso_rig_emulator'),
+    proc = ros_process([installed_executable('iso_daq_bridge', 'iso_rig_emulator'),
                         '--mode', 'lockstep', '--rate-hz', str(fs), '--samples', str(count),
                         '--bridge-port', str(sock.getsockname()[1]), '--excitation', 'sine',
                         '--axis', 'z', '--amplitude', '0.5', '--frequency-hz', '40',
@@ -97,7 +97,7 @@ def test_lockstep_resends_an_unanswered_frame(ros_process, tmp_path):
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(('127.0.0.1', 0))
     log = tmp_path / 'em.npz'
-    proc = ros_process([installed_executable('iso_plant_sim', 'iso_rig_emulator'),
+    proc = ros_process([installed_executable('iso_daq_bridge', 'iso_rig_emulator'),
                         '--samples', '5', '--resend-timeout-s', '0.05',
                         '--bridge-port', str(sock.getsockname()[1]), '--log', str(log)])
     ignored = []
@@ -122,7 +122,7 @@ def test_realtime_holds_the_newest_command(ros_process, tmp_path):
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(('127.0.0.1', 0))
     log = tmp_path / 'em.npz'
-    proc = ros_process([installed_executable('iso_plant_sim', 'iso_rig_emulator'),
+    proc = ros_process([installed_executable('iso_daq_bridge', 'iso_rig_emulator'),
                         '--mode', 'realtime', '--rate-hz', str(fs), '--samples', str(count),
                         '--bridge-port', str(sock.getsockname()[1]), '--log', str(log)])
     start = time.monotonic()
@@ -152,7 +152,7 @@ def run_realtime(ros_process, tmp_path, answer, fs, count, *extra):
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(('127.0.0.1', 0))
     log, stats = tmp_path / 'em.npz', tmp_path / 'stats.json'
-    proc = ros_process([installed_executable('iso_plant_sim', 'iso_rig_emulator'),
+    proc = ros_process([installed_executable('iso_daq_bridge', 'iso_rig_emulator'),
                         '--mode', 'realtime', '--rate-hz', str(fs), '--samples', str(count),
                         '--bridge-port', str(sock.getsockname()[1]), '--log', str(log),
                         '--stats-json', str(stats), *extra])
@@ -211,7 +211,7 @@ def test_lockstep_stats(ros_process, tmp_path):
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(('127.0.0.1', 0))
     stats = tmp_path / 'stats.json'
-    proc = ros_process([installed_executable('iso_plant_sim', 'iso_rig_emulator'),
+    proc = ros_process([installed_executable('iso_daq_bridge', 'iso_rig_emulator'),
                         '--samples', '20', '--bridge-port', str(sock.getsockname()[1]),
                         '--stats-json', str(stats)])
     serve(sock, lambda f: np.zeros(6), lambda f: f.sequence == 19)

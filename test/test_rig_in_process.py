@@ -33,7 +33,7 @@ from iso_daq_bridge.bridge_node import default_calibration_path
 from iso_daq_bridge.calibration import load_calibration
 from iso_interfaces.srv import SetPayload
 
-EMULATOR = ('iso_plant_sim', 'iso_rig_emulator')
+EMULATOR = ('iso_daq_bridge', 'iso_rig_emulator')
 RIG = ('iso_daq_bridge', 'iso_rig')
 
 

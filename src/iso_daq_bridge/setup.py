@@ -34,6 +34,7 @@ setup(
         'console_scripts': [
             'iso_daq_bridge = iso_daq_bridge.bridge_node:main',
             'iso_rig = iso_daq_bridge.rig_node:main',
+            'iso_rig_emulator = iso_daq_bridge.rig_emulator:main',
         ],
     },
 )

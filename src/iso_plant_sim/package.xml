@@ -16,7 +16,6 @@
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>iso_controller</exec_depend>
-  <exec_depend>iso_daq_bridge</exec_depend>
   <exec_depend>iso_bags</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>python3-numpy</exec_depend>

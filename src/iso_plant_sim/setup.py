@@ -31,7 +31,6 @@ setup(
             'iso_sim_bringup = iso_plant_sim.bringup:main',
             'iso_sim_rig = iso_plant_sim.sim_rig:main',
             'iso_demo = iso_plant_sim.demo:main',
-            'iso_rig_emulator = iso_plant_sim.rig_emulator:main',
         ],
     },
 )

@@ -58,8 +58,8 @@ from iso_controller.core.excitation import AXES, KINDS, AxisExcitation, BaseExci
 from iso_controller.core.rig import RigError, default_rig, load_rig
 from iso_controller.core.simulated_rig import SimulatedRig
 from iso_controller.topics import sample_stamp_ns
-from iso_daq_bridge import protocol
-from iso_daq_bridge.calibration import CalibrationError, load_calibration
+from . import protocol
+from .calibration import CalibrationError, load_calibration
 
 LOOPBACK = '127.0.0.1'
 #: Busy-wait this long before a tick by default, us: a sleep is not kept to better than
