@@ -321,16 +321,8 @@ class ControllerNode(Node):
     def _publish_loop_status(self) -> None:
         rt = self._runtime
         c = rt.counters
-        status = ControllerStatus()
-        status.header.stamp = self.get_clock().now().to_msg()
-        status.header.frame_id = topics.RIG_FRAME
+        status = self._design_status()
         s = self._settings
-        status.mode = s.mode
-        status.eta = float(s.eta)
-        status.corner_frequency_hz = float(s.corner_frequency_hz)
-        status.damping_ratio = float(s.damping_ratio)
-        status.sample_rate_hz = float(s.sample_rate_hz)
-        self._fill_model_fields(status)
         status.samples = c.samples
         status.late_samples = c.answered - c.within_period
         status.missing_samples = c.missed
@@ -504,6 +496,20 @@ class ControllerNode(Node):
                             + ' Hz')
         return response
 
+    def _design_status(self) -> ControllerStatus:
+        """A ControllerStatus with the design and model fields filled (both loop kinds)."""
+        status = ControllerStatus()
+        status.header.stamp = self.get_clock().now().to_msg()
+        status.header.frame_id = topics.RIG_FRAME
+        s = self._settings
+        status.mode = s.mode
+        status.eta = float(s.eta)
+        status.corner_frequency_hz = float(s.corner_frequency_hz)
+        status.damping_ratio = float(s.damping_ratio)
+        status.sample_rate_hz = float(s.sample_rate_hz)
+        self._fill_model_fields(status)
+        return status
+
     def _fill_model_fields(self, msg) -> None:
         gains = build_gains(self._model, self._settings)
         msg.natural_frequencies_hz = np.asarray(self._model.natural_frequencies_hz, float)
@@ -518,16 +524,8 @@ class ControllerNode(Node):
             self._publish_loop_status()
             return
         counters = self._joiner.counters
-        status = ControllerStatus()
-        status.header.stamp = self.get_clock().now().to_msg()
-        status.header.frame_id = topics.RIG_FRAME
+        status = self._design_status()
         s = self._settings
-        status.mode = s.mode
-        status.eta = float(s.eta)
-        status.corner_frequency_hz = float(s.corner_frequency_hz)
-        status.damping_ratio = float(s.damping_ratio)
-        status.sample_rate_hz = float(s.sample_rate_hz)
-        self._fill_model_fields(status)
         status.samples = counters.completed
         status.late_samples = self._late
         status.missing_samples = counters.missing

@@ -6,14 +6,16 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import signal
+import sys
 import threading
 
 from rcl_interfaces.msg import ParameterDescriptor
 
 from .core.realtime import RealtimeOptions, apply_realtime_options, release_realtime_options
 
-__all__ = ['LOOP_PARAMETERS', 'LoopThread', 'declare_loop_parameters', 'realtime_options',
-           'run_summary', 'write_summary']
+__all__ = ['LOOP_PARAMETERS', 'LoopProcess', 'LoopThread', 'declare_loop_parameters',
+           'realtime_options', 'run_summary', 'write_summary']
 
 #: Parameters of the loop's host node: name -> (default, description).
 LOOP_PARAMETERS = {
@@ -90,3 +92,77 @@ class LoopThread(threading.Thread):
             self.error = error
         finally:
             release_realtime_options(self.options)
+
+
+class LoopProcess:
+    """The life of a process that hosts a loop (iso_rig, iso_sim_rig): a context of its
+    own, SIGINT and SIGTERM turned into a clean stop (also for a process started in the
+    background, where SIGINT is ignored), the loop thread, and the ROS thread's spin.
+
+        with LoopProcess('iso_rig', argv) as process:
+            ... build the nodes on process.context ...
+            code = process.serve(runtime, options, nodes, tick=..., done=...)
+    """
+
+    def __init__(self, name: str, argv=None):
+        import rclpy
+        from rclpy.context import Context
+        self.name = name
+        self.context = Context()
+        rclpy.init(args=sys.argv if argv is None else argv, context=self.context)
+        self.stopping = []
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, lambda *_: self.stopping.append(True))
+        self.thread = None
+        self.executor = None
+        self._nodes = []
+
+    def add_nodes(self, nodes) -> None:
+        """Serve these nodes from the ROS thread (before or by serve())."""
+        from rclpy.experimental import EventsExecutor
+        if self.executor is None:
+            self.executor = EventsExecutor(context=self.context)
+        for node in nodes:
+            if node not in self._nodes:
+                self.executor.add_node(node)
+                self._nodes.append(node)
+
+    def __enter__(self) -> 'LoopProcess':
+        return self
+
+    def __exit__(self, *exc) -> None:
+        import rclpy
+        self.stop_loop()
+        if self.executor is not None:
+            self.executor.shutdown()
+        rclpy.try_shutdown(context=self.context)
+
+    def refuse(self, error) -> int:
+        """Say in one line why the process cannot start; the exit code for that (2)."""
+        print(f'{self.name}: cannot start: {error}', file=sys.stderr, flush=True)
+        return 2
+
+    def serve(self, runtime, options: RealtimeOptions, nodes=(), tick=None,
+              done=None) -> int:
+        """Run the loop thread and spin the nodes until a stop signal, the loop's end or
+        done(); tick() after every spin. Returns 0, or 3 if the loop failed."""
+        self.add_nodes(nodes)
+        executor = self.executor
+        self.thread = LoopThread(runtime, options)
+        self.thread.start()
+        while self.context.ok() and not self.stopping and self.thread.is_alive() \
+                and not (done is not None and done()):
+            executor.spin_once(timeout_sec=0.01)
+            if tick is not None:
+                tick()
+        self.stop_loop()
+        if self.thread.error is not None:
+            print(f'{self.name}: the loop stopped: {self.thread.error!r}', file=sys.stderr,
+                  flush=True)
+            return 3
+        return 0
+
+    def stop_loop(self) -> None:
+        if self.thread is not None and self.thread.is_alive():
+            self.thread.runtime.stop()
+            self.thread.join(timeout=2.0)

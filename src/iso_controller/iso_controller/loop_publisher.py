@@ -44,14 +44,20 @@ def batch_qos() -> QoSProfile:
 
 
 class StandardTopics:
-    """The six leg WrenchStamped and the two plate Imu of one sample, prefilled once."""
+    """The six leg WrenchStamped and the two plate Imu of one sample, prefilled once: the
+    one place that maps the suite's samples onto the standard messages (the simulator, the
+    bridge and the in-process loop's publisher all publish through it).
+
+    legs, imu: which of the two groups to publish (both by default)."""
 
     def __init__(self, node, qos, base_frame: str = topics.BASE_FRAME,
-                 payload_frame: str = topics.PAYLOAD_FRAME):
+                 payload_frame: str = topics.PAYLOAD_FRAME, legs: bool = True,
+                 imu: bool = True):
         self.leg_pubs = [node.create_publisher(WrenchStamped, t, qos)
-                         for t in topics.LEG_FORCE_TOPICS]
+                         for t in topics.LEG_FORCE_TOPICS] if legs else []
         self.imu_pubs = [node.create_publisher(Imu, t, qos)
-                         for t in (topics.BASE_IMU_TOPIC, topics.PAYLOAD_IMU_TOPIC)]
+                         for t in (topics.BASE_IMU_TOPIC, topics.PAYLOAD_IMU_TOPIC)] \
+            if imu else []
         self._legs = []
         for frame in topics.LEG_FRAMES:
             msg = WrenchStamped()

@@ -146,8 +146,7 @@ class BridgeNode:
         import rclpy
         from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
         from diagnostic_msgs.msg import DiagnosticArray
-        from geometry_msgs.msg import WrenchStamped
-        from sensor_msgs.msg import Imu
+        from iso_controller.loop_publisher import StandardTopics
         from iso_interfaces.msg import ActuatorCommand, BridgeStatus, SensorFrame
 
         self.node = rclpy.create_node('iso_daq_bridge', context=context, cli_args=args)
@@ -204,27 +203,12 @@ class BridgeNode:
             raise BackendError('parameter standard_topics_every: must be >= 1, got '
                                f'{self.standard_every}')
         self.frame_pub = node.create_publisher(SensorFrame, topics.SENSOR_FRAME_TOPIC, qos)
-        self.leg_pubs = [node.create_publisher(WrenchStamped, t, qos)
-                         for t in topics.LEG_FORCE_TOPICS]
-        self.base_pub = node.create_publisher(Imu, topics.BASE_IMU_TOPIC, qos)
-        self.payload_pub = node.create_publisher(Imu, topics.PAYLOAD_IMU_TOPIC, qos)
+        self.standard = StandardTopics(node, qos, self.calibration.plates['base'].frame,
+                                       self.calibration.plates['payload'].frame)
         node.create_subscription(ActuatorCommand, topics.ACTUATOR_COMMAND_TOPIC,
                                  self._on_command, qos)
         self._frame_msg = SensorFrame()
         self._frame_msg.header.frame_id = topics.RIG_FRAME
-        self._wrenches = []
-        for frame in topics.LEG_FRAMES:
-            msg = WrenchStamped()
-            msg.header.frame_id = frame
-            self._wrenches.append(msg)
-        self._imus = []
-        for frame in (self.calibration.plates['base'].frame,
-                      self.calibration.plates['payload'].frame):
-            msg = Imu()
-            msg.header.frame_id = frame
-            msg.orientation_covariance[0] = -1.0
-            msg.angular_velocity_covariance[0] = -1.0
-            self._imus.append(msg)
         self.lock = threading.Lock()
         self.latency_log = _LatencyLog() if p['latency_log_file'] else None
         node.get_logger().info(
@@ -276,16 +260,8 @@ class BridgeNode:
         frame_ns = time.time_ns()
         if not self.publish_standard or sample.sequence % self.standard_every:
             return frame_ns
-        for i, (pub, w) in enumerate(zip(self.leg_pubs, self._wrenches)):
-            w.header.stamp.sec, w.header.stamp.nanosec = sec, nsec
-            w.wrench.force.z = float(sample.leg_force[i])
-            pub.publish(w)
-        for pub, imu, acc in ((self.base_pub, self._imus[0], sample.base_accel),
-                              (self.payload_pub, self._imus[1], sample.payload_accel)):
-            imu.header.stamp.sec, imu.header.stamp.nanosec = sec, nsec
-            a = imu.linear_acceleration
-            a.x, a.y, a.z = float(acc[0]), float(acc[1]), float(acc[2])
-            pub.publish(imu)
+        self.standard.publish(sample.stamp_ns, sample.leg_force, sample.base_accel,
+                              sample.payload_accel)
         return frame_ns
 
     def handle(self, items):

@@ -19,7 +19,6 @@ for the two-process path); the loop's own options are iso_daq_bridge parameters 
 
 from __future__ import annotations
 
-import signal
 import sys
 import time
 
@@ -27,87 +26,64 @@ __all__ = ['main']
 
 def main(argv=None) -> int:
     import rclpy
-    from rclpy.context import Context
-    from rclpy.experimental import EventsExecutor
 
     from iso_controller.controller_node import ControllerNode
     from iso_controller.core.loop import LoopRuntime
-    from iso_controller.loop_host import (LoopThread, declare_loop_parameters,
-                                          realtime_options, write_summary)
     from iso_controller.core.rig import RigError
     from iso_controller.core.settings import SettingsError
+    from iso_controller.loop_host import (LoopProcess, declare_loop_parameters,
+                                          realtime_options, write_summary)
 
     from .backends import BackendError
     from .bridge_node import BridgeNode
     from .calibration import CalibrationError
     from .loop_io import BridgeLoopIO
 
-    argv = sys.argv if argv is None else argv
-    context = Context()
-    rclpy.init(args=argv, context=context)
-    stop = []
-    # Our own handlers: a process started in the background (SIGINT ignored) still stops
-    # on SIGINT and SIGTERM, and a stop never interrupts a publish half-way.
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stop.append(True))
-    bridge = controller = thread = None
-    code = 0
-    try:
+    bridge = controller = None
+    with LoopProcess('iso_rig', argv) as process:
         try:
-            bridge = BridgeNode(context, in_process=True)
-            declare_loop_parameters(bridge.node)
-            options = realtime_options(bridge.node)
-            busy_poll = float(bridge.node.get_parameter('loop.busy_poll_s').value)
-            if busy_poll < 0 or busy_poll > 1.0:
-                raise ValueError(f'loop.busy_poll_s must be in [0, 1] s, got {busy_poll}')
-            if hasattr(bridge.backend, 'busy_poll_s'):
-                bridge.backend.busy_poll_s = busy_poll
-            io = BridgeLoopIO(bridge.engine, bridge.backend, bridge.sender)
-            controller = ControllerNode(
-                context=context,
-                runtime_factory=lambda law, supervisor: LoopRuntime(io, law, supervisor))
-        except (BackendError, CalibrationError, SettingsError, RigError, ValueError,
-                rclpy.exceptions.InvalidParameterValueException,
-                rclpy.exceptions.InvalidParameterTypeException) as error:
-            print(f'iso_rig: cannot start: {error}', file=sys.stderr, flush=True)
-            return 2
-        runtime = controller.runtime
-        thread = LoopThread(runtime, options)
-        thread.start()
-        executor = EventsExecutor(context=context)
-        executor.add_node(controller)
-        executor.add_node(bridge.node)
-        period = 1.0 / max(float(bridge.params['status_rate_hz']), 0.1)
-        next_report = time.monotonic() + period
-        engine = bridge.engine
-        while context.ok() and not stop and thread.is_alive():
-            executor.spin_once(timeout_sec=0.01)
-            now = time.monotonic()
-            if now >= next_report or engine.watchdog.tripped != bridge.last_state:
-                bridge.last_state = engine.watchdog.tripped
-                next_report = now + period
-                bridge.report()
-        runtime.stop()
-        thread.join(timeout=2.0)
-        controller.publish_loop_records()
-        if thread.error is not None:
-            print(f'iso_rig: the loop stopped: {thread.error!r}', file=sys.stderr, flush=True)
-            code = 3
-        status = engine.status()
-        write_summary(bridge.node, runtime, watchdog_trips=status['watchdog_trips'],
-                      bridge={k: v for k, v in status.items()
-                              if isinstance(v, (int, float, str, bool))},
-                      frames_sent=bridge.sender.sent)
-    finally:
-        if thread is not None and thread.is_alive():
-            controller.runtime.stop()
-            thread.join(timeout=2.0)
-        if bridge is not None:
-            bridge.close()              # outputs to zero (SAFE) if there is a target
-        if controller is not None:
-            controller.destroy_node()
-        rclpy.try_shutdown(context=context)
-    return code
+            try:
+                bridge = BridgeNode(process.context, in_process=True)
+                declare_loop_parameters(bridge.node)
+                options = realtime_options(bridge.node)
+                busy_poll = float(bridge.node.get_parameter('loop.busy_poll_s').value)
+                if not 0 <= busy_poll <= 1.0:
+                    raise ValueError(f'loop.busy_poll_s must be in [0, 1] s, got {busy_poll}')
+                if hasattr(bridge.backend, 'busy_poll_s'):
+                    bridge.backend.busy_poll_s = busy_poll
+                io = BridgeLoopIO(bridge.engine, bridge.backend, bridge.sender)
+                controller = ControllerNode(
+                    context=process.context,
+                    runtime_factory=lambda law, supervisor: LoopRuntime(io, law, supervisor))
+            except (BackendError, CalibrationError, SettingsError, RigError, ValueError,
+                    rclpy.exceptions.InvalidParameterValueException,
+                    rclpy.exceptions.InvalidParameterTypeException) as error:
+                return process.refuse(error)
+            runtime, engine = controller.runtime, bridge.engine
+            period = 1.0 / max(float(bridge.params['status_rate_hz']), 0.1)
+            next_report = [time.monotonic() + period]
+
+            def report():            # bridge/status at its rate, and at once on a trip
+                now = time.monotonic()
+                if now >= next_report[0] or engine.watchdog.tripped != bridge.last_state:
+                    bridge.last_state = engine.watchdog.tripped
+                    next_report[0] = now + period
+                    bridge.report()
+
+            code = process.serve(runtime, options, [controller, bridge.node], tick=report)
+            controller.publish_loop_records()
+            status = engine.status()
+            write_summary(bridge.node, runtime, watchdog_trips=status['watchdog_trips'],
+                          bridge={k: v for k, v in status.items()
+                                  if isinstance(v, (int, float, str, bool))},
+                          frames_sent=bridge.sender.sent)
+            return code
+        finally:
+            process.stop_loop()
+            if bridge is not None:
+                bridge.close()              # outputs to zero (SAFE) if there is a target
+            if controller is not None:
+                controller.destroy_node()
 
 
 if __name__ == '__main__':

@@ -1,12 +1,13 @@
-"""iso_demo: the main job. The simulated rig and the controller as separate processes over
-real topics, lockstep at 10 kHz on the default rig: open loop, the paper's design, the
-decentralized baseline. Prints the per-mode table, writes the figures and a JSON summary.
+"""iso_demo: the main job. The simulated rig and the controller over real topics, lockstep at
+10 kHz on the default rig: open loop, the paper's design, the decentralized baseline.
+Prints the per-mode table, writes the figures and a JSON summary.
 
-Each run starts a fresh controller (iso_controller_node, its mode set by parameter) and a
-fresh simulator (iso_plant_sim, a periodic sweep exciting every mode equally, for settle +
-window seconds of simulated time) and a recorder (iso_record) writing the run's bag to
-<out>/bags/<run>; the analysis reads the bags, last whole sweep period of each
-(iso_plant_sim/demo_report.py).
+Each run starts a fresh simulated rig with its controller (by default iso_sim_rig: plant
+and law on the rig's in-process loop, every sample published on the batch topics;
+--loop topics: iso_plant_sim and iso_controller_node as two processes over the per-sample
+topics), with a periodic sweep exciting every mode equally for settle + window seconds of
+simulated time, and a recorder (iso_record) writing the run's bag to <out>/bags/<run>; the
+analysis reads the bags, last whole sweep period of each (iso_plant_sim/demo_report.py).
 
 DDS: the environment's (source env.sh: loopback-only profile, ROS_DOMAIN_ID as set).
 """
@@ -79,39 +80,11 @@ def run_case(name: str, mode: str, settle_s: float, args, model, workdir: Path,
     bag = bag_dir / tag
     if bag.exists():
         shutil.rmtree(bag)
-    processes = []
-    try:
-        processes.append(NodeProcess([executable('iso_controller', 'iso_controller_node'),
-                                  '--ros-args', '--params-file',
-                                  str(workdir / f'{tag}_controller.yaml')],
-                                 workdir / f'{tag}_controller.log'))
-        recorder = NodeProcess([executable('iso_bags', 'iso_record'), str(bag),
-                            '--storage', args.storage, '--progress-s', '2'],
-                           workdir / f'{tag}_recorder.log')
-        processes.append(recorder)
-        sim = NodeProcess([executable('iso_plant_sim', 'iso_plant_sim'), '--ros-args',
-                       '--params-file', str(workdir / f'{tag}_sim.yaml')],
-                      workdir / f'{tag}_sim.log')
-        processes.append(sim)
-        start = time.monotonic()
-        last_report = start
-        while sim.popen.poll() is None:
-            time.sleep(0.2)
-            for proc in processes[:2]:
-                if proc.popen.poll() is not None:
-                    raise RuntimeError(f'{proc.log_path.stem} stopped:\n{proc.tail()}')
-            if time.monotonic() - last_report > 5.0:
-                last_report = time.monotonic()
-                progress(f'  {name}: {last_report - start:.0f} s; recorder: '
-                         f'{recorder.tail(1).strip()}')
-        wall = time.monotonic() - start
-        if sim.popen.returncode != 0:
-            raise RuntimeError(f'the simulator failed:\n{sim.tail()}')
-        sim_summary = next((line for line in sim.tail(40).splitlines() if 'done:' in line), '')
-        recorder.stop(timeout=30.0)          # SIGINT: drains, then closes a complete bag
-    finally:
-        for proc in reversed(processes):
-            proc.stop()
+    if args.loop == 'in_process':
+        wall, sim_summary = _run_in_process(name, tag, sim_values, controller_params, args,
+                                            workdir, bag, progress)
+    else:
+        wall, sim_summary = _run_topics(name, tag, workdir, bag, args, progress)
     try:
         with open_bag(bag) as reader:
             frames = read_sensor_frames(reader)
@@ -125,10 +98,86 @@ def run_case(name: str, mode: str, settle_s: float, args, model, workdir: Path,
     base, payload = frames.base_accel[order], frames.payload_accel[order]
     window = slice(total - period, total)
     progress(f'  {name}: {total} samples in {wall:.1f} s ({total / wall:.0f} steps/s), '
-             f'bag {bag} ({len(frames)} frames); sim {sim_summary.split("done: ")[-1]}')
+             f'bag {bag} ({len(frames)} frames); {sim_summary}')
     return demo_report.RunRecord(name, settings, fs, period, base[window].copy(),
                                  payload[window].copy(), frames.applied_force[order][window],
                                  wall, max_frequency_hz=0.9 * SWEEP_END_HZ)
+
+
+def _watch(name, sim, others, recorder, progress):
+    """Wait for the simulator to exit, failing if a helper process stops first."""
+    start = time.monotonic()
+    last_report = start
+    while sim.popen.poll() is None:
+        time.sleep(0.2)
+        for proc in others:
+            if proc.popen.poll() is not None:
+                raise RuntimeError(f'{proc.log_path.stem} stopped:\n{proc.tail()}')
+        if time.monotonic() - last_report > 5.0:
+            last_report = time.monotonic()
+            progress(f'  {name}: {last_report - start:.0f} s; recorder: '
+                     f'{recorder.tail(1).strip()}')
+    if sim.popen.returncode != 0:
+        raise RuntimeError(f'the simulator failed:\n{sim.tail()}')
+    return time.monotonic() - start
+
+
+def _recorder(bag, args, workdir, tag):
+    return NodeProcess([executable('iso_bags', 'iso_record'), str(bag), '--storage',
+                        args.storage, '--progress-s', '2'], workdir / f'{tag}_recorder.log')
+
+
+def _run_in_process(name, tag, sim_values, controller_params, args, workdir, bag, progress):
+    """iso_sim_rig (plant and law on the in-process loop, lockstep) and iso_record; the
+    samples reach the bag on the batch topics. Returns (wall s, summary text)."""
+    summary_file = workdir / f'{tag}_summary.json'
+    values = dict(sim_values, wait_for_subscribers=1, clock_mode='lockstep')
+    values['loop.summary_file'] = str(summary_file)
+    controller = {k: v for k, v in controller_params['iso_controller']['ros__parameters']
+                  .items() if k != 'input'}
+    params = workdir / f'{tag}_sim_rig.yaml'
+    params.write_text(yaml.safe_dump({'iso_plant_sim': {'ros__parameters': values},
+                                      'iso_controller': {'ros__parameters': controller}}))
+    processes = []
+    try:
+        recorder = _recorder(bag, args, workdir, tag)
+        processes.append(recorder)
+        sim = NodeProcess([executable('iso_plant_sim', 'iso_sim_rig'), '--ros-args',
+                           '--params-file', str(params)], workdir / f'{tag}_sim.log')
+        processes.append(sim)
+        wall = _watch(name, sim, [recorder], recorder, progress)
+        recorder.stop(timeout=30.0)          # SIGINT: drains, then closes a complete bag
+    finally:
+        for proc in reversed(processes):
+            proc.stop()
+    summary = json.loads(summary_file.read_text())
+    return wall, (f"in-process loop {summary['samples']} samples, {summary['missed']} "
+                  f"missed, records lost {summary['records_lost']}")
+
+
+def _run_topics(name, tag, workdir, bag, args, progress):
+    """iso_plant_sim and iso_controller_node as two processes over topics, and iso_record.
+    Returns (wall s, the simulator's summary)."""
+    processes = []
+    try:
+        processes.append(NodeProcess([executable('iso_controller', 'iso_controller_node'),
+                                      '--ros-args', '--params-file',
+                                      str(workdir / f'{tag}_controller.yaml')],
+                                     workdir / f'{tag}_controller.log'))
+        recorder = _recorder(bag, args, workdir, tag)
+        processes.append(recorder)
+        sim = NodeProcess([executable('iso_plant_sim', 'iso_plant_sim'), '--ros-args',
+                           '--params-file', str(workdir / f'{tag}_sim.yaml')],
+                          workdir / f'{tag}_sim.log')
+        processes.append(sim)
+        wall = _watch(name, sim, processes[:2], recorder, progress)
+        sim_summary = next((line for line in sim.tail(40).splitlines() if 'done:' in line),
+                           '')
+        recorder.stop(timeout=30.0)
+    finally:
+        for proc in reversed(processes):
+            proc.stop()
+    return wall, 'sim ' + sim_summary.split('done: ')[-1]
 
 
 def main(argv=None) -> int:
@@ -139,9 +188,14 @@ def main(argv=None) -> int:
     parser.add_argument('--sample-rate-hz', type=float, default=10000.0)
     parser.add_argument('--period-s', type=float, default=1.0,
                         help='sweep period = analysis window, s (1 s: 1 Hz resolution)')
+    parser.add_argument('--loop', choices=('in_process', 'topics'), default='in_process',
+                        help='in_process (default): iso_sim_rig, plant and law on the '
+                             "rig's in-process loop, every sample recorded on the batch "
+                             'topics; topics: iso_plant_sim and iso_controller_node as two '
+                             'processes over the per-sample topics')
     parser.add_argument('--input', choices=('legs', 'frame'), default='legs',
                         help="the controller's input: the six leg topics (default) or the "
-                             'compact sensor_frame')
+                             'compact sensor_frame (--loop topics)')
     parser.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap',
                         help='bag storage (default mcap)')
     parser.add_argument('--runs', default='open loop,isotropic,decentralized',

@@ -28,7 +28,6 @@ import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import WrenchStamped
 from iso_controller import topics
 from iso_controller.timing import RecentTimes
 from iso_controller.topics import set_stamp, stamp_to_ns
@@ -42,9 +41,9 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import Imu
 
 from iso_controller.core.mechanism import mechanism_model
+from iso_controller.loop_publisher import StandardTopics
 from iso_controller.core.simulated_rig import SensorErrors, SimulatedRig
 
 _DOUBLE = ParameterType.PARAMETER_DOUBLE
@@ -177,11 +176,8 @@ class PlantSimNode(Node):
                 'in-process loop; modes ' + ', '.join(
                     f'{f:.2f}' for f in self.rig.plant.model.natural_frequencies_hz) + ' Hz')
             return
-        self._leg_pubs = [self.create_publisher(WrenchStamped, t, qos)
-                          for t in topics.LEG_FORCE_TOPICS] if gp('publish_legs').value else []
-        self._imu_pubs = [self.create_publisher(Imu, t, qos) for t in
-                          (topics.BASE_IMU_TOPIC, topics.PAYLOAD_IMU_TOPIC)] \
-            if gp('publish_imu').value else []
+        self._standard = StandardTopics(self, qos, legs=gp('publish_legs').value,
+                                        imu=gp('publish_imu').value)
         self._frame_pub = self.create_publisher(SensorFrame, topics.SENSOR_FRAME_TOPIC, qos) \
             if gp('publish_frame').value else None
         self._clock_every = gp('clock_every').value if self.clock_mode == 'lockstep' else 0
@@ -302,18 +298,6 @@ class PlantSimNode(Node):
     # -- messages -----------------------------------------------------------------------------
     def _make_messages(self) -> None:
         """Message objects reused every sample (allocation is a large part of the cost)."""
-        self._leg_msgs = []
-        for frame in topics.LEG_FRAMES:
-            msg = WrenchStamped()
-            msg.header.frame_id = frame
-            self._leg_msgs.append(msg)
-        self._imu_msgs = []
-        for frame in (topics.BASE_FRAME, topics.PAYLOAD_FRAME):
-            msg = Imu()
-            msg.header.frame_id = frame
-            msg.orientation_covariance[0] = -1.0        # not measured (the message's rule)
-            msg.angular_velocity_covariance[0] = -1.0
-            self._imu_msgs.append(msg)
         self._frame_msg = SensorFrame()
         self._frame_msg.header.frame_id = topics.RIG_FRAME
         self._clock_msg = Clock()
@@ -341,18 +325,8 @@ class PlantSimNode(Node):
             frame.base_accel = reading.base_accel
             frame.payload_accel = reading.payload_accel
             self._frame_pub.publish(frame)
-        for leg, (pub, msg, force) in enumerate(zip(self._leg_pubs, self._leg_msgs, leg_force)):
-            if leg in self._dropped_legs:
-                continue
-            msg.header.stamp = stamp
-            msg.wrench.force.z = float(force)
-            pub.publish(msg)
-        for pub, msg, accel in zip(self._imu_pubs, self._imu_msgs,
-                                   (reading.base_accel, reading.payload_accel)):
-            msg.header.stamp = stamp
-            a = msg.linear_acceleration
-            a.x, a.y, a.z = float(accel[0]), float(accel[1]), float(accel[2])
-            pub.publish(msg)
+        self._standard.publish(stamp_ns, leg_force, reading.base_accel, reading.payload_accel,
+                               skip_legs=self._dropped_legs)
         if self._clock_pub is not None and reading.index % self._clock_every == 0:
             self._clock_msg.clock = stamp
             self._clock_pub.publish(self._clock_msg)

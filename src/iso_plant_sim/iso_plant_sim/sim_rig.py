@@ -17,7 +17,6 @@ loop.summary_file if set.
 
 from __future__ import annotations
 
-import signal
 import sys
 import time
 
@@ -39,82 +38,61 @@ def _wait_for_recorders(controller, executor, wanted: int) -> None:
 
 def main(argv=None) -> int:
     import rclpy
-    from rclpy.context import Context
-    from rclpy.experimental import EventsExecutor
 
     from iso_controller.controller_node import ControllerNode
     from iso_controller.core.excitation import ExcitationError
     from iso_controller.core.loop import LoopRuntime
     from iso_controller.core.rig import RigError
     from iso_controller.core.settings import SettingsError
-    from iso_controller.loop_host import (LoopThread, declare_loop_parameters,
+    from iso_controller.loop_host import (LoopProcess, declare_loop_parameters,
                                           realtime_options, write_summary)
 
     from .sim_io import SimLoopIO
     from .sim_node import PlantSimNode
 
-    argv = sys.argv if argv is None else argv
-    context = Context()
-    rclpy.init(args=argv, context=context)
-    stop = []
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stop.append(True))
-    sim = controller = thread = None
-    code = 0
-    try:
+    sim = controller = None
+    with LoopProcess('iso_sim_rig', argv) as process:
         try:
-            sim = PlantSimNode(in_process=True, context=context)
-            declare_loop_parameters(sim)
-            options = realtime_options(sim)
-            io = SimLoopIO(sim.rig, sim.clock_mode,
-                           watchdog_samples=sim.get_parameter('command_watchdog_samples').value,
-                           max_samples=sim.max_samples)
-            io.dropped_legs = sim.dropped_legs
-            sim.sim_io = io
-            controller = ControllerNode(
-                context=context,
-                runtime_factory=lambda law, supervisor: LoopRuntime(io, law, supervisor))
-        except (SettingsError, RigError, ExcitationError, ValueError,
-                rclpy.exceptions.InvalidParameterValueException,
-                rclpy.exceptions.InvalidParameterTypeException) as error:
-            print(f'iso_sim_rig: cannot start: {error}', file=sys.stderr, flush=True)
-            return 2
-        runtime = controller.runtime
-        sim.submit = lambda change: runtime.submit(lambda rt: change())
-        executor = EventsExecutor(context=context)
-        executor.add_node(controller)
-        executor.add_node(sim)
-        _wait_for_recorders(controller, executor, sim.get_parameter('wait_for_subscribers').value)
-        thread = LoopThread(runtime, options)
-        thread.start()
-        while context.ok() and not stop and thread.is_alive() and not io.done:
-            executor.spin_once(timeout_sec=0.01)
-        runtime.stop()
-        thread.join(timeout=2.0)
-        controller.publish_loop_records()
-        if thread.error is not None:
-            print(f'iso_sim_rig: the loop stopped: {thread.error!r}', file=sys.stderr,
-                  flush=True)
-            code = 3
-        if io.done:
-            sim.get_logger().info(
-                f'done: {sim.rig.index} samples ({sim.rig.index / sim.sample_rate_hz:g} s), '
-                f'{runtime.counters.missed} missed, {io.watchdog_trips} watchdog trips')
-            end = time.monotonic() + 0.3           # let the last batches leave
-            while time.monotonic() < end:
-                executor.spin_once(timeout_sec=0.05)
-        write_summary(sim, runtime, clock=sim.clock_mode, simulated_samples=sim.rig.index,
-                      watchdog_trips=io.watchdog_trips,
-                      saturated_samples=sim.rig.saturated_samples)
-    finally:
-        if thread is not None and thread.is_alive():
-            controller.runtime.stop()
-            thread.join(timeout=2.0)
-        for node in (controller, sim):
-            if node is not None:
-                node.destroy_node()
-        rclpy.try_shutdown(context=context)
-    return code
+            try:
+                sim = PlantSimNode(in_process=True, context=process.context)
+                declare_loop_parameters(sim)
+                options = realtime_options(sim)
+                io = SimLoopIO(sim.rig, sim.clock_mode,
+                               watchdog_samples=sim.get_parameter(
+                                   'command_watchdog_samples').value,
+                               max_samples=sim.max_samples)
+                io.dropped_legs = sim.dropped_legs
+                sim.sim_io = io
+                controller = ControllerNode(
+                    context=process.context,
+                    runtime_factory=lambda law, supervisor: LoopRuntime(io, law, supervisor))
+            except (SettingsError, RigError, ExcitationError, ValueError,
+                    rclpy.exceptions.InvalidParameterValueException,
+                    rclpy.exceptions.InvalidParameterTypeException) as error:
+                return process.refuse(error)
+            runtime = controller.runtime
+            sim.submit = lambda change: runtime.submit(lambda rt: change())
+            process.add_nodes([controller, sim])
+            _wait_for_recorders(controller, process.executor,
+                                sim.get_parameter('wait_for_subscribers').value)
+            code = process.serve(runtime, options, done=lambda: io.done)
+            controller.publish_loop_records()
+            if io.done:
+                sim.get_logger().info(
+                    f'done: {sim.rig.index} samples ({sim.rig.index / sim.sample_rate_hz:g} '
+                    f's), {runtime.counters.missed} missed, {io.watchdog_trips} watchdog trips')
+                end = time.monotonic() + 0.3           # let the last batches leave
+                while time.monotonic() < end:
+                    process.executor.spin_once(timeout_sec=0.05)
+            write_summary(sim, runtime, clock=sim.clock_mode, simulated_samples=sim.rig.index,
+                          watchdog_trips=io.watchdog_trips,
+                          saturated_samples=sim.rig.saturated_samples)
+            return code
+        finally:
+            process.stop_loop()
+            for node in (controller, sim):
+                if node is not None:
+                    node.destroy_node()
 
 
 if __name__ == '__main__':
