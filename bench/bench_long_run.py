@@ -36,7 +36,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_loop import (CONFIG, Monitor, bench_process, cpu_seconds, executable, load_text,  # noqa: E402
-                        parse_done, rss_mb, wait_for_output)
+                        read_summary, rss_mb, summary_file, wait_for_output)
 
 RATE_HZ = 1000.0            # config/sim_realtime.yaml
 
@@ -84,9 +84,11 @@ def long_run(start, exes, seconds, monitor, warmup=5.0, force_limit=50.0, probe=
                         CONFIG / 'sim_realtime.yaml',
                         '-p', f'force_limit_n:={float(force_limit)!r}'], 'iso_controller_node')
     wait_for_output(controller, 'control of rig')
+    summary = summary_file()
     sim = start([exes['sim'], '--ros-args', '--params-file', CONFIG / 'sim_realtime.yaml',
                  '-p', f'duration_s:={float(seconds)!r}',
-                 '-p', 'wait_for_subscribers:=1'], 'iso_plant_sim')
+                 '-p', 'wait_for_subscribers:=1', '-p', f'summary_file:={summary}'],
+                'iso_plant_sim')
     wait_for_output(sim, 'realtime simulation')
     memory = []            # (s since the first sample, sim MB, controller MB)
     cpu0 = {}
@@ -121,7 +123,7 @@ def long_run(start, exes, seconds, monitor, warmup=5.0, force_limit=50.0, probe=
     sim_log = sim.output()
     sim.stop()
     controller.stop()
-    done = parse_done(sim_log)
+    done = read_summary(summary)
     if done is None or not memory:
         raise RuntimeError(f'long run incomplete (simulator exit {sim_rc}):\n{sim_log[-3000:]}')
 

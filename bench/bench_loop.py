@@ -37,8 +37,8 @@ Nothing asserted. bench/bench_long_run.py uses the helpers here.
 from __future__ import annotations
 
 import argparse
+import json
 import os
-import re
 import shutil
 import statistics
 import subprocess
@@ -106,20 +106,17 @@ def load_text():
 
 
 # -- the simulator's figures -----------------------------------------------------------------
-_DONE = re.compile(r'done: (\d+) samples \(([^)]*) s\); ([^;]*); (.*)$', re.M)
+def summary_file() -> Path:
+    """A fresh path for the simulator's JSON run summary (its summary_file parameter)."""
+    return Path(tempfile.mkdtemp(prefix='iso_bench_')) / 'sim_summary.json'
 
 
-def parse_done(log):
-    """The simulator's final `done:` line as a dict of numbers (None if absent)."""
-    match = _DONE.search(log)
-    if match is None:
+def read_summary(path):
+    """The simulator's run summary (None if it wrote none: the run did not finish)."""
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, ValueError):
         return None
-    out = {'samples': int(match.group(1))}
-    for part in (match.group(3) + ', ' + match.group(4)).split(', '):
-        key, _, value = part.strip().partition(' ')
-        if value:
-            out[key] = float(value)
-    return out
 
 
 class Monitor:
@@ -223,9 +220,11 @@ def realtime_run(monitor, start, rate, seconds, input_path, standard_topics, mod
     wait_for_output(controller, 'control of rig')
     if input_path == 'legs':            # no sensor_frame subscriber to wait for
         monitor.spin_for(1.5)
+    summary = summary_file()
     sim = start([executable('iso_plant_sim'),
                  *sim_realtime_args(rate, warmup + seconds, standard_topics,
-                                    1 if input_path == 'frame' else 0)], 'iso_plant_sim')
+                                    1 if input_path == 'frame' else 0),
+                 '-p', f'summary_file:={summary}'], 'iso_plant_sim')
     base = {}
     last = {}
 
@@ -248,7 +247,7 @@ def realtime_run(monitor, start, rate, seconds, input_path, standard_topics, mod
     sim_rc = sim.poll()
     sim.stop()
     controller.stop()
-    done = parse_done(sim.output())
+    done = read_summary(summary)
     if done is None or 'sample' not in base or 't' not in last:
         raise RuntimeError(f'run incomplete (sim exit {sim_rc}):\n{sim.output()[-3000:]}')
     wall = last['t'] - base['t']

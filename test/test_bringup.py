@@ -2,6 +2,8 @@
 is installed, and the free-running (realtime) loop runs and accounts for its samples."""
 from __future__ import annotations
 
+import json
+
 import ast
 from pathlib import Path
 
@@ -41,7 +43,7 @@ def test_launch_file_names_installed_executables_and_config():
 
 
 def run_config(ros_process, rclpy_context, config, seconds, capacity, sample_rate_hz,
-               frame_subscribers):
+               frame_subscribers, summary_file):
     probe = LoopProbe(rclpy_context, capacity, sample_rate_hz=sample_rate_hz)
     try:
         controller = ros_process([installed_executable('iso_controller', 'iso_controller_node'),
@@ -50,34 +52,35 @@ def run_config(ros_process, rclpy_context, config, seconds, capacity, sample_rat
         sim = ros_process([installed_executable('iso_plant_sim', 'iso_plant_sim'),
                            '--ros-args', '--params-file', str(CONFIG / config),
                            '-p', f'duration_s:={seconds}',
-                           '-p', f'wait_for_subscribers:={frame_subscribers}'])
+                           '-p', f'wait_for_subscribers:={frame_subscribers}',
+                           '-p', f'summary_file:={summary_file}'])
         probe.spin_until(lambda: sim.poll() is not None, 120.0, 'the simulator to finish')
         assert sim.returncode == 0, sim.output()
         probe.spin_for(0.5)
         assert controller.poll() is None, controller.output()
-        return probe, sim.output()
+        return probe, json.loads(summary_file.read_text())
     finally:
         probe.close()
 
 
-def test_lockstep_config_runs(ros_process, rclpy_context):
-    probe, log = run_config(ros_process, rclpy_context, 'sim_lockstep.yaml', 0.1, 1000, 1e4, 1)
+def test_lockstep_config_runs(ros_process, rclpy_context, tmp_path):
+    probe, summary = run_config(ros_process, rclpy_context, 'sim_lockstep.yaml', 0.1, 1000,
+                                1e4, 1, tmp_path / 'summary.json')
     assert probe.last_index == 999 and not np.isnan(probe.payload_accel).any()
-    assert 'done: 1000 samples' in log
+    assert summary['samples'] == 1000 and summary['published'] >= 1000
 
 
-def test_realtime_config_runs_against_the_clock(ros_process, rclpy_context):
+def test_realtime_config_runs_against_the_clock(ros_process, rclpy_context, tmp_path):
     """1 kHz for 3 s: the stamps are the wall clock's, every sample is published, the loop
     closes (commands come back), and the simulator counts what did not come back in time."""
-    probe, log = run_config(ros_process, rclpy_context, 'sim_realtime.yaml', 3.0, 4000, 1e3,
-                           2)   # this probe and the controller (input: frame)
+    probe, counts = run_config(ros_process, rclpy_context, 'sim_realtime.yaml', 3.0, 4000,
+                               1e3, 2,  # this probe and the controller (input: frame)
+                               tmp_path / 'summary.json')
     received = ~np.isnan(probe.payload_accel[:3000, 0])
     assert received.sum() >= 2990, received.sum()
     stamps = probe.frame_stamp_ns[:3000][received]
     assert np.all(np.diff(stamps) % 1_000_000 == 0)         # sample times, 1 ms apart
-    assert 'done: 3000 samples' in log
-    counts = dict(item.split(' ') for item in log.split('done: 3000 samples')[1]
-                  .split(';')[1].strip().split(', '))
+    assert counts['samples'] == 3000
     assert int(counts['published']) == 3000
     # the loop closes: answers come back, none is NaN, the plant stays finite. How many come
     # back before the next tick depends on the machine's load (bench/bench_loop.py measures

@@ -1,11 +1,11 @@
-"""The test-side loop observer: the package's FrameCollector plus blocking calls to the
+"""The test-side loop observer: FrameCollector (frame_collector.py beside it) plus
 nodes' services and parameters while it keeps receiving.
 """
 from __future__ import annotations
 
 from iso_controller import topics
 from iso_interfaces.msg import ControllerStatus
-from iso_plant_sim.frame_collector import FrameCollector
+from frame_collector import FrameCollector
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.parameter import Parameter

@@ -32,29 +32,39 @@ from .backends import BACKENDS, BackendError, OutputSender
 from .bridge_core import BridgeConfig, BridgeEngine
 from .calibration import CalibrationError, load_calibration
 
+_ENGINE = BridgeConfig()        # the engine's defaults: written once, in BridgeConfig
+
+#: name -> (default, description). Read once at start, so declared read-only: a change
+#: from the graph would be accepted and silently ignored otherwise.
 PARAMETERS = {
-    'backend': 'udp',
-    'calibration_file': '',
-    'sample_rate_hz': 1000.0,
-    'watchdog_samples': 20,
-    'slew_limit_v_per_s': 0.0,
-    'late_threshold_s': 0.0,
-    'command_timeout_s': 0.05,
-    'stamp_source': 'target',
-    'stamp_offset_ns': 0,
-    'bias_window_samples': -1,
-    'publish_standard_topics': True,
-    'standard_topics_every': 1,
-    'status_rate_hz': 5.0,
-    'poll_timeout_s': 0.05,
-    'latency_log_file': '',
-    'realtime_priority': 0,
-    'udp_bind_address': '127.0.0.1',
-    'udp_port': 47100,
-    'udp_target_address': '',
-    'udp_target_port': 0,
-    'nidaqmx_terminal_config': 'RSE',
-    'nidaqmx_ao_channels_per_device': 4,
+    'backend': ('udp', f'DAQ backend: one of {", ".join(BACKENDS)}'),
+    'calibration_file': ('', "calibration YAML ('': the installed calibration_default.yaml)"),
+    'sample_rate_hz': (_ENGINE.sample_rate_hz, 'nominal sample rate, Hz (sequence stamps, '
+                       'slew limit per sample); the controller must run at the same rate'),
+    'watchdog_samples': (_ENGINE.watchdog_samples, 'samples without a fresh command before '
+                         'the outputs go to zero'),
+    'slew_limit_v_per_s': (_ENGINE.slew_limit_v_per_s, 'output slew limit, V/s (0: none)'),
+    'late_threshold_s': (_ENGINE.late_threshold_s, 'a frame this far behind the target '
+                         "clock is late, s (0: off)"),
+    'command_timeout_s': (_ENGINE.command_timeout_s, 'a lockstep frame unanswered this long '
+                          'gets a HOLD answer, s'),
+    'stamp_source': (_ENGINE.stamp_source, 'target (timestamp field) or sequence '
+                     '(sample_stamp_ns of the sequence)'),
+    'stamp_offset_ns': (_ENGINE.stamp_offset_ns, 'ns added to every stamp'),
+    'bias_window_samples': (-1, "start-up bias window, samples (-1: the calibration's)"),
+    'publish_standard_topics': (True, 'the six WrenchStamped and two Imu beside sensor_frame'),
+    'standard_topics_every': (1, 'publish the standard topics for every N-th sample'),
+    'status_rate_hz': (5.0, 'bridge/status and /diagnostics, Hz'),
+    'poll_timeout_s': (0.05, 'how long the acquisition thread waits on the backend per call, '
+                       's (the shutdown check)'),
+    'latency_log_file': ('', "per-sample timestamps (.npz) written at shutdown ('': off)"),
+    'realtime_priority': (0, '0: normal scheduling; 1..99: SCHED_FIFO for all threads'),
+    'udp_bind_address': ('127.0.0.1', 'udp: address to bind'),
+    'udp_port': (47100, 'udp: port to bind (0: any; the ready line names it)'),
+    'udp_target_address': ('', "udp: where commands go ('': the sender of the frames)"),
+    'udp_target_port': (0, 'udp: target port (with udp_target_address)'),
+    'nidaqmx_terminal_config': ('RSE', 'nidaqmx: RSE, NRSE, DIFF, DEFAULT or PSEUDO_DIFF'),
+    'nidaqmx_ao_channels_per_device': (4, 'nidaqmx: analog outputs per board (PCI-6229: 4)'),
 }
 
 
@@ -151,8 +161,10 @@ class BridgeNode:
 
         self.node = rclpy.create_node('iso_daq_bridge', context=context, cli_args=args)
         node = self.node
-        p = {name: node.declare_parameter(name, default).value
-             for name, default in PARAMETERS.items()}
+        from rcl_interfaces.msg import ParameterDescriptor
+        p = {name: node.declare_parameter(name, default, ParameterDescriptor(
+                 description=text, read_only=True)).value
+             for name, (default, text) in PARAMETERS.items()}
         self.params = p
         if p['backend'] not in BACKENDS:
             raise BackendError(f"parameter backend: must be one of {list(BACKENDS)}, got "

@@ -25,7 +25,9 @@ uint64 missing_samples         # gaps in the sensor sample index
 uint64 dropped_messages        # incomplete sensor sets discarded
 float64 compute_time_median_us # median compute time per sample, microseconds
 float64 compute_time_max_us    # maximum compute time per sample, microseconds
-float64 loop_delay_samples     # measured loop delay, samples
+# Loop delay, samples. In-process (iso_rig, iso_sim_rig): measured, 1 + the whole periods in
+# the median arrival-to-command time. On topics: the configured loop_delay_samples.
+float64 loop_delay_samples
 
 # Safety (docs/safety.md).
 bool safe_state                # true while a fault holds the actuators at zero force

@@ -69,6 +69,7 @@ def run_case(name: str, mode: str, settle_s: float, args, model, workdir: Path,
     # sensor_frame subscribers before sample 0: the recorder, and the controller on 'frame'
     frame_readers = 1 + (args.input == 'frame')
     sim_values = {'sample_rate_hz': fs, 'duration_s': total / fs,
+                  'summary_file': str(workdir / f'{tag}_summary.json'),
                   'wait_for_subscribers': frame_readers, 'rig_file': str(args.rig or '')}
     for axis, spec in modal_sweep(model, args.period_s).items():
         for field in ('kind', 'amplitude', 'start_hz', 'end_hz', 'duration_s'):
@@ -171,13 +172,14 @@ def _run_topics(name, tag, workdir, bag, args, progress):
                           workdir / f'{tag}_sim.log')
         processes.append(sim)
         wall = _watch(name, sim, processes[:2], recorder, progress)
-        sim_summary = next((line for line in sim.tail(40).splitlines() if 'done:' in line),
-                           '')
         recorder.stop(timeout=30.0)
     finally:
         for proc in reversed(processes):
             proc.stop()
-    return wall, 'sim ' + sim_summary.split('done: ')[-1]
+    summary = json.loads((workdir / f'{tag}_summary.json').read_text())
+    return wall, ('sim ' + ', '.join(f'{k} {summary[k]}' for k in (
+        'samples', 'resent', 'late', 'missing', 'latency_p50_ms', 'latency_p99_ms')
+        if k in summary))
 
 
 def main(argv=None) -> int:

@@ -139,6 +139,9 @@ class PlantSimNode(Node):
           type=ParameterType.PARAMETER_INTEGER_ARRAY,
           description='legs (1..6) whose force sensor is cut: their topic stops and their '
                       'sensor_frame value is NaN; [0] = none. Settable live (fault tests)'))
+        p('summary_file', '', ParameterDescriptor(
+          type=_STRING, read_only=True, description='write a JSON run summary here when '
+          'duration_s has run (empty: none)'))
         p('clock_every', 1, ParameterDescriptor(
           type=_INTEGER, read_only=True, integer_range=[IntegerRange(from_value=0,
                                                                       to_value=100000, step=1)],
@@ -206,6 +209,25 @@ class PlantSimNode(Node):
             f'{self.clock_mode} simulation of {rig.name!r} at {self.sample_rate_hz:g} Hz; '
             'modes ' + ', '.join(f'{f:.2f}' for f in self.rig.plant.model.natural_frequencies_hz)
             + ' Hz')
+
+    def run_summary(self) -> dict:
+        """The run as plain data: samples, simulated seconds, the counters, the latency."""
+        summary = {'samples': self.rig.index,
+                   'seconds': self.rig.index / self.sample_rate_hz,
+                   'clock_mode': self.clock_mode, **self.stats,
+                   'saturated_samples': self.rig.saturated_samples}
+        for key, value in latency_summary(self.latency).items():
+            summary[key] = float(value) if isinstance(value, str) else value
+        return summary
+
+    def write_summary(self) -> None:
+        """run_summary() as JSON to summary_file, if one is set (tools read this, not the
+        log line)."""
+        path = self.get_parameter('summary_file').value
+        if path:
+            import json
+            with open(path, 'w') as f:
+                json.dump(self.run_summary(), f, indent=1)
 
     @property
     def frame_publisher(self):
@@ -503,6 +525,7 @@ def serve(node: PlantSimNode, executor) -> None:
                 f'done: {node.rig.index} samples ({node.rig.index / node.sample_rate_hz:g} s); '
                 + ', '.join(f'{k} {v}' for k, v in node.stats.items()) + '; '
                 + ', '.join(f'{k} {v}' for k, v in latency_summary(node.latency).items()))
+            node.write_summary()
             node.publish_diagnostics()
             end = time.monotonic() + 0.2
             while time.monotonic() < end:
