@@ -15,7 +15,10 @@ iso_controller:
     lowpass_hz: 600.0
     delay_compensation: true
     loop_delay_samples: 1           # a free-running target applies a command one sample on
-    force_limit_n: 0.0              # N; set your actuators' limit (0: none)
+    # N: your actuators' limit. 50 N bounds the loop when samples are missed (a busy rig
+    # PC, or the emulator on a small machine), which the paper's design does not survive
+    # unbounded (docs/loop.md); 0: no limit.
+    force_limit_n: 50.0
     per_sample_topics_every: 100    # sensor_frame, actuator_command, standard topics at 100 Hz
     publish_period_s: 0.01          # every sample goes out on the *_batch topics this often
 
