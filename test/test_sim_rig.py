@@ -72,7 +72,9 @@ def test_free_running_sim_rig_accounts_for_every_sample(ros_process, rclpy_conte
              'force_limit_n': 50.0})
         sim = ros_process([installed_executable('iso_plant_sim', 'iso_sim_rig'), '--ros-args',
                            '--params-file', str(file)])
-        assert sim.popen.wait(timeout=60) == 0, sim.tail()
+        # take the batches while it runs (a probe that does not spin drops the oldest)
+        probe.spin_until(lambda: sim.poll() is not None, 60.0, 'the simulation to end')
+        assert sim.poll() == 0, sim.tail()
         result = json.loads(summary.read_text())
         probe.spin_until(lambda: probe.samples() >= result['samples'], 20.0, 'the records')
         got = probe.arrays()
