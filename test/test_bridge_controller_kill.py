@@ -40,7 +40,10 @@ def test_killed_controller_on_the_rig_path(ros_process, private_domain, tmp_path
     os.killpg(controller.pid, signal.SIGKILL)
     controller.stop()
     time.sleep(2.0)
-    ros_process(controller_cmd, env=env)
+    restarted = ros_process(controller_cmd, env=env)
+    # its start (rclpy import, the law, discovery) takes seconds on a loaded machine: time
+    # the resumed run from its ready line, not from the spawn
+    restarted.wait_for_output('decentralized control', timeout=60)
     time.sleep(4.0)
     assert emulator.stop() == 0
     rec = np.load(log)

@@ -39,6 +39,7 @@ from .core.settings import (MODES, ControllerSettings, SettingsError, build_gain
 from .sample_join import DUPLICATE, JoinedSample, SampleJoiner
 from .core.supervisor import HOLD, RESUME, RUN, Supervisor, SupervisorConfig
 from .loop_publisher import LoopPublisher
+from .node_main import node_main, spin_until_stopped
 from .timing import RecentTimes
 
 _DOUBLE = ParameterType.PARAMETER_DOUBLE
@@ -563,48 +564,15 @@ class ControllerNode(Node):
         self._diag_pub.publish(array)
 
 
-def spin(node: Node) -> None:
-    """Serve the node until shutdown with the EventsExecutor's spin_once loop.
-
-    The loop, not spin(): in the rclpy 7.1 wheels spin() starves other threads and a
-    spin_once loop is the fastest executor path measured here (docs/performance.md).
-    """
-    from rclpy.executors import ExternalShutdownException
-    from rclpy.experimental import EventsExecutor
-    executor = EventsExecutor(context=node.context)
-    executor.add_node(node)
-    try:
-        while rclpy.ok(context=node.context):
-            executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        executor.shutdown()
-
-
-def make_controller_node() -> ControllerNode | None:
-    """The node, or None after printing why it cannot start (no traceback for bad input)."""
-    try:
-        return ControllerNode()
-    except (SettingsError, RigError, OSError,
-            rclpy.exceptions.InvalidParameterValueException,
-            rclpy.exceptions.InvalidParameterTypeException) as error:
-        print(f'iso_controller: cannot start: {error}', file=sys.stderr)
-        return None
+#: What a bad start-up raises: reported in one line (node_main), never a traceback.
+START_ERRORS = (SettingsError, RigError, OSError,
+                rclpy.exceptions.InvalidParameterValueException,
+                rclpy.exceptions.InvalidParameterTypeException)
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
-    node = make_controller_node()
-    if node is None:
-        rclpy.try_shutdown()
-        return 2
-    try:
-        spin(node)
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return node_main('iso_controller', lambda context: ControllerNode(context=context),
+                     spin_until_stopped, START_ERRORS, args)
 
 
 if __name__ == '__main__':

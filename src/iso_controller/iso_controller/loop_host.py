@@ -6,13 +6,13 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import signal
 import sys
 import threading
 
 from rcl_interfaces.msg import ParameterDescriptor
 
 from .core.realtime import RealtimeOptions, apply_realtime_options, release_realtime_options
+from .node_main import StopSignals
 
 __all__ = ['LOOP_PARAMETERS', 'LoopProcess', 'LoopThread', 'declare_loop_parameters',
            'realtime_options', 'run_summary', 'write_summary']
@@ -109,10 +109,9 @@ class LoopProcess:
         from rclpy.context import Context
         self.name = name
         self.context = Context()
-        rclpy.init(args=sys.argv if argv is None else argv, context=self.context)
-        self.stopping = []
-        for signum in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(signum, lambda *_: self.stopping.append(True))
+        rclpy.init(args=sys.argv if argv is None else argv, context=self.context,
+                   signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+        self.stopping = StopSignals()       # the suite's one stop rule (node_main.py)
         self.thread = None
         self.executor = None
         self._nodes = []

@@ -179,12 +179,14 @@ class BridgeEngine:
                 c['commands_resent'] += 1
                 return None, [cached]
             last = self._last_sample
-            if (verdict.reason == 'duplicate' and frame.flags & protocol.FLAG_LOCKSTEP
+            if (self.by_stamp and verdict.reason == 'duplicate'
+                    and frame.flags & protocol.FLAG_LOCKSTEP
                     and last is not None and last[0] == (frame.session, frame.sequence)):
                 # A lockstep target resends a frame nobody answered: the controller may
                 # have missed the sample (not yet matched on DDS), and the target waits
                 # for it, so publish it again (the controller answers a repeat of a
-                # sample it already has with the same command).
+                # sample it already has with the same command). In-process (by_stamp
+                # False) the loop already has the frame and answers it: nothing to repeat.
                 c['samples_republished'] += 1
                 return last[1], []
             return None, []

@@ -18,15 +18,21 @@ See docs/daq_bridge.md for the parameters.
 from __future__ import annotations
 
 import contextlib
-import signal
 import sys
 import threading
 import time
 from pathlib import Path
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from iso_interfaces.msg import ActuatorCommand, BridgeStatus, SensorFrame
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from iso_controller import topics
+from iso_controller.loop_publisher import StandardTopics
+from iso_controller.node_main import node_main
 
 from .backends import BACKENDS, BackendError, OutputSender
 from .bridge_core import BridgeConfig, BridgeEngine
@@ -146,22 +152,15 @@ class _LatencyLog:
                  command_callback_ns=c[:, 1], command_sent_ns=c[:, 2])
 
 
-class BridgeNode:
+class BridgeNode(Node):
     """The bridge's ROS side. in_process=False (iso_daq_bridge): publishes the samples and
     takes actuator_command from a controller process. in_process=True (iso_rig): the
     engine and backend serve the in-process loop (loop_io.BridgeLoopIO); this node only
     reports status and diagnostics, and takes no command from the graph."""
 
-    def __init__(self, context, args=None, in_process: bool = False):
-        import rclpy
-        from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-        from diagnostic_msgs.msg import DiagnosticArray
-        from iso_controller.loop_publisher import StandardTopics
-        from iso_interfaces.msg import ActuatorCommand, BridgeStatus, SensorFrame
-
-        self.node = rclpy.create_node('iso_daq_bridge', context=context, cli_args=args)
-        node = self.node
-        from rcl_interfaces.msg import ParameterDescriptor
+    def __init__(self, context=None, args=None, in_process: bool = False):
+        super().__init__('iso_daq_bridge', context=context, cli_args=args)
+        node = self
         p = {name: node.declare_parameter(name, default, ParameterDescriptor(
                  description=text, read_only=True)).value
              for name, (default, text) in PARAMETERS.items()}
@@ -276,7 +275,7 @@ class BridgeNode:
                               sample.payload_accel)
         return frame_ns
 
-    def handle(self, items):
+    def handle_frames(self, items):
         """Frames from the backend: engine, immediate answers, then publish (no lock held)."""
         now = time.monotonic()
         engine = self.engine
@@ -303,7 +302,7 @@ class BridgeNode:
 
         with self.lock:
             s = self.engine.status()
-        now = self.node.get_clock().now().to_msg()
+        now = self.get_clock().now().to_msg()
         msg = self._status_cls()
         msg.header.stamp = now
         msg.backend = self.params['backend']
@@ -391,8 +390,9 @@ class BridgeNode:
             wait = min(wait, deadline - now)
         return max(wait, 0.0)
 
-    def close(self):
-        # Leave the outputs at zero if there is a target to tell.
+    def destroy_node(self):
+        """Leave the outputs at zero (SAFE) if there is a target to tell, close the
+        backend, write the latency log, then destroy the node."""
         try:
             self.sender.send(self.engine.safe_outputs())
         except Exception:  # noqa: BLE001 - closing: the target's watchdog is the backstop
@@ -403,74 +403,57 @@ class BridgeNode:
                 self.latency_log.save(self.params['latency_log_file'])
             except OSError as exc:
                 print(f'iso_daq_bridge: latency log not written: {exc}', file=sys.stderr)
-        self.node.destroy_node()
+        super().destroy_node()
 
 
-def main(argv=None):
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import ExternalShutdownException
+def serve(bridge: 'BridgeNode', stop) -> int:
+    """The topic-path bridge until a stop signal: the acquisition thread on the sensor
+    path, this thread on commands, the lockstep hold timeout and the reports. Returns 0, or
+    3 when the backend failed (said in one line)."""
     from rclpy.experimental import EventsExecutor
-
-    argv = sys.argv if argv is None else argv
-    context = Context()
-    rclpy.init(args=argv, context=context)
-    bridge = None
+    executor = EventsExecutor(context=bridge.context)
+    executor.add_node(bridge)
+    acquisition = Acquisition(bridge, float(bridge.params['poll_timeout_s']))
+    acquisition.start()
     try:
-        try:
-            bridge = BridgeNode(context)
-        except (BackendError, CalibrationError) as exc:
-            print(f'iso_daq_bridge: cannot start: {exc}', file=sys.stderr, flush=True)
-            return 2
-        stop = []
-        signal.signal(signal.SIGTERM, lambda *_: stop.append(True))
-        executor = EventsExecutor(context=context)
-        executor.add_node(bridge.node)
-        acquisition = Acquisition(bridge, float(bridge.params['poll_timeout_s']))
-        acquisition.start()
         priority = int(bridge.params['realtime_priority'])
         if priority:
             try:
                 threads = set_realtime_priority(priority)
             except BackendError as exc:
-                acquisition.stop()
                 print(f'iso_daq_bridge: cannot start: {exc}', file=sys.stderr, flush=True)
                 return 2
-            bridge.node.get_logger().info(f'SCHED_FIFO priority {priority} for {threads} '
-                                          'threads')
+            bridge.get_logger().info(f'SCHED_FIFO priority {priority} for {threads} threads')
         period = 1.0 / max(float(bridge.params['status_rate_hz']), 0.1)
         next_report = time.monotonic() + period
         engine = bridge.engine
-        try:
-            while context.ok() and not stop and acquisition.is_alive():
-                executor.spin_once(timeout_sec=bridge.spin_timeout(next_report))
-                now = time.monotonic()
-                with bridge.lock:
-                    ticks = engine.on_tick(now)
-                    if ticks:
-                        bridge.write_outputs(ticks)
-                if now >= next_report or engine.watchdog.tripped != bridge.last_state:
-                    bridge.last_state = engine.watchdog.tripped
-                    next_report = now + period
-                    bridge.report()
-        finally:
-            acquisition.stop()
-        if acquisition.error is not None:
-            raise acquisition.error
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except BackendError as exc:
-        print(f'iso_daq_bridge: stopped: {exc}', file=sys.stderr, flush=True)
-        return 3
+        while bridge.context.ok() and not stop and acquisition.is_alive():
+            executor.spin_once(timeout_sec=bridge.spin_timeout(next_report))
+            now = time.monotonic()
+            with bridge.lock:
+                ticks = engine.on_tick(now)
+                if ticks:
+                    bridge.write_outputs(ticks)
+            if now >= next_report or engine.watchdog.tripped != bridge.last_state:
+                bridge.last_state = engine.watchdog.tripped
+                next_report = now + period
+                bridge.report()
     finally:
-        if bridge is not None:
-            bridge.close()
-        rclpy.try_shutdown(context=context)
+        acquisition.stop()
+        executor.shutdown()
+    if acquisition.error is not None:
+        print(f'iso_daq_bridge: stopped: {acquisition.error}', file=sys.stderr, flush=True)
+        return 3
     return 0
 
 
+def main(argv=None):
+    return node_main('iso_daq_bridge', lambda context: BridgeNode(context),
+                     serve, (BackendError, CalibrationError), argv)
+
+
 class Acquisition(threading.Thread):
-    """The sensor path in its own thread: backend.poll -> BridgeNode.handle, until stop()."""
+    """The sensor path in its own thread: backend.poll -> BridgeNode.handle_frames, until stop()."""
 
     def __init__(self, bridge: 'BridgeNode', poll_timeout_s: float):
         super().__init__(name='iso_daq_bridge acquisition', daemon=True)
@@ -480,8 +463,8 @@ class Acquisition(threading.Thread):
         self._stopping = False
 
     def run(self):
-        backend, handle = self.bridge.backend, self.bridge.handle
-        context = self.bridge.node.context
+        backend, handle = self.bridge.backend, self.bridge.handle_frames
+        context = self.bridge.context
         try:
             while not self._stopping:
                 items = backend.poll(self.poll_timeout_s)

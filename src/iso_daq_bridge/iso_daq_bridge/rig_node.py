@@ -44,9 +44,9 @@ def main(argv=None) -> int:
         try:
             try:
                 bridge = BridgeNode(process.context, in_process=True)
-                declare_loop_parameters(bridge.node)
-                options = realtime_options(bridge.node)
-                busy_poll = float(bridge.node.get_parameter('loop.busy_poll_s').value)
+                declare_loop_parameters(bridge)
+                options = realtime_options(bridge)
+                busy_poll = float(bridge.get_parameter('loop.busy_poll_s').value)
                 if not 0 <= busy_poll <= 1.0:
                     raise ValueError(f'loop.busy_poll_s must be in [0, 1] s, got {busy_poll}')
                 if hasattr(bridge.backend, 'busy_poll_s'):
@@ -70,10 +70,10 @@ def main(argv=None) -> int:
                     next_report[0] = now + period
                     bridge.report()
 
-            code = process.serve(runtime, options, [controller, bridge.node], tick=report)
+            code = process.serve(runtime, options, [controller, bridge], tick=report)
             controller.publish_loop_records()
             status = engine.status()
-            write_summary(bridge.node, runtime, watchdog_trips=status['watchdog_trips'],
+            write_summary(bridge, runtime, watchdog_trips=status['watchdog_trips'],
                           bridge={k: v for k, v in status.items()
                                   if isinstance(v, (int, float, str, bool))},
                           frames_sent=bridge.sender.sent)
@@ -81,7 +81,7 @@ def main(argv=None) -> int:
         finally:
             process.stop_loop()
             if bridge is not None:
-                bridge.close()              # outputs to zero (SAFE) if there is a target
+                bridge.destroy_node()       # outputs to zero (SAFE) if there is a target
             if controller is not None:
                 controller.destroy_node()
 

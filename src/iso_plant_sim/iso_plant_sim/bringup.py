@@ -14,33 +14,24 @@ from __future__ import annotations
 
 import sys
 
-import rclpy
-from iso_controller.controller_node import make_controller_node
+from iso_controller.controller_node import START_ERRORS as CONTROLLER_START_ERRORS
+from iso_controller.controller_node import ControllerNode
+from iso_controller.node_main import node_main
 
-from .sim_node import make_sim_node, serve
+from .sim_node import START_ERRORS, PlantSimNode, serve_until_stopped
 
 
 def main(args=None) -> int:
-    from rclpy.experimental import EventsExecutor
-    rclpy.init(args=args)
-    sim = make_sim_node()
-    controller = make_controller_node() if sim is not None else None
-    if controller is None:
-        if sim is not None:
+    def build(context):
+        sim = PlantSimNode(context=context)
+        try:
+            return [sim, ControllerNode(context=context)]
+        except CONTROLLER_START_ERRORS:
             sim.destroy_node()
-        rclpy.try_shutdown()
-        return 2
-    executor = EventsExecutor(context=sim.context)
-    executor.add_node(sim)
-    executor.add_node(controller)
-    try:
-        serve(sim, executor)
-    finally:
-        executor.shutdown()
-        controller.destroy_node()
-        sim.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+            raise
+
+    return node_main('iso_sim_bringup', build, serve_until_stopped,
+                     START_ERRORS + CONTROLLER_START_ERRORS, args)
 
 
 if __name__ == '__main__':

@@ -44,6 +44,7 @@ from rosgraph_msgs.msg import Clock
 
 from iso_controller.core.mechanism import mechanism_model
 from iso_controller.loop_publisher import StandardTopics
+from iso_controller.node_main import node_main
 from iso_controller.core.simulated_rig import SensorErrors, SimulatedRig
 
 _DOUBLE = ParameterType.PARAMETER_DOUBLE
@@ -88,6 +89,7 @@ class PlantSimNode(Node):
     def __init__(self, in_process: bool = False, **kwargs):
         super().__init__('iso_plant_sim', **kwargs)
         self.in_process = in_process
+        self.stop = False                        # node_main's StopSignals, once serving
         self.submit = lambda change: change()   # in-process: replaced by the loop's hand-off
         self.sim_io = None                       # in-process: the SimLoopIO
         p = self.declare_parameter
@@ -228,6 +230,10 @@ class PlantSimNode(Node):
             import json
             with open(path, 'w') as f:
                 json.dump(self.run_summary(), f, indent=1)
+
+    def running(self) -> bool:
+        """The context is up and no stop was asked for (SIGINT, SIGTERM: node_main)."""
+        return rclpy.ok(context=self.context) and not self.stop
 
     @property
     def frame_publisher(self):
@@ -427,8 +433,7 @@ def wait_for_subscribers(node: PlantSimNode, executor) -> None:
     wanted = node.get_parameter('wait_for_subscribers').value
     if not wanted or node.frame_publisher is None:
         return
-    while rclpy.ok(context=node.context) \
-            and node.frame_publisher.get_subscription_count() < wanted:
+    while node.running() and node.frame_publisher.get_subscription_count() < wanted:
         executor.spin_once(timeout_sec=0.05)
     settle = time.monotonic() + 1.0              # matching completes after the count
     while time.monotonic() < settle:
@@ -441,7 +446,7 @@ def run_lockstep(node: PlantSimNode, executor) -> None:
     wait_for_subscribers(node, executor)
     stamp_ns = node.publish_sample()
     sent_at = time.monotonic()
-    while rclpy.ok(context=node.context):
+    while node.running():
         executor.spin_once(timeout_sec=timeout)
         msg = node.latest_command
         if msg is not None:
@@ -472,7 +477,7 @@ def run_realtime(node: PlantSimNode, executor) -> None:
     node.start_ns = time.time_ns()
     start = time.perf_counter()
     tick = 0
-    while rclpy.ok(context=node.context):
+    while node.running():
         deadline = start + tick * period
         while True:                      # serve callbacks until the tick is due
             remaining = deadline - time.perf_counter()
@@ -534,33 +539,31 @@ def serve(node: PlantSimNode, executor) -> None:
         pass
 
 
-def make_sim_node() -> PlantSimNode | None:
-    """The node, or None after printing why it cannot start (no traceback for bad input)."""
+#: What a bad start-up raises: reported in one line (node_main), never a traceback.
+START_ERRORS = (RigError, ExcitationError, ValueError,
+                rclpy.exceptions.InvalidParameterValueException,
+                rclpy.exceptions.InvalidParameterTypeException)
+
+
+def serve_until_stopped(nodes, stop) -> None:
+    """Serve the simulator (the first node) and any other nodes (a composed controller) on
+    one EventsExecutor until the simulation is done or a stop signal arrives."""
+    from rclpy.experimental import EventsExecutor
+    nodes = list(nodes) if isinstance(nodes, (list, tuple)) else [nodes]
+    sim = nodes[0]
+    sim.stop = stop
+    executor = EventsExecutor(context=sim.context)
+    for node in nodes:
+        executor.add_node(node)
     try:
-        return PlantSimNode()
-    except (RigError, ExcitationError, ValueError,
-            rclpy.exceptions.InvalidParameterValueException,
-            rclpy.exceptions.InvalidParameterTypeException) as error:
-        print(f'iso_plant_sim: cannot start: {error}', file=sys.stderr)
-        return None
+        serve(sim, executor)
+    finally:
+        executor.shutdown()
 
 
 def main(args=None) -> int:
-    from rclpy.experimental import EventsExecutor
-    rclpy.init(args=args)
-    node = make_sim_node()
-    if node is None:
-        rclpy.try_shutdown()
-        return 2
-    executor = EventsExecutor(context=node.context)
-    executor.add_node(node)
-    try:
-        serve(node, executor)
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return node_main('iso_plant_sim', lambda context: PlantSimNode(context=context),
+                     serve_until_stopped, START_ERRORS, args)
 
 
 if __name__ == '__main__':
