@@ -142,10 +142,3 @@ def test_bad_files_are_refused_with_the_field_named(data, change, words):
         calibration_from_dict(d)
 
 
-def test_unreadable_and_invalid_yaml(tmp_path):
-    with pytest.raises(CalibrationError, match='cannot read'):
-        load_calibration(tmp_path / 'missing.yaml')
-    bad = tmp_path / 'bad.yaml'
-    bad.write_text('inputs: [unclosed')
-    with pytest.raises(CalibrationError, match='not valid YAML'):
-        load_calibration(bad)

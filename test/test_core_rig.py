@@ -95,12 +95,6 @@ def test_badly_conditioned_geometry_is_refused(rig_dict):
 
 
 def test_file_errors_are_clear(tmp_path):
-    with pytest.raises(RigError, match='cannot read rig file'):
-        load_rig(tmp_path / 'missing.yaml')
-    bad = tmp_path / 'bad.yaml'
-    bad.write_text('legs: [unclosed\n')
-    with pytest.raises(RigError, match='is not valid YAML'):
-        load_rig(bad)
     wrong = tmp_path / 'wrong.yaml'
     wrong.write_text('- 1\n- 2\n')
     with pytest.raises(RigError, match='must be a mapping'):

@@ -29,7 +29,8 @@ from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
-import yaml
+
+from iso_controller.core.yaml_file import load_yaml_file
 
 __all__ = [
     'G0', 'PLATES', 'BiasEstimator', 'Calibration', 'CalibrationError', 'InputChannel',
@@ -132,13 +133,19 @@ _OUTPUT_KEYS = {'name', 'leg', 'actuator_gain_n_per_v', 'amplifier_gain', 'sign'
                 'daq_channel'}
 
 
-def _input(entry: Any, index: int) -> InputChannel:
-    where = f'inputs[{index}]'
+def _named_entry(entry: Any, index: int, section: str, keys, default_prefix: str):
+    """(name, where) of entry `index` of a channel list, checked to be a mapping with
+    known keys; `where` names it in error messages."""
+    where = f'{section}[{index}]'
     if not isinstance(entry, Mapping):
         raise CalibrationError(f'{where}: expected a mapping, got {entry!r}')
-    _check_keys(entry, _INPUT_KEYS, where)
-    name = str(entry.get('name', f'ai{index}'))
-    where = f'inputs[{index}] ({name})'
+    _check_keys(entry, keys, where)
+    name = str(entry.get('name', f'{default_prefix}{index}'))
+    return name, f'{section}[{index}] ({name})'
+
+
+def _input(entry: Any, index: int) -> InputChannel:
+    name, where = _named_entry(entry, index, 'inputs', _INPUT_KEYS, 'ai')
     kind = entry.get('kind')
     range_v = _finite(entry.get('range_v', 10.0), f'{where}.range_v', positive=True)
     common = dict(
@@ -176,12 +183,7 @@ def _input(entry: Any, index: int) -> InputChannel:
 
 
 def _output(entry: Any, index: int) -> OutputChannel:
-    where = f'outputs[{index}]'
-    if not isinstance(entry, Mapping):
-        raise CalibrationError(f'{where}: expected a mapping, got {entry!r}')
-    _check_keys(entry, _OUTPUT_KEYS, where)
-    name = str(entry.get('name', f'ao{index}'))
-    where = f'outputs[{index}] ({name})'
+    name, where = _named_entry(entry, index, 'outputs', _OUTPUT_KEYS, 'ao')
     leg = entry.get('leg')
     if leg not in range(1, LEGS + 1):
         raise CalibrationError(f'{where}.leg: must be 1..6, got {leg!r}')
@@ -367,14 +369,8 @@ def calibration_from_dict(data: Any, source: str = 'calibration') -> Calibration
 def load_calibration(path) -> Calibration:
     """Read a calibration YAML file; CalibrationError names the problem."""
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise CalibrationError(f'{path}: cannot read ({exc.strerror})') from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise CalibrationError(f'{path}: not valid YAML ({exc})') from None
+    data = load_yaml_file(path, CalibrationError, '{path}: cannot read ({reason})',
+                          '{path}: not valid YAML ({reason})')
     return calibration_from_dict(data, str(path.name))
 
 

@@ -15,7 +15,8 @@ from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
-import yaml
+
+from .yaml_file import load_yaml_file
 
 __all__ = [
     'Rig',
@@ -109,14 +110,8 @@ def load_rig(path) -> Rig:
             message names the field and the fix.
     """
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as err:
-        raise RigError(f'cannot read rig file {path}: {err.strerror}') from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as err:
-        raise RigError(f'rig file {path} is not valid YAML: {err}') from None
+    data = load_yaml_file(path, RigError, 'cannot read rig file {path}: {reason}',
+                          'rig file {path} is not valid YAML: {reason}')
     try:
         return rig_from_dict(data)
     except RigError as err:
