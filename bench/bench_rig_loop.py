@@ -62,10 +62,9 @@ def excitation_file(path, period_s):
 
 
 def wait_port(proc, timeout=20.0):
-    import re
     proc.wait_for_output('iso_daq_bridge ready', timeout)
-    found = re.search(r'iso_daq_bridge ready(?: \(in-process loop\))?: udp [^\s:]+:(\d+),',
-                      proc.output())
+    from iso_daq_bridge.bridge_node import READY_LINE
+    found = READY_LINE.search(proc.output())
     return int(found.group(1))
 
 

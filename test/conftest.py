@@ -30,7 +30,6 @@ import fcntl
 import ipaddress
 import os
 import random
-import re
 import signal
 import sys
 import tempfile
@@ -38,6 +37,7 @@ from pathlib import Path
 
 import pytest
 
+from iso_daq_bridge.bridge_node import READY_LINE as BRIDGE_READY
 from iso_plant_sim.processes import NodeProcess
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
@@ -267,7 +267,6 @@ def ros_process(ros_env, tmp_path):
         proc.stop()
 
 
-_BRIDGE_READY = re.compile(r'iso_daq_bridge ready(?: \(in-process loop\))?: udp [^\s:]+:(\d+),')
 
 
 def start_udp_bridge(ros_process, *ros_args, name=None, env=None, timeout=15.0,
@@ -283,7 +282,7 @@ def start_udp_bridge(ros_process, *ros_args, name=None, env=None, timeout=15.0,
     proc = ros_process([installed_executable(*executable),
                         '--ros-args', '-p', 'udp_port:=0', *ros_args], name=name, env=env)
     proc.wait_for_output('iso_daq_bridge ready', timeout)
-    found = _BRIDGE_READY.search(proc.output())
+    found = BRIDGE_READY.search(proc.output())
     assert found, f'no udp port in the bridge\'s ready line:\n{proc.tail()}'
     return proc, int(found.group(1))
 

@@ -328,7 +328,8 @@ class ControllerNode(Node):
         status.late_samples = c.answered - c.within_period
         status.missing_samples = c.missed
         status.dropped_messages = rt.records.lost
-        p50, p99, p100 = rt.latency_percentiles(50, 99, 100)
+        p50, p99 = rt.latency_percentiles(50, 99)
+        p100 = rt.latency.maximum
         status.compute_time_median_us = p50 / 1e3
         status.compute_time_max_us = p100 / 1e3
         # Measured: a command sent within its period acts from the next sample on.

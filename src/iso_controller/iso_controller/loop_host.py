@@ -53,7 +53,8 @@ def realtime_options(node) -> RealtimeOptions:
 
 def run_summary(runtime, **extra) -> dict:
     """The run as plain data: the loop's counters and latency (us), plus `extra`."""
-    p50, p99, p100 = runtime.latency_percentiles(50, 99, 100)
+    p50, p99 = runtime.latency_percentiles(50, 99)
+    p100 = runtime.latency.maximum
     return {
         'path': 'in_process',
         'rate_hz': runtime.io.sample_rate_hz,

@@ -1,7 +1,8 @@
 """Timing statistics of the per-sample loop (plain Python, no ROS import).
 
-One ring buffer serves the controller's compute time and the simulator's sample-to-command
-latency: the recent values for percentiles, the count and the maximum over the whole run.
+One ring buffer serves the controller's compute time, the simulator's sample-to-command
+latency and the in-process loop's arrival-to-command latency: the recent values for
+percentiles, the count and the maximum over the whole run (any unit: the caller's).
 """
 
 from __future__ import annotations

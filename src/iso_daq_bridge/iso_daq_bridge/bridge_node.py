@@ -18,6 +18,7 @@ See docs/daq_bridge.md for the parameters.
 from __future__ import annotations
 
 import contextlib
+import re
 import sys
 import threading
 import time
@@ -37,6 +38,10 @@ from iso_controller.node_main import node_main
 from .backends import BACKENDS, BackendError, OutputSender
 from .bridge_core import BridgeConfig, BridgeEngine
 from .calibration import CalibrationError, load_calibration
+
+#: The bridge's ready line (both kinds) names the UDP port it bound: what a caller that
+#: started it with udp_port 0 reads to find it.
+READY_LINE = re.compile(r'iso_daq_bridge ready(?: \(in-process loop\))?: udp [^\s:]+:(\d+),')
 
 _ENGINE = BridgeConfig()        # the engine's defaults: written once, in BridgeConfig
 

@@ -196,13 +196,16 @@ class DiscreteController:
             self._samples += inputs.shape[0]
 
     # -- law changes ------------------------------------------------------------------------
-    def _ordered_history(self, end_sample: int | None = None,
-                         margin: int = 0) -> np.ndarray:
+    def _ordered_history(self, end_sample: int | None = None, margin: int = 0,
+                         last: int | None = None) -> np.ndarray:
         """Inputs r_hat of the samples before end_sample (default: all run), oldest first;
-        margin rows at the old end are left out (they may be overwritten meanwhile)."""
+        margin rows at the old end are left out (they may be overwritten meanwhile); at
+        most the `last` newest rows when given."""
         size = self._history.shape[0]
         end_sample = self._samples if end_sample is None else end_sample
         count = max(0, min(end_sample, size - margin))
+        if last is not None:
+            count = min(count, last)
         if count == 0:
             return np.zeros((0, 6))
         idx = np.arange(end_sample - count, end_sample) % size
@@ -243,9 +246,7 @@ class DiscreteController:
         if not 0 <= catch_up < self._history.shape[0]:
             raise ValueError('prepared law change is stale: prepare it again')
         state, new_output = prepared.state, np.zeros(6)
-        size = self._history.shape[0]
-        recent = self._history[np.arange(self._samples - catch_up, self._samples) % size]
-        for r_hat in recent:
+        for r_hat in self._ordered_history(last=catch_up):
             new_output = law.c @ state + law.d @ r_hat
             state = law.a @ state + law.b @ r_hat
         old_output = self._last_output + (0.0 if self._offset is None else self._offset

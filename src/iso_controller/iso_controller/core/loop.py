@@ -37,16 +37,15 @@ from typing import Callable, Protocol
 
 import numpy as np
 
+from ..timing import RecentTimes
 from .controller import DiscreteController
 from .supervisor import HOLD, RESUME, RUN, ZERO, Supervisor
 
-__all__ = ['ACTIONS', 'MISSED_POLICIES', 'LoopIO', 'LoopRuntime', 'LoopSample', 'RecordBatch',
+__all__ = ['MISSED_POLICIES', 'LoopIO', 'LoopRuntime', 'LoopSample', 'RecordBatch',
            'SampleRecords', 'ACTION_RUN', 'ACTION_HOLD', 'ACTION_ZERO', 'ACTION_MISSED']
 
 #: Per-sample actions, as in iso_interfaces/ActuatorCommandBatch.
 ACTION_RUN, ACTION_HOLD, ACTION_ZERO, ACTION_MISSED = 0, 1, 2, 3
-ACTIONS = {ACTION_RUN: 'run', ACTION_HOLD: 'hold', ACTION_ZERO: 'zero',
-           ACTION_MISSED: 'missed'}
 _ACTION_OF = {RUN: ACTION_RUN, RESUME: ACTION_RUN, HOLD: ACTION_HOLD, ZERO: ACTION_ZERO}
 
 _ALL_VALID = np.ones(6, dtype=bool)
@@ -219,10 +218,8 @@ class LoopRuntime:
                              f'{missed_policy!r}')
         self.missed_policy = missed_policy
         self.max_catch_up = int(max_catch_up)
-        if abs(controller.sample_rate_hz - io.sample_rate_hz) > 1e-9 * io.sample_rate_hz:
-            raise ValueError(f'the controller runs at {controller.sample_rate_hz:g} Hz but the '
-                             f'rig samples at {io.sample_rate_hz:g} Hz: they must agree')
         self.io = io
+        self._check_rate(controller)
         self.controller = controller
         self.supervisor = supervisor
         self.records = records or SampleRecords()
@@ -232,8 +229,7 @@ class LoopRuntime:
         self.events: collections.deque[tuple[str, str]] = collections.deque(maxlen=1000)
         self._pending: collections.deque[Callable[['LoopRuntime'], object]] = \
             collections.deque()
-        self._latency = np.zeros(int(latency_window), dtype=np.int64)
-        self._latency_count = 0
+        self.latency = RecentTimes(latency_window)   # arrival to command sent, ns
         self._last_command = np.zeros(6)
         self._last_safe = False
         self._stop = False
@@ -248,9 +244,14 @@ class LoopRuntime:
 
     def replace_controller(self, controller: DiscreteController) -> None:
         """(In the loop thread, from a submitted change.) Continue with another controller."""
-        if abs(controller.sample_rate_hz - self.io.sample_rate_hz) > 1e-9:
-            raise ValueError('a new controller must keep the sample rate')
+        self._check_rate(controller)
         self.controller = controller
+
+    def _check_rate(self, controller: DiscreteController) -> None:
+        rate = self.io.sample_rate_hz
+        if abs(controller.sample_rate_hz - rate) > 1e-9 * rate:
+            raise ValueError(f'the controller runs at {controller.sample_rate_hz:g} Hz but the '
+                             f'rig samples at {rate:g} Hz: they must agree')
 
     def stop(self) -> None:
         self._stop = True
@@ -264,10 +265,7 @@ class LoopRuntime:
 
     def latency_percentiles(self, *q: float) -> list[float]:
         """Percentiles of the recent arrival-to-command-sent latencies, ns (0 before any)."""
-        count = min(self._latency_count, self._latency.size)
-        if not count:
-            return [0.0] * len(q)
-        return [float(v) for v in np.percentile(self._latency[:count], q)]
+        return self.latency.percentiles(*q)
 
     # -- the loop ----------------------------------------------------------------------------
     def run(self, wait_timeout_s: float = 0.05) -> None:
@@ -340,14 +338,12 @@ class LoopRuntime:
                 if not supervisor.check_command(force):
                     controller.restart()
                     force, safe = np.zeros(6), True
-                    self.events.append(('error', f'fault: {supervisor.reason}; '
-                                                 'commanding zero force'))
+                    self._announce_fault()
         elif action == HOLD:
             force = self._last_command
         else:                                              # ZERO
             if not self._last_safe:
-                self.events.append(('error', f'fault: {supervisor.reason}; '
-                                             'commanding zero force'))
+                self._announce_fault()
             force, safe = np.zeros(6), True
         sent_ns = self.io.write(sample, force, safe)
         if sent_ns:
@@ -355,8 +351,7 @@ class LoopRuntime:
             within = latency < self.period_ns
             c.answered += 1
             c.within_period += within
-            self._latency[self._latency_count % self._latency.size] = latency
-            self._latency_count += 1
+            self.latency.add(latency)
         else:
             latency, within = 0, False
             c.write_failures += 1
@@ -368,7 +363,6 @@ class LoopRuntime:
         self.records.add(sample, force, safe,
                          ACTION_ZERO if safe else _ACTION_OF[action], within, latency)
 
-
-def realtime_now_ns() -> int:
-    """CLOCK_REALTIME ns: the clock of the kernel's receive stamps and of LoopSample times."""
-    return time.time_ns()
+    def _announce_fault(self) -> None:
+        self.events.append(('error', f'fault: {self.supervisor.reason}; '
+                                     'commanding zero force'))
