@@ -4,6 +4,7 @@ iso_daq_bridge:
   ros__parameters:
     backend: udp                  # udp | nidaqmx
     calibration_file: ''          # '' = the installed calibration_default.yaml
+    rig_name: ''                  # the rig file's name: a controller for another rig refuses
     sample_rate_hz: 1000.0        # Hz: stamps in sequence mode, slew limit per sample
     watchdog_samples: 20          # samples without a fresh command -> outputs at zero
     slew_limit_v_per_s: 0.0       # V/s at the DAQ outputs, 0 = no limit

@@ -25,6 +25,7 @@ iso_controller:
 iso_daq_bridge:
   ros__parameters:
     backend: udp                    # udp | nidaqmx (hardware-timed single point)
+    rig_name: default_6ups          # must be the rig the controller's rig_file describes
     sample_rate_hz: 10000.0
     udp_bind_address: 127.0.0.1     # the rig PC's address on the target's network
     udp_port: 47100

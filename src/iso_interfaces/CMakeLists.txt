@@ -13,6 +13,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/BridgeStatus.msg"
   "msg/SensorFrameBatch.msg"
   "msg/ActuatorCommandBatch.msg"
+  "msg/RigInfo.msg"
   "srv/SetPayload.srv"
   DEPENDENCIES std_msgs geometry_msgs
 )

@@ -22,10 +22,9 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
-from iso_interfaces.msg import ActuatorCommand, ControllerStatus, SensorFrame
+from iso_interfaces.msg import ActuatorCommand, ControllerStatus, RigInfo, SensorFrame
 from iso_interfaces.srv import SetPayload
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                ParameterType, SetParametersResult)
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
@@ -40,66 +39,88 @@ from .sample_join import DUPLICATE, JoinedSample, SampleJoiner
 from .core.supervisor import HOLD, RESUME, RUN, Supervisor, SupervisorConfig
 from .loop_publisher import LoopPublisher
 from .node_main import node_main, spin_until_stopped
+from .parameters import ParameterSpec, declare_parameters
+from .rig_info import RIG_INFO_QOS, rig_disagreement
 from .timing import RecentTimes
 
-_DOUBLE = ParameterType.PARAMETER_DOUBLE
-_INTEGER = ParameterType.PARAMETER_INTEGER
-_BOOL = ParameterType.PARAMETER_BOOL
-_STRING = ParameterType.PARAMETER_STRING
+_SETTINGS = ControllerSettings()          # the law's defaults: written once, in the core
 
-#: name -> (type, description, range or None, read only). Ranges are inclusive (ROS); the
-#: core's checks refine them (eta in the open interval, corner below the g_P limit, ...).
+
+def _setting(name, description, bounds=None, read_only=False) -> ParameterSpec:
+    return ParameterSpec(getattr(_SETTINGS, name), description, bounds, read_only,
+                         # YAML 1.1 reads `mode: off` (and `-p mode:=off`) as the boolean
+                         # false; take it as the word the user wrote rather than refuse it.
+                         dynamic_typing=(name == 'mode'))
+
+
+#: The law's parameters (core.settings.ControllerSettings): name -> ParameterSpec. Ranges are
+#: inclusive (ROS); the core's checks refine them (eta in the open interval, corner below the
+#: g_P limit, ...).
 SETTING_PARAMETERS = {
-    'mode': (_STRING, f'operating mode: one of {", ".join(MODES)}', None, False),
-    'eta': (_DOUBLE, 'rate of low-frequency transmissibility eta, in (0, 1)', (0.0, 1.0), False),
-    'corner_frequency_hz': (_DOUBLE, 'corner frequency f_c of eq. 27, Hz', (0.0, 1000.0), False),
-    'damping_ratio': (_DOUBLE, 'active damping ratio zeta_a, > 0', (0.0, 100.0), False),
-    'decentralized_gain_i': (_DOUBLE, 'g_I of the decentralized baseline (eq. 13), 1/s',
-                             (0.0, 1.0e5), False),
-    'sample_rate_hz': (_DOUBLE, 'loop sample rate, Hz (fixed at start)', (1.0, 1.0e5), True),
-    'highpass_hz': (_DOUBLE, 'loop high-pass corner, Hz (0 disables)', (0.0, 1.0e4), False),
-    'highpass_order': (_INTEGER, 'loop high-pass order (2 removes bias drift)', (1, 8), False),
-    'lowpass_hz': (_DOUBLE, 'loop low-pass corner, Hz (0 disables)', (0.0, 5.0e4), False),
-    'lowpass_order': (_INTEGER, 'loop low-pass order', (1, 8), False),
-    'delay_compensation': (_BOOL, 'extrapolate the passive force over hold and delay', None,
-                           False),
-    'loop_delay_samples': (_INTEGER, 'samples between a sensor sample and its command being '
-                           'applied, beyond the hold: 0 lockstep, 1 free-running', (0, 100),
-                           False),
-    'force_limit_n': (_DOUBLE, 'symmetric actuator force limit, N (0: none)', (0.0, 1.0e5),
-                      False),
+    'mode': _setting('mode', f'operating mode: one of {", ".join(MODES)}'),
+    'eta': _setting('eta', 'rate of low-frequency transmissibility eta, in (0, 1)', (0.0, 1.0)),
+    'corner_frequency_hz': _setting('corner_frequency_hz', 'corner frequency f_c of eq. 27, Hz',
+                                    (0.0, 1000.0)),
+    'damping_ratio': _setting('damping_ratio', 'active damping ratio zeta_a, > 0', (0.0, 100.0)),
+    'decentralized_gain_i': _setting('decentralized_gain_i', 'g_I of the decentralized '
+                                     'baseline (eq. 13), 1/s', (0.0, 1.0e5)),
+    'sample_rate_hz': _setting('sample_rate_hz', 'loop sample rate, Hz (fixed at start; the rig '
+                               'must sample at the same rate)', (1.0, 1.0e5), read_only=True),
+    'highpass_hz': _setting('highpass_hz', 'loop high-pass corner, Hz (0 disables)',
+                            (0.0, 1.0e4)),
+    'highpass_order': _setting('highpass_order', 'loop high-pass order (2 removes bias drift)',
+                               (1, 8)),
+    'lowpass_hz': _setting('lowpass_hz', 'loop low-pass corner, Hz (0 disables)', (0.0, 5.0e4)),
+    'lowpass_order': _setting('lowpass_order', 'loop low-pass order', (1, 8)),
+    'delay_compensation': _setting('delay_compensation', 'extrapolate the passive force over '
+                                   'hold and delay'),
+    'loop_delay_samples': _setting('loop_delay_samples', 'samples between a sensor sample and '
+                                   'its command being applied, beyond the hold: 0 lockstep, 1 '
+                                   'free-running', (0, 100)),
+    'force_limit_n': _setting('force_limit_n', 'symmetric actuator force limit, N (0: none)',
+                              (0.0, 1.0e5)),
 }
 
-
-#: The safety supervisor's parameters (supervisor.SupervisorConfig): name -> (type, default,
-#: description, range).
+#: The safety supervisor's parameters (supervisor.SupervisorConfig): name -> ParameterSpec.
 _SUPERVISOR_DEFAULTS = SupervisorConfig()
 SUPERVISOR_PARAMETERS = {
-    'dropout_samples': (_INTEGER, _SUPERVISOR_DEFAULTS.dropout_samples,
-                        'a leg without a valid force for this many samples is a '
-                        'fault: zero force until recovery', (1, 1000000)),
-    'recovery_samples': (_INTEGER, _SUPERVISOR_DEFAULTS.recovery_samples,
-                         'complete samples in a row that end a fault', (1, 1000000)),
-    'fault_force_n': (_DOUBLE, _SUPERVISOR_DEFAULTS.fault_force_n,
-                      'a command beyond this is taken for a diverging loop: '
-                      'zero force and a fault, N (0: no check)', (0.0, 1.0e6)),
+    'dropout_samples': ParameterSpec(_SUPERVISOR_DEFAULTS.dropout_samples,
+                                     'a leg without a valid force for this many samples is a '
+                                     'fault: zero force until recovery', (1, 1000000)),
+    'recovery_samples': ParameterSpec(_SUPERVISOR_DEFAULTS.recovery_samples,
+                                      'complete samples in a row that end a fault',
+                                      (1, 1000000)),
+    'fault_force_n': ParameterSpec(_SUPERVISOR_DEFAULTS.fault_force_n,
+                                   'a command beyond this is taken for a diverging loop: zero '
+                                   'force and a fault, N (0: no check)', (0.0, 1.0e6)),
 }
 
+#: The node's own parameters; `input` defaults to in_process in a rig process (iso_rig,
+#: iso_sim_rig).
+NODE_PARAMETERS = {
+    'rig_file': ParameterSpec('', 'rig YAML (empty: the default rig shipped with '
+                              'iso_controller); changing it reloads the model'),
+    'input': ParameterSpec('legs', 'legs: join the six WrenchStamped topics by stamp; frame: '
+                           'the compact sensor_frame topic; in_process: the law runs in the '
+                           "rig process's own loop (iso_rig, iso_sim_rig; set by them)",
+                           read_only=True),
+    'use_applied_force': ParameterSpec(True, "input frame: take the passive leg force from "
+                                       "the frame's applied_force (what the rig applied) "
+                                       "rather than from this node's own delayed command; "
+                                       'robust to late, missed and clipped commands'),
+    'status_rate_hz': ParameterSpec(10.0, 'rate of controller/status and /diagnostics, Hz',
+                                    (0.1, 100.0), read_only=True),
+}
 
-def _descriptor(name, kind, description, bounds, read_only):
-    descriptor = ParameterDescriptor(name=name, type=kind, description=description,
-                                     read_only=read_only)
-    if name == 'mode':
-        # YAML 1.1 reads `mode: off` (and `-p mode:=off`) as the boolean false; take it as
-        # the word the user wrote rather than refuse the node's own documented value.
-        descriptor.dynamic_typing = True
-    if bounds is not None and kind == _DOUBLE:
-        descriptor.floating_point_range = [FloatingPointRange(from_value=float(bounds[0]),
-                                                              to_value=float(bounds[1]))]
-    elif bounds is not None and kind == _INTEGER:
-        descriptor.integer_range = [IntegerRange(from_value=bounds[0], to_value=bounds[1],
-                                                 step=1)]
-    return descriptor
+#: In a rig process only: how the loop's records reach the graph.
+IN_PROCESS_PARAMETERS = {
+    'per_sample_topics_every': ParameterSpec(100, 'publish every N-th sample on sensor_frame, '
+                                             'actuator_command and the standard topics (every '
+                                             'sample is on the batch topics); 0: batches only',
+                                             (0, 1000000), read_only=True),
+    'publish_period_s': ParameterSpec(0.01, "how often the loop's records are published, s",
+                                      (0.001, 1.0), read_only=True),
+}
 
 
 def mode_name(value) -> str:
@@ -121,27 +142,11 @@ class ControllerNode(Node):
 
     def __init__(self, runtime_factory=None, **kwargs):
         super().__init__('iso_controller', **kwargs)
-        defaults = ControllerSettings()
-        for name, (kind, text, bounds, read_only) in SETTING_PARAMETERS.items():
-            self.declare_parameter(name, getattr(defaults, name),
-                                   _descriptor(name, kind, text, bounds, read_only))
-        self.declare_parameter('rig_file', '', ParameterDescriptor(
-            type=_STRING, description='rig YAML (empty: the default rig shipped with '
-            'iso_controller); changing it reloads the model'))
-        self.declare_parameter('input', 'in_process' if runtime_factory else 'legs',
-                               ParameterDescriptor(
-            type=_STRING, read_only=True, description='legs: join the six WrenchStamped '
-            'topics by stamp; frame: the compact sensor_frame topic; in_process: the law '
-            'runs in the rig process\'s own loop (iso_rig, iso_sim_rig; set by them)'))
-        self.declare_parameter('use_applied_force', True, ParameterDescriptor(
-            type=_BOOL, description='input frame: take the passive leg force from the '
-            "frame's applied_force (what the rig applied) rather than from this node's own "
-            'delayed command; robust to late, missed and clipped commands'))
-        for name, (kind, default, text, bounds) in SUPERVISOR_PARAMETERS.items():
-            self.declare_parameter(name, default, _descriptor(name, kind, text, bounds, False))
-        self.declare_parameter('status_rate_hz', 10.0, _descriptor(
-            'status_rate_hz', _DOUBLE, 'rate of controller/status and /diagnostics, Hz',
-            (0.1, 100.0), True))
+        node_parameters = dict(NODE_PARAMETERS)
+        if runtime_factory is not None:
+            node_parameters['input'] = NODE_PARAMETERS['input'].with_default('in_process')
+        declare_parameters(self, {**SETTING_PARAMETERS, **node_parameters,
+                                  **SUPERVISOR_PARAMETERS})
 
         self._settings = self._settings_from_parameters()
         self._rig = self._load_rig(self.get_parameter('rig_file').value)
@@ -178,13 +183,7 @@ class ControllerNode(Node):
         self._loop_publisher = None
         if self._input == 'in_process':
             # The loop reads the rig itself; this node publishes its records off the loop.
-            self.declare_parameter('per_sample_topics_every', 100, _descriptor(
-                'per_sample_topics_every', _INTEGER, 'publish every N-th sample on '
-                'sensor_frame, actuator_command and the standard topics (every sample is '
-                'on the batch topics); 0: batches only', (0, 1000000), True))
-            self.declare_parameter('publish_period_s', 0.01, _descriptor(
-                'publish_period_s', _DOUBLE, 'how often the loop\'s records are published, s',
-                (0.001, 1.0), True))
+            declare_parameters(self, IN_PROCESS_PARAMETERS)
             self._loop_publisher = LoopPublisher(
                 self, self._runtime.records,
                 every=self.get_parameter('per_sample_topics_every').value)
@@ -197,6 +196,12 @@ class ControllerNode(Node):
         else:
             self.create_subscription(SensorFrame, topics.SENSOR_FRAME_TOPIC,
                                      self._on_frame, qos)
+        self._rig_info = None          # the rig's announcement (rig_info.py), topics only
+        self._rig_refusal = None       # why this controller must not command that rig
+        self._refused_samples = 0
+        if self._runtime is None:
+            self.create_subscription(RigInfo, topics.RIG_INFO_TOPIC, self._on_rig_info,
+                                     RIG_INFO_QOS)
         self._status_pub = self.create_publisher(ControllerStatus,
                                                  topics.CONTROLLER_STATUS_TOPIC, 10)
         self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS_TOPIC, 10)
@@ -257,11 +262,31 @@ class ControllerNode(Node):
             else:
                 self._run_sample(event, applied_force)
 
+    def _on_rig_info(self, info: RigInfo) -> None:
+        self._rig_info = info
+        self._check_rig()
+
+    def _check_rig(self) -> None:
+        """Compare the rig's announcement with this controller's rate and rig; while they
+        disagree every sample is answered with zero force (safe_state)."""
+        if self._rig_info is None:
+            return
+        reason = rig_disagreement(self._rig_info, self._rig.name, self._settings.sample_rate_hz)
+        if reason and reason != self._rig_refusal:
+            self.get_logger().error(f'refusing to command the rig: {reason}')
+        elif not reason and self._rig_refusal:
+            self.get_logger().info('the rig agrees with the controller now: control resumes')
+            self._controller.restart()
+        self._rig_refusal = reason
+
     def _run_sample(self, sample: JoinedSample, applied_force=None) -> None:
         """Answer one final sample as the supervisor decides (supervisor.py)."""
         start = time.perf_counter()
         action = self._supervisor.on_sample(sample.valid)
         safe = False
+        if self._rig_refusal:                            # another rate or rig: zero force
+            action = None
+            self._refused_samples += 1
         if action == RESUME:
             self._controller.restart()
             self.get_logger().info('sensors are back: control resumes, fading in')
@@ -273,6 +298,8 @@ class ControllerNode(Node):
                 self._announce_fault()
         elif action == HOLD:
             force = np.asarray(self._last_command.force, dtype=float)
+        elif action is None:
+            force, safe = np.zeros(6), True
         else:                                              # ZERO
             if not self._last_command.safe_state:
                 self._announce_fault()
@@ -294,6 +321,11 @@ class ControllerNode(Node):
             self._late += 1
 
     # -- the in-process loop's side ------------------------------------------------------
+    @property
+    def rig_name(self) -> str:
+        """The name of the rig the active law was designed for."""
+        return self._rig.name
+
     @property
     def runtime(self):
         """The in-process LoopRuntime, or None when the law runs on topics."""
@@ -434,6 +466,8 @@ class ControllerNode(Node):
             self._controller.force_limit = float(settings.force_limit_n) or None
             self._controller.swap_law(law)
         self._settings, self._rig, self._model = settings, rig, model
+        if self._runtime is None:
+            self._check_rig()
 
     def _hand_to_loop(self, settings, law, restart: bool) -> None:
         runtime = self._runtime
@@ -535,8 +569,8 @@ class ControllerNode(Node):
         status.compute_time_median_us = self._times.percentiles(50)[0] * 1e6
         status.compute_time_max_us = self._times.maximum * 1e6
         status.loop_delay_samples = float(s.loop_delay_samples)
-        status.safe_state = self._supervisor.in_fault
-        status.fault = self._supervisor.reason
+        status.safe_state = self._supervisor.in_fault or bool(self._rig_refusal)
+        status.fault = self._rig_refusal or self._supervisor.reason
         self._status_pub.publish(status)
 
         diag = DiagnosticStatus(name='iso_controller: loop', hardware_id=self._rig.name)
@@ -549,15 +583,21 @@ class ControllerNode(Node):
             ('incomplete', 'samples with a leg missing'), ('out_of_order', 'messages out of order'),
             ('stale', 'partial samples dropped'), ('missing', 'samples missing'),
             ('held', 'samples answered by holding the last command')) if new[k]]
-        if self._supervisor.in_fault:
+        if self._rig_refusal:
+            diag.level = DiagnosticStatus.ERROR
+            problems.insert(0, f'REFUSED, zero force: {self._rig_refusal}')
+        elif self._supervisor.in_fault:
             diag.level = DiagnosticStatus.ERROR
             problems.insert(0, f'FAULT, zero force: {self._supervisor.reason}')
         else:
             diag.level = DiagnosticStatus.WARN if problems else DiagnosticStatus.OK
         diag.message = '; '.join(problems) or f'{s.mode} control running'
+        rig_check = ('not announced' if self._rig_info is None
+                     else 'refused' if self._rig_refusal else 'agrees')
         diag.values = [KeyValue(key=k, value=str(v)) for k, v in (
             ('mode', s.mode), ('state', self._supervisor.state),
             ('fault', self._supervisor.reason), ('faults', self._supervisor.faults),
+            ('rig_check', rig_check), ('refused_samples', self._refused_samples),
             *now.items(), ('compute_time_median_us', f'{status.compute_time_median_us:.1f}'))]
         array = DiagnosticArray()
         array.header.stamp = status.header.stamp

@@ -9,34 +9,38 @@ import json
 import sys
 import threading
 
-from rcl_interfaces.msg import ParameterDescriptor
-
 from .core.realtime import RealtimeOptions, apply_realtime_options, release_realtime_options
 from .node_main import StopSignals
+from .parameters import ParameterSpec, declare_parameters
 
 __all__ = ['LOOP_PARAMETERS', 'LoopProcess', 'LoopThread', 'declare_loop_parameters',
            'realtime_options', 'run_summary', 'write_summary']
 
-#: Parameters of the loop's host node: name -> (default, description).
+#: Parameters of the loop's host node (all fixed at start): name -> ParameterSpec.
 LOOP_PARAMETERS = {
-    'loop.realtime_priority': (0, 'SCHED_FIFO priority 1..99 of the loop thread (0: off)'),
-    'loop.cpu_affinity': ([-1], 'CPUs the loop thread may run on ([-1]: any)'),
-    'loop.lock_memory': (False, 'mlockall the process while the loop runs'),
-    'loop.gc_freeze': (False, "freeze and disable Python's garbage collector while the loop "
-                              'runs'),
-    'loop.switch_interval_s': (1e-4, 'GIL switch interval, s: the longest another Python '
-                                     'thread holds the loop off (0: the default 5 ms)'),
-    'loop.summary_file': ('', 'write a JSON run summary here at shutdown (empty: none)'),
-    'loop.busy_poll_s': (0.0, 'iso_rig, udp backend: poll the socket without sleeping for up '
-                              'to this long before blocking, s (0: block at once); wakes the '
-                              'loop in microseconds instead of tens, at the cost of a core'),
+    'loop.realtime_priority': ParameterSpec(0, 'SCHED_FIFO priority 1..99 of the loop thread '
+                                            '(0: off)', (0, 99), read_only=True),
+    'loop.cpu_affinity': ParameterSpec([-1], 'CPUs the loop thread may run on ([-1]: any)',
+                                       read_only=True),
+    'loop.lock_memory': ParameterSpec(False, 'mlockall the process while the loop runs',
+                                      read_only=True),
+    'loop.gc_freeze': ParameterSpec(False, "freeze and disable Python's garbage collector "
+                                    'while the loop runs', read_only=True),
+    'loop.switch_interval_s': ParameterSpec(1e-4, 'GIL switch interval, s: the longest another '
+                                            'Python thread holds the loop off (0: the default '
+                                            '5 ms)', (0.0, 1.0), read_only=True),
+    'loop.summary_file': ParameterSpec('', 'write a JSON run summary here at shutdown (empty: '
+                                       'none)', read_only=True),
+    'loop.busy_poll_s': ParameterSpec(0.0, 'iso_rig, udp backend: poll the socket without '
+                                      'sleeping for up to this long before blocking, s (0: '
+                                      'block at once); wakes the loop in microseconds instead '
+                                      'of tens, at the cost of a core', (0.0, 1.0),
+                                      read_only=True),
 }
 
 
 def declare_loop_parameters(node) -> None:
-    for name, (default, text) in LOOP_PARAMETERS.items():
-        node.declare_parameter(name, default, ParameterDescriptor(description=text,
-                                                                  read_only=True))
+    declare_parameters(node, LOOP_PARAMETERS)
 
 
 def realtime_options(node) -> RealtimeOptions:

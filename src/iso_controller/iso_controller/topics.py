@@ -43,6 +43,9 @@ ACTUATOR_COMMAND_BATCH_TOPIC = 'actuator_command_batch'
 CONTROLLER_STATUS_TOPIC = 'controller/status'
 DIAGNOSTICS_TOPIC = '/diagnostics'
 CLOCK_TOPIC = '/clock'
+#: What the rig samples (iso_interfaces/RigInfo), announced once by the simulator and the
+#: bridge on topics, latched (reliable, transient local, depth 1): rig_info.py.
+RIG_INFO_TOPIC = 'rig_info'
 
 #: Queue depth of the per-sample topics (reliable, keep-last). Deep enough for a second's
 #: worth of bursts at 1 kHz; lockstep never has more than one sample in flight.

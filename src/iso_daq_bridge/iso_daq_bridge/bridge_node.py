@@ -27,7 +27,8 @@ from pathlib import Path
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from iso_interfaces.msg import ActuatorCommand, BridgeStatus, SensorFrame
-from rcl_interfaces.msg import ParameterDescriptor
+from iso_controller.parameters import ParameterSpec, declare_parameters
+from iso_controller.rig_info import announce_rig
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -45,37 +46,56 @@ READY_LINE = re.compile(r'iso_daq_bridge ready(?: \(in-process loop\))?: udp [^\
 
 _ENGINE = BridgeConfig()        # the engine's defaults: written once, in BridgeConfig
 
-#: name -> (default, description). Read once at start, so declared read-only: a change
-#: from the graph would be accepted and silently ignored otherwise.
+def _fixed(default, description, bounds=None) -> ParameterSpec:
+    """Read once at start, so read-only: a change from the graph would be accepted and
+    silently ignored otherwise."""
+    return ParameterSpec(default, description, bounds, read_only=True)
+
+
+#: The bridge's parameters: name -> ParameterSpec; the engine's defaults come from
+#: BridgeConfig.
 PARAMETERS = {
-    'backend': ('udp', f'DAQ backend: one of {", ".join(BACKENDS)}'),
-    'calibration_file': ('', "calibration YAML ('': the installed calibration_default.yaml)"),
-    'sample_rate_hz': (_ENGINE.sample_rate_hz, 'nominal sample rate, Hz (sequence stamps, '
-                       'slew limit per sample); the controller must run at the same rate'),
-    'watchdog_samples': (_ENGINE.watchdog_samples, 'samples without a fresh command before '
-                         'the outputs go to zero'),
-    'slew_limit_v_per_s': (_ENGINE.slew_limit_v_per_s, 'output slew limit, V/s (0: none)'),
-    'late_threshold_s': (_ENGINE.late_threshold_s, 'a frame this far behind the target '
-                         "clock is late, s (0: off)"),
-    'command_timeout_s': (_ENGINE.command_timeout_s, 'a lockstep frame unanswered this long '
-                          'gets a HOLD answer, s'),
-    'stamp_source': (_ENGINE.stamp_source, 'target (timestamp field) or sequence '
-                     '(sample_stamp_ns of the sequence)'),
-    'stamp_offset_ns': (_ENGINE.stamp_offset_ns, 'ns added to every stamp'),
-    'bias_window_samples': (-1, "start-up bias window, samples (-1: the calibration's)"),
-    'publish_standard_topics': (True, 'the six WrenchStamped and two Imu beside sensor_frame'),
-    'standard_topics_every': (1, 'publish the standard topics for every N-th sample'),
-    'status_rate_hz': (5.0, 'bridge/status and /diagnostics, Hz'),
-    'poll_timeout_s': (0.05, 'how long the acquisition thread waits on the backend per call, '
-                       's (the shutdown check)'),
-    'latency_log_file': ('', "per-sample timestamps (.npz) written at shutdown ('': off)"),
-    'realtime_priority': (0, '0: normal scheduling; 1..99: SCHED_FIFO for all threads'),
-    'udp_bind_address': ('127.0.0.1', 'udp: address to bind'),
-    'udp_port': (47100, 'udp: port to bind (0: any; the ready line names it)'),
-    'udp_target_address': ('', "udp: where commands go ('': the sender of the frames)"),
-    'udp_target_port': (0, 'udp: target port (with udp_target_address)'),
-    'nidaqmx_terminal_config': ('RSE', 'nidaqmx: RSE, NRSE, DIFF, DEFAULT or PSEUDO_DIFF'),
-    'nidaqmx_ao_channels_per_device': (4, 'nidaqmx: analog outputs per board (PCI-6229: 4)'),
+    'backend': _fixed('udp', f'DAQ backend: one of {", ".join(BACKENDS)}'),
+    'calibration_file': _fixed('', "calibration YAML ('': the installed "
+                               'calibration_default.yaml)'),
+    'rig_name': _fixed('', "the rig's name, as its rig file names it: a controller for "
+                       "another rig refuses to command this one ('': not checked)"),
+    'sample_rate_hz': _fixed(_ENGINE.sample_rate_hz, 'nominal sample rate, Hz (sequence '
+                             'stamps, slew limit per sample); the controller must run at the '
+                             'same rate', (1.0, 1.0e5)),
+    'watchdog_samples': _fixed(_ENGINE.watchdog_samples, 'samples without a fresh command '
+                               'before the outputs go to zero', (1, 1000000)),
+    'slew_limit_v_per_s': _fixed(_ENGINE.slew_limit_v_per_s, 'output slew limit, V/s (0: '
+                                 'none)', (0.0, 1.0e9)),
+    'late_threshold_s': _fixed(_ENGINE.late_threshold_s, 'a frame this far behind the target '
+                               'clock is late, s (0: off)', (0.0, 60.0)),
+    'command_timeout_s': _fixed(_ENGINE.command_timeout_s, 'a lockstep frame unanswered this '
+                                'long gets a HOLD answer, s', (0.0, 60.0)),
+    'stamp_source': _fixed(_ENGINE.stamp_source, 'target (timestamp field) or sequence '
+                           '(sample_stamp_ns of the sequence)'),
+    'stamp_offset_ns': _fixed(_ENGINE.stamp_offset_ns, 'ns added to every stamp'),
+    'bias_window_samples': _fixed(-1, "start-up bias window, samples (-1: the calibration's)",
+                                  (-1, 10000000)),
+    'publish_standard_topics': _fixed(True, 'the six WrenchStamped and two Imu beside '
+                                      'sensor_frame'),
+    'standard_topics_every': _fixed(1, 'publish the standard topics for every N-th sample',
+                                    (1, 1000000)),
+    'status_rate_hz': _fixed(5.0, 'bridge/status and /diagnostics, Hz', (0.1, 100.0)),
+    'poll_timeout_s': _fixed(0.05, 'how long the acquisition thread waits on the backend per '
+                             'call, s (the shutdown check)', (0.001, 10.0)),
+    'latency_log_file': _fixed('', "per-sample timestamps (.npz) written at shutdown ('': "
+                               'off)'),
+    'realtime_priority': _fixed(0, '0: normal scheduling; 1..99: SCHED_FIFO for all threads',
+                                (0, 99)),
+    'udp_bind_address': _fixed('127.0.0.1', 'udp: address to bind'),
+    'udp_port': _fixed(47100, 'udp: port to bind (0: any; the ready line names it)',
+                       (0, 65535)),
+    'udp_target_address': _fixed('', "udp: where commands go ('': the sender of the frames)"),
+    'udp_target_port': _fixed(0, 'udp: target port (with udp_target_address)', (0, 65535)),
+    'nidaqmx_terminal_config': _fixed('RSE', 'nidaqmx: RSE, NRSE, DIFF, DEFAULT or '
+                                      'PSEUDO_DIFF'),
+    'nidaqmx_ao_channels_per_device': _fixed(4, 'nidaqmx: analog outputs per board (PCI-6229: '
+                                             '4)', (1, 64)),
 }
 
 
@@ -165,11 +185,7 @@ class BridgeNode(Node):
 
     def __init__(self, context=None, args=None, in_process: bool = False):
         super().__init__('iso_daq_bridge', context=context, cli_args=args)
-        node = self
-        p = {name: node.declare_parameter(name, default, ParameterDescriptor(
-                 description=text, read_only=True)).value
-             for name, (default, text) in PARAMETERS.items()}
-        self.params = p
+        self.params = p = declare_parameters(self, PARAMETERS)
         if p['backend'] not in BACKENDS:
             raise BackendError(f"parameter backend: must be one of {list(BACKENDS)}, got "
                                f"{p['backend']!r}")
@@ -193,8 +209,8 @@ class BridgeNode(Node):
         self.backend.open()
         self.sender = OutputSender(self.backend)
         self.in_process = in_process
-        self.status_pub = node.create_publisher(BridgeStatus, 'bridge/status', 10)
-        self.diag_pub = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS_TOPIC, 10)
+        self.status_pub = self.create_publisher(BridgeStatus, 'bridge/status', 10)
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS_TOPIC, 10)
         self._status_cls = BridgeStatus
         self.sensor_latency = _Latency()
         self.command_latency = _Latency()
@@ -205,7 +221,7 @@ class BridgeNode(Node):
             # are (plain ints under the GIL), so nothing here can make the loop wait.
             self.lock = contextlib.nullcontext()
             self.latency_log = None
-            node.get_logger().info(
+            self.get_logger().info(
                 f"iso_daq_bridge ready (in-process loop): {self.backend.describe()}, calibration "
                 f"{self.calibration.name}, bias window {self.engine.bias.window} samples, "
                 f"watchdog {config.watchdog_samples} samples")
@@ -218,16 +234,17 @@ class BridgeNode(Node):
         if self.standard_every < 1:
             raise BackendError('parameter standard_topics_every: must be >= 1, got '
                                f'{self.standard_every}')
-        self.frame_pub = node.create_publisher(SensorFrame, topics.SENSOR_FRAME_TOPIC, qos)
-        self.standard = StandardTopics(node, qos, self.calibration.plates['base'].frame,
+        self.frame_pub = self.create_publisher(SensorFrame, topics.SENSOR_FRAME_TOPIC, qos)
+        self.standard = StandardTopics(self, qos, self.calibration.plates['base'].frame,
                                        self.calibration.plates['payload'].frame)
-        node.create_subscription(ActuatorCommand, topics.ACTUATOR_COMMAND_TOPIC,
+        self.create_subscription(ActuatorCommand, topics.ACTUATOR_COMMAND_TOPIC,
                                  self._on_command, qos)
         self._frame_msg = SensorFrame()
         self._frame_msg.header.frame_id = topics.RIG_FRAME
+        self.rig_announcement = announce_rig(self, p['rig_name'], config.sample_rate_hz)
         self.lock = threading.Lock()
         self.latency_log = _LatencyLog() if p['latency_log_file'] else None
-        node.get_logger().info(
+        self.get_logger().info(
             f"iso_daq_bridge ready: {self.backend.describe()}, calibration "
             f"{self.calibration.name} ({self.calibration.channel_count} inputs, "
             f"{self.calibration.output_count} outputs), bias window "

@@ -36,8 +36,7 @@ from iso_controller.core.excitation import (AXES, KINDS, AxisExcitation, BaseExc
 from iso_controller.core.rig import RigError, default_rig_path, load_rig
 from iso_interfaces.msg import ActuatorCommand, SensorFrame
 from iso_interfaces.srv import SetPayload
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                ParameterType, SetParametersResult)
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
@@ -45,25 +44,68 @@ from rosgraph_msgs.msg import Clock
 from iso_controller.core.mechanism import mechanism_model
 from iso_controller.loop_publisher import StandardTopics
 from iso_controller.node_main import node_main
+from iso_controller.parameters import ParameterSpec, declare_parameters
+from iso_controller.rig_info import announce_rig
 from iso_controller.core.simulated_rig import SensorErrors, SimulatedRig
 
-_DOUBLE = ParameterType.PARAMETER_DOUBLE
-_INTEGER = ParameterType.PARAMETER_INTEGER
-_BOOL = ParameterType.PARAMETER_BOOL
-_STRING = ParameterType.PARAMETER_STRING
-_DOUBLE_ARRAY = ParameterType.PARAMETER_DOUBLE_ARRAY
 
-_AXIS_FIELDS = {   # parameter excitation.<axis>.<field>: (type, description)
-    'kind': (_STRING, f'one of {", ".join(KINDS)}'),
-    'amplitude': (_DOUBLE, 'amplitude, m/s^2 (x, y, z) or rad/s^2 (rx, ry, rz)'),
-    'frequency_hz': (_DOUBLE, 'sine frequency, Hz'),
-    'start_hz': (_DOUBLE, 'sweep start / random band low edge, Hz'),
-    'end_hz': (_DOUBLE, 'sweep end / random band high edge, Hz'),
-    'duration_s': (_DOUBLE, 'sweep period, s'),
-    'step_time_s': (_DOUBLE, 'step time, s'),
-    'seed': (_INTEGER, 'random generator seed'),
+_AXIS_FIELDS = {   # parameter excitation.<axis>.<field>: description
+    'kind': f'one of {", ".join(KINDS)}',
+    'amplitude': 'amplitude, m/s^2 (x, y, z) or rad/s^2 (rx, ry, rz)',
+    'frequency_hz': 'sine frequency, Hz',
+    'start_hz': 'sweep start / random band low edge, Hz',
+    'end_hz': 'sweep end / random band high edge, Hz',
+    'duration_s': 'sweep period, s',
+    'step_time_s': 'step time, s',
+    'seed': 'random generator seed',
 }
+
 _ERROR_PARAMETERS = ('force_noise_std_n', 'force_bias_n', 'accel_noise_std', 'noise_seed')
+
+#: The simulator's parameters (iso_plant_sim and iso_sim_rig): name -> ParameterSpec.
+SIM_PARAMETERS = {
+    'rig_file': ParameterSpec('', 'true rig YAML (empty: the default rig)', read_only=True),
+    'sample_rate_hz': ParameterSpec(10000.0, 'sample rate, Hz', (1.0, 1.0e5), read_only=True),
+    'clock_mode': ParameterSpec('lockstep', 'lockstep or realtime', read_only=True),
+    'duration_s': ParameterSpec(0.0, 'simulated time to run, s; 0 runs until stopped. At the '
+                                'end the node holds zero force and exits', (0.0, 1.0e7),
+                                read_only=True),
+    'resend_timeout_s': ParameterSpec(0.25, 'lockstep: publish an unanswered sample again '
+                                      'after this wall time, s', (0.001, 60.0)),
+    'actuator_force_limit_n': ParameterSpec(0.0, 'actuator saturation, N (0: none)',
+                                            (0.0, 1.0e5)),
+    'extra_delay_samples': ParameterSpec(0, 'extra whole samples before a command reaches the '
+                                         'actuators', (0, 100), read_only=True),
+    'force_noise_std_n': ParameterSpec(0.0, 'force sensor noise, standard deviation, N',
+                                       (0.0, 1.0e3)),
+    'force_bias_n': ParameterSpec([0.0] * 6, 'force sensor bias per leg, N (six values)'),
+    'accel_noise_std': ParameterSpec(0.0, 'accelerometer noise, standard deviation, m/s^2 or '
+                                     'rad/s^2', (0.0, 1.0e3)),
+    'noise_seed': ParameterSpec(0, 'noise seed'),
+    'publish_legs': ParameterSpec(True, 'publish the six leg WrenchStamped topics',
+                                  read_only=True),
+    'publish_imu': ParameterSpec(True, 'publish the base and payload Imu topics',
+                                 read_only=True),
+    'publish_frame': ParameterSpec(True, 'publish the compact sensor_frame topic',
+                                   read_only=True),
+    'wait_for_subscribers': ParameterSpec(0, 'before the first sample, wait until '
+                                          'sensor_frame has this many subscribers (a recorder '
+                                          'that must not miss sample 0)', (0, 100),
+                                          read_only=True),
+    'command_watchdog_samples': ParameterSpec(20, 'realtime: no fresh command for this many '
+                                              'samples drives the actuators to zero (0: '
+                                              'never), as the rig bridge does', (0, 1000000)),
+    'drop_legs': ParameterSpec([0], 'legs (1..6) whose force sensor is cut: their topic stops '
+                               'and their sensor_frame value is NaN; [0] = none. Settable live '
+                               '(fault tests)'),
+    'summary_file': ParameterSpec('', 'write a JSON run summary here when duration_s has run '
+                                  '(empty: none)', read_only=True),
+    'clock_every': ParameterSpec(1, 'lockstep: publish /clock every this many samples (0: '
+                                 'never)', (0, 100000), read_only=True),
+    **{f'excitation.{axis}.{field}': ParameterSpec(getattr(AxisExcitation(), field),
+                                                   f'{axis}: {text}')
+       for axis in AXES for field, text in _AXIS_FIELDS.items()},
+}
 
 
 def latency_summary(latency: RecentTimes) -> dict:
@@ -73,10 +115,6 @@ def latency_summary(latency: RecentTimes) -> dict:
     p50, p99 = latency.percentiles(50, 99)
     return {'latency_count': latency.count, 'latency_p50_ms': f'{p50 * 1e3:.3f}',
             'latency_p99_ms': f'{p99 * 1e3:.3f}', 'latency_max_ms': f'{latency.maximum * 1e3:.3f}'}
-
-
-def _range(low, high):
-    return [FloatingPointRange(from_value=float(low), to_value=float(high))]
 
 
 class PlantSimNode(Node):
@@ -92,67 +130,7 @@ class PlantSimNode(Node):
         self.stop = False                        # node_main's StopSignals, once serving
         self.submit = lambda change: change()   # in-process: replaced by the loop's hand-off
         self.sim_io = None                       # in-process: the SimLoopIO
-        p = self.declare_parameter
-        p('rig_file', '', ParameterDescriptor(type=_STRING, read_only=True,
-          description='true rig YAML (empty: the default rig)'))
-        p('sample_rate_hz', 10000.0, ParameterDescriptor(
-          type=_DOUBLE, read_only=True, description='sample rate, Hz',
-          floating_point_range=_range(1.0, 1.0e5)))
-        p('clock_mode', 'lockstep', ParameterDescriptor(
-          type=_STRING, read_only=True, description='lockstep or realtime'))
-        p('duration_s', 0.0, ParameterDescriptor(
-          type=_DOUBLE, read_only=True, floating_point_range=_range(0.0, 1.0e7),
-          description='simulated time to run, s; 0 runs until stopped. At the end the '
-                      'node holds zero force and exits'))
-        p('resend_timeout_s', 0.25, ParameterDescriptor(
-          type=_DOUBLE, floating_point_range=_range(0.001, 60.0),
-          description='lockstep: publish an unanswered sample again after this wall time, s'))
-        p('actuator_force_limit_n', 0.0, ParameterDescriptor(
-          type=_DOUBLE, floating_point_range=_range(0.0, 1.0e5),
-          description='actuator saturation, N (0: none)'))
-        p('extra_delay_samples', 0, ParameterDescriptor(
-          type=_INTEGER, read_only=True, integer_range=[IntegerRange(from_value=0,
-                                                                      to_value=100, step=1)],
-          description='extra whole samples before a command reaches the actuators'))
-        p('force_noise_std_n', 0.0, ParameterDescriptor(
-          type=_DOUBLE, floating_point_range=_range(0.0, 1.0e3),
-          description='force sensor noise, standard deviation, N'))
-        p('force_bias_n', [0.0] * 6, ParameterDescriptor(
-          type=_DOUBLE_ARRAY, description='force sensor bias per leg, N (six values)'))
-        p('accel_noise_std', 0.0, ParameterDescriptor(
-          type=_DOUBLE, floating_point_range=_range(0.0, 1.0e3),
-          description='accelerometer noise, standard deviation, m/s^2 or rad/s^2'))
-        p('noise_seed', 0, ParameterDescriptor(type=_INTEGER, description='noise seed'))
-        for name, text in (('publish_legs', 'the six leg WrenchStamped topics'),
-                           ('publish_imu', 'the base and payload Imu topics'),
-                           ('publish_frame', 'the compact sensor_frame topic')):
-            p(name, True, ParameterDescriptor(type=_BOOL, read_only=True,
-                                              description=f'publish {text}'))
-        p('wait_for_subscribers', 0, ParameterDescriptor(
-          type=_INTEGER, read_only=True, integer_range=[IntegerRange(from_value=0,
-                                                                      to_value=100, step=1)],
-          description='before the first sample, wait until sensor_frame has this many '
-                      'subscribers (a recorder that must not miss sample 0)'))
-        p('command_watchdog_samples', 20, ParameterDescriptor(
-          type=_INTEGER, integer_range=[IntegerRange(from_value=0, to_value=1000000, step=1)],
-          description='realtime: no fresh command for this many samples drives the '
-                      'actuators to zero (0: never), as the rig bridge does'))
-        p('drop_legs', [0], ParameterDescriptor(
-          type=ParameterType.PARAMETER_INTEGER_ARRAY,
-          description='legs (1..6) whose force sensor is cut: their topic stops and their '
-                      'sensor_frame value is NaN; [0] = none. Settable live (fault tests)'))
-        p('summary_file', '', ParameterDescriptor(
-          type=_STRING, read_only=True, description='write a JSON run summary here when '
-          'duration_s has run (empty: none)'))
-        p('clock_every', 1, ParameterDescriptor(
-          type=_INTEGER, read_only=True, integer_range=[IntegerRange(from_value=0,
-                                                                      to_value=100000, step=1)],
-          description='lockstep: publish /clock every this many samples (0: never)'))
-        defaults = AxisExcitation()
-        for axis in AXES:
-            for field, (kind, text) in _AXIS_FIELDS.items():
-                p(f'excitation.{axis}.{field}', getattr(defaults, field),
-                  ParameterDescriptor(type=kind, description=f'{axis}: {text}'))
+        declare_parameters(self, SIM_PARAMETERS)
 
         self.sample_rate_hz = self.get_parameter('sample_rate_hz').value
         self.clock_mode = self.get_parameter('clock_mode').value
@@ -189,6 +167,9 @@ class PlantSimNode(Node):
         self._clock_pub = self.create_publisher(Clock, topics.CLOCK_TOPIC, 10) \
             if self._clock_every else None
         self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS_TOPIC, 10)
+        # Only the rate: the simulated (true) rig may differ from the controller's model on
+        # purpose (model-error studies, ~/set_true_payload), so its name is not checked.
+        self._rig_announcement = announce_rig(self, '', self.sample_rate_hz)
         self.create_subscription(ActuatorCommand, topics.ACTUATOR_COMMAND_TOPIC,
                                  self._on_command, qos)
         self.create_service(SetPayload, '~/set_true_payload', self._on_set_true_payload)

@@ -1,0 +1,120 @@
+"""A controller and the rig it commands agree on the sample rate and the rig, or the
+controller does not command it (rig_info.py, docs/nodes.md).
+
+Over topics the rig process (iso_plant_sim, iso_daq_bridge) announces what it samples on the
+latched `rig_info` topic; a controller that disagrees answers every sample with zero force
+and safe_state, and says why in controller/status and /diagnostics. In one process (iso_rig)
+a disagreement refuses the start in one line.
+"""
+from __future__ import annotations
+
+import numpy as np
+import yaml
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+from conftest import installed_executable, start_udp_bridge
+from loop_probe import LoopProbe
+
+from iso_controller import topics
+from iso_controller.rig_info import rig_disagreement
+from iso_interfaces.msg import ActuatorCommand, RigInfo
+
+QOS = QoSProfile(depth=topics.SAMPLE_QUEUE_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def test_rig_disagreement_names_both_sides_and_the_fix():
+    info = RigInfo(source='iso_daq_bridge', rig_name='bench_rig', sample_rate_hz=1000.0)
+    rate = rig_disagreement(info, 'bench_rig', 10000.0)
+    assert '1000 Hz' in rate and '10000 Hz' in rate and 'sample_rate_hz' in rate
+    name = rig_disagreement(info, 'default_6ups', 1000.0)
+    assert "'bench_rig'" in name and "'default_6ups'" in name and 'rig_file' in name
+    assert rig_disagreement(info, 'bench_rig', 1000.0) is None
+    unnamed = RigInfo(source='iso_plant_sim', rig_name='', sample_rate_hz=1000.0)
+    assert rig_disagreement(unnamed, 'default_6ups', 1000.0) is None
+
+
+class CommandWatch:
+    """Every actuator_command and controller diagnostic the probe sees."""
+
+    def __init__(self, probe: LoopProbe):
+        self.commands, self.diagnostics = [], []
+        probe.node.create_subscription(ActuatorCommand, topics.ACTUATOR_COMMAND_TOPIC,
+                                       self.commands.append, QOS)
+        probe.node.create_subscription(
+            DiagnosticArray, topics.DIAGNOSTICS_TOPIC,
+            lambda m: self.diagnostics.extend(s for s in m.status
+                                              if s.name == 'iso_controller: loop'), 50)
+
+
+def test_a_simulator_at_another_rate_gets_zero_force_and_the_reason(ros_process,
+                                                                    rclpy_context):
+    probe = LoopProbe(rclpy_context, 1000, sample_rate_hz=1000.0)
+    watch = CommandWatch(probe)
+    ctl = ros_process([installed_executable('iso_controller', 'iso_controller_node'),
+                       '--ros-args', '-p', 'status_rate_hz:=20.0'])    # 10 kHz, its default
+    probe.wait_for_publisher(topics.ACTUATOR_COMMAND_TOPIC)
+    sim = ros_process([installed_executable('iso_plant_sim', 'iso_plant_sim'), '--ros-args',
+                       '-p', 'sample_rate_hz:=1000.0', '-p', 'duration_s:=0.2',
+                       '-p', 'wait_for_subscribers:=1', '-p', 'excitation.z.kind:=sine',
+                       '-p', 'excitation.z.amplitude:=0.5'])
+    probe.spin_until(lambda: sim.poll() is not None, 60.0, 'the simulator to run 200 samples')
+    assert sim.poll() == 0, sim.tail()
+    probe.spin_until(lambda: probe.status is not None and probe.status.fault, 10.0,
+                     'a controller status naming the refusal')
+    assert '1000 Hz' in probe.status.fault and '10000 Hz' in probe.status.fault
+    assert probe.status.safe_state
+    probe.spin_until(lambda: any(d.level == DiagnosticStatus.ERROR for d in watch.diagnostics),
+                     10.0, 'diagnostics at ERROR')
+    error = next(d for d in watch.diagnostics if d.level == DiagnosticStatus.ERROR)
+    assert error.message.startswith('REFUSED, zero force')
+    values = {kv.key: kv.value for kv in error.values}
+    assert values['rig_check'] == 'refused'
+    # Lockstep ran to its end only because every sample was answered, each with zero force.
+    assert len(watch.commands) >= 200
+    assert all(c.safe_state and not np.any(c.force) for c in watch.commands)
+    assert 'refusing to command the rig' in ctl.output()
+    assert ctl.poll() is None
+    probe.close()
+
+
+def test_a_bridge_of_another_rig_is_refused_and_one_of_this_rig_is_not(ros_process,
+                                                                      rclpy_context):
+    probe = LoopProbe(rclpy_context, 10)
+    watch = CommandWatch(probe)
+    start_udp_bridge(ros_process, '-p', 'sample_rate_hz:=10000.0', '-p', 'rig_name:=bench_rig')
+    ros_process([installed_executable('iso_controller', 'iso_controller_node'),
+                 '--ros-args', '-p', 'status_rate_hz:=20.0', '-p', 'input:=frame'])
+    probe.spin_until(lambda: any(kv.key == 'rig_check' and kv.value == 'refused'
+                                 for d in watch.diagnostics for kv in d.values),
+                     20.0, "the controller refusing the bridge's rig")
+    assert "'bench_rig'" in probe.status.fault and "'default_6ups'" in probe.status.fault
+    probe.close()
+
+
+def test_a_bridge_that_agrees_is_commanded(ros_process, rclpy_context):
+    probe = LoopProbe(rclpy_context, 10)
+    watch = CommandWatch(probe)
+    start_udp_bridge(ros_process, '-p', 'sample_rate_hz:=10000.0',
+                     '-p', 'rig_name:=default_6ups')
+    ros_process([installed_executable('iso_controller', 'iso_controller_node'),
+                 '--ros-args', '-p', 'status_rate_hz:=20.0', '-p', 'input:=frame'])
+    probe.spin_until(lambda: any(kv.key == 'rig_check' and kv.value == 'agrees'
+                                 for d in watch.diagnostics for kv in d.values),
+                     20.0, 'the controller accepting the bridge')
+    assert not probe.status.fault
+    probe.close()
+
+
+def test_iso_rig_refuses_to_start_for_another_rig_in_one_line(ros_process, tmp_path):
+    params = tmp_path / 'rig.yaml'
+    params.write_text(yaml.safe_dump({
+        'iso_controller': {'ros__parameters': {'sample_rate_hz': 10000.0}},
+        'iso_daq_bridge': {'ros__parameters': {'sample_rate_hz': 10000.0, 'udp_port': 0,
+                                               'rig_name': 'bench_rig'}}}))
+    rig = ros_process([installed_executable('iso_daq_bridge', 'iso_rig'), '--ros-args',
+                       '--params-file', str(params)])
+    assert rig.popen.wait(timeout=30) == 2
+    out = rig.output()
+    assert 'cannot start' in out and "'bench_rig'" in out and 'rig_file' in out
+    assert 'Traceback' not in out
