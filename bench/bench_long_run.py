@@ -20,7 +20,8 @@ Reported:
     process (sample stamp -> arrival here) per block, exact per-block windows; it adds a
     third process's work per sample, so it is off by default;
   * the totals of the simulator's `done:` line: published, missing, late, watchdog trips.
-Nothing asserted; test/test_long_run_short.py runs long_run() for 25 s and asserts on it.
+Nothing asserted; long_run() is test/helpers/run_harness.py's, and
+test/test_long_run_short.py runs it for 25 s and asserts on it.
 """
 from __future__ import annotations
 
@@ -29,153 +30,13 @@ import os
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
-import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_loop import (CONFIG, Monitor, bench_process, cpu_seconds, executable, load_text,  # noqa: E402
-                        read_summary, rss_mb, summary_file, wait_for_output)
-
-RATE_HZ = 1000.0            # config/sim_realtime.yaml
-
-
-class CommandProbe:
-    """Arrival time (CLOCK_REALTIME ns) of each ActuatorCommand against its sample stamp."""
-
-    def __init__(self, node, capacity):
-        from iso_controller import topics
-        from iso_interfaces.msg import ActuatorCommand
-        from rclpy.qos import QoSProfile, ReliabilityPolicy
-        self.stamp_ns = np.zeros(capacity, dtype=np.int64)
-        self.recv_ns = np.zeros(capacity, dtype=np.int64)
-        self.count = 0
-        qos = QoSProfile(depth=topics.SAMPLE_QUEUE_DEPTH,
-                         reliability=ReliabilityPolicy.RELIABLE)
-        node.create_subscription(ActuatorCommand, topics.ACTUATOR_COMMAND_TOPIC,
-                                 self._on_command, qos)
-
-    def _on_command(self, msg):
-        i = self.count
-        if i < self.stamp_ns.size:
-            self.recv_ns[i] = time.time_ns()
-            self.stamp_ns[i] = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-            self.count = i + 1
-
-    def latency_ms(self, t0_ns, t1_ns):
-        """Latencies (ms) of the commands for samples stamped in [t0_ns, t1_ns)."""
-        s, r = self.stamp_ns[:self.count], self.recv_ns[:self.count]
-        keep = (s >= t0_ns) & (s < t1_ns)
-        return (r[keep] - s[keep]) / 1e6
-
-
-def long_run(start, exes, seconds, monitor, warmup=5.0, force_limit=50.0, probe=None,
-             block_s=None, progress=None):
-    """Run the free-running loop for `seconds` and return its figures (a dict).
-
-    start(cmd, name) starts a process and returns an object with pid, poll(), output(),
-    stop() (bench_loop.bench_process, or the tests' ros_process fixture); exes = {'sim': path,
-    'controller': path}; monitor = bench_loop.Monitor; probe = CommandProbe or None.
-    """
-    if block_s is None:
-        block_s = 60.0 if seconds >= 120 else seconds / 3.0
-    controller = start([exes['controller'], '--ros-args', '--params-file',
-                        CONFIG / 'sim_realtime.yaml',
-                        '-p', f'force_limit_n:={float(force_limit)!r}'], 'iso_controller_node')
-    wait_for_output(controller, 'control of rig')
-    summary = summary_file()
-    sim = start([exes['sim'], '--ros-args', '--params-file', CONFIG / 'sim_realtime.yaml',
-                 '-p', f'duration_s:={float(seconds)!r}',
-                 '-p', 'wait_for_subscribers:=1', '-p', f'summary_file:={summary}'],
-                'iso_plant_sim')
-    wait_for_output(sim, 'realtime simulation')
-    memory = []            # (s since the first sample, sim MB, controller MB)
-    cpu0 = {}
-    state = {'first': None, 'next_rss': 0.0, 'alive_at_end': None}
-
-    def tick():
-        now = time.monotonic()
-        if state['first'] is None:
-            if not monitor.sim_diags:
-                return sim.poll() is None
-            # the first diagnostics message comes 1 s into the sampling
-            state['first'] = monitor.sim_diags[0][0] - monitor.sim_diags[0][1]['sample'] / RATE_HZ
-        if now >= state['next_rss']:
-            state['next_rss'] = now + 1.0
-            s, c = rss_mb(sim.pid), rss_mb(controller.pid)
-            if s is not None and c is not None and sim.poll() is None:
-                memory.append((now - state['first'], s, c))
-                state['alive_at_end'] = controller.poll() is None
-                if not cpu0 and now - state['first'] >= warmup:
-                    cpu0.update(t=now, sim=cpu_seconds(sim.pid), ctrl=cpu_seconds(controller.pid))
-                if cpu0:
-                    cpu0.update(t1=now, sim1=cpu_seconds(sim.pid) or cpu0['sim'],
-                                ctrl1=cpu_seconds(controller.pid) or cpu0['ctrl'])
-                if progress is not None:
-                    progress(memory[-1])
-        return sim.poll() is None
-
-    monitor.spin_for(seconds + 90.0, tick, period=0.1)
-    monitor.spin_for(0.5)
-    controller_alive = controller.poll() is None
-    sim_rc = sim.poll()
-    sim_log = sim.output()
-    sim.stop()
-    controller.stop()
-    done = read_summary(summary)
-    if done is None or not memory:
-        raise RuntimeError(f'long run incomplete (simulator exit {sim_rc}):\n{sim_log[-3000:]}')
-
-    mem = np.array(memory)
-    after_warmup = mem[np.searchsorted(mem[:, 0], warmup)] if mem[-1, 0] >= warmup else mem[0]
-    diags = [(t - state['first'], v) for t, v in monitor.sim_diags]
-    blocks = []
-    edges = np.arange(0.0, seconds + 1e-9, block_s)
-    if edges[-1] < seconds - 1e-6:
-        edges = np.append(edges, seconds)
-    prev = {'missing': 0.0, 'late': 0.0}
-    # the stamps are start + n / rate (CLOCK_REALTIME); the smallest answered is ~sample 0
-    origin_ns = int(probe.stamp_ns[:probe.count].min()) if probe is not None and probe.count \
-        else 0
-    for b0, b1 in zip(edges[:-1], edges[1:]):
-        inside = [v for _, v in diags if b0 * RATE_HZ < v['sample'] <= b1 * RATE_HZ + 1]
-        last = inside[-1] if inside else None
-        if b1 >= seconds - 1e-6:                  # the run's end: the done line's figures
-            last = {**(last or {}), **{k: v for k, v in done.items()},
-                    'latency_p50_ms': done.get('latency_p50_ms', float('nan')),
-                    'latency_p99_ms': done.get('latency_p99_ms', float('nan'))}
-        block = {'t0': b0, 't1': b1}
-        if last is not None:
-            block.update(p50=last.get('latency_p50_ms', float('nan')),
-                         p99=last.get('latency_p99_ms', float('nan')),
-                         missing=last['missing'] - prev['missing'],
-                         late=last['late'] - prev['late'])
-            prev = {'missing': last['missing'], 'late': last['late']}
-        m = mem[(mem[:, 0] > b0) & (mem[:, 0] <= b1)]
-        if m.size:
-            block.update(rss_sim=m[-1, 1], rss_ctrl=m[-1, 2])
-        if probe is not None and probe.count:
-            lat = probe.latency_ms(origin_ns + int(b0 * 1e9), origin_ns + int(b1 * 1e9))
-            if lat.size:
-                block.update(probe_p50=float(np.median(lat)),
-                             probe_p99=float(np.percentile(lat, 99)), probe_n=int(lat.size))
-        blocks.append(block)
-    wall = cpu0.get('t1', 0) - cpu0.get('t', 0)
-    return {
-        'seconds': seconds, 'warmup': warmup, 'force_limit': force_limit, 'done': done,
-        'expected_samples': int(round(seconds * RATE_HZ)),
-        'rss_warmup': {'sim': after_warmup[1], 'controller': after_warmup[2]},
-        'rss_end': {'sim': mem[-1, 1], 'controller': mem[-1, 2]},
-        'rss_growth': {'sim': mem[-1, 1] - after_warmup[1],
-                       'controller': mem[-1, 2] - after_warmup[2]},
-        'memory': mem, 'blocks': blocks,
-        'cpu': {'sim': 100 * (cpu0['sim1'] - cpu0['sim']) / wall,
-                'controller': 100 * (cpu0['ctrl1'] - cpu0['ctrl']) / wall} if wall > 0 else {},
-        'sim_exit': sim_rc, 'controller_alive': controller_alive,
-        'controller_alive_at_last_sample': state['alive_at_end'],
-    }
-
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / 'test' / 'helpers'))
+from bench_loop import bench_process, executable  # noqa: E402
+from run_harness import RATE_HZ, CommandProbe, Monitor, load_text, long_run  # noqa: E402
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])

@@ -32,12 +32,12 @@ standard topic published, plus the two-process frame path without the standard t
 
 Prints medians over --repeats runs and the machine's load. Targets (issue 3): 2 kHz
 free-running with no missed samples and p99 <= 0.5 ms; lockstep >= 2000 steps/s.
-Nothing asserted. bench/bench_long_run.py uses the helpers here.
+Nothing asserted. The harness (Monitor, /proc figures, the run summary) is
+test/helpers/run_harness.py, shared with the tests.
 """
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import shutil
 import statistics
@@ -49,11 +49,10 @@ from pathlib import Path
 
 from iso_plant_sim.processes import NodeProcess
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
-CONFIG = REPO_ROOT / 'config'
-CLK_TCK = os.sysconf('SC_CLK_TCK')
-PAGE = os.sysconf('SC_PAGE_SIZE')
-SIM_STATUS_NAME = 'iso_plant_sim: loop'
+# The measurement harness is the test suite's (test/helpers/run_harness.py).
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / 'test' / 'helpers'))
+from run_harness import (CONFIG, Monitor, cpu_seconds, load_text, read_summary,  # noqa: E402,F401
+                         rss_mb, summary_file, wait_for_output)
 
 
 # -- processes ------------------------------------------------------------------------------
@@ -69,126 +68,6 @@ def executable(name):
     if path is None:
         sys.exit(f'{name}: not on PATH (make setup; source env.sh)')
     return path
-
-
-def wait_for_output(proc, text, timeout=30.0):
-    """proc.wait_for_output, its timeout as the RuntimeError the bench reports per run."""
-    try:
-        proc.wait_for_output(text, timeout)
-    except TimeoutError as error:
-        raise RuntimeError(str(error)) from None
-
-
-# -- /proc ------------------------------------------------------------------------------------
-def cpu_seconds(pid):
-    """utime + stime of a process, s (None once it has gone)."""
-    try:
-        fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
-    except (FileNotFoundError, ProcessLookupError):
-        return None
-    return (int(fields[11]) + int(fields[12])) / CLK_TCK   # fields 14, 15 of stat(5)
-
-
-def rss_mb(pid):
-    """VmRSS of a process, MB (None once it has gone)."""
-    try:
-        for line in Path(f'/proc/{pid}/status').read_text().splitlines():
-            if line.startswith('VmRSS:'):
-                return int(line.split()[1]) / 1024.0
-    except (FileNotFoundError, ProcessLookupError):
-        return None
-    return None
-
-
-def load_text():
-    one, five, fifteen = os.getloadavg()
-    return f'load average {one:.2f}, {five:.2f}, {fifteen:.2f} ({os.cpu_count()} cores)'
-
-
-# -- the simulator's figures -----------------------------------------------------------------
-def summary_file() -> Path:
-    """A fresh path for the simulator's JSON run summary (its summary_file parameter)."""
-    return Path(tempfile.mkdtemp(prefix='iso_bench_')) / 'sim_summary.json'
-
-
-def read_summary(path):
-    """The simulator's run summary (None if it wrote none: the run did not finish)."""
-    try:
-        return json.loads(Path(path).read_text())
-    except (OSError, ValueError):
-        return None
-
-
-class Monitor:
-    """The orchestrator's node: the simulator's /diagnostics (1 Hz) and controller/status
-    (10 Hz); nothing on the per-sample topics, so it adds no per-sample work."""
-
-    def __init__(self, name='loop_bench', events_executor=False):
-        import rclpy
-        from diagnostic_msgs.msg import DiagnosticArray
-        from iso_controller import topics
-        from iso_interfaces.msg import ControllerStatus
-        from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
-
-        self._rclpy = rclpy
-        self.context = Context()
-        rclpy.init(context=self.context)
-        self.node = rclpy.create_node(name, context=self.context)
-        if events_executor:            # cheaper per message (bench_long_run's probe)
-            from rclpy.experimental import EventsExecutor
-            self.executor = EventsExecutor(context=self.context)
-        else:
-            self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.sim_diags = []       # (monotonic receive time, {key: value})
-        self.status = None
-        self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS_TOPIC,
-                                      self._on_diag, 50)
-        self.node.create_subscription(ControllerStatus, topics.CONTROLLER_STATUS_TOPIC,
-                                      self._on_status, 10)
-
-    def _on_diag(self, msg):
-        now = time.monotonic()
-        for status in msg.status:
-            if status.name == SIM_STATUS_NAME:
-                values = {}
-                for kv in status.values:
-                    try:
-                        values[kv.key] = float(kv.value)
-                    except ValueError:
-                        values[kv.key] = kv.value
-                self.sim_diags.append((now, values))
-
-    def _on_status(self, msg):
-        self.status = msg
-
-    def reset(self):
-        self.sim_diags = []
-        self.status = None
-
-    def spin_for(self, seconds, every=None, period=0.25):
-        """Serve callbacks for `seconds`; call every() each `period` s (False stops)."""
-        end = time.monotonic() + seconds
-        next_call = time.monotonic()
-        while time.monotonic() < end:
-            self.executor.spin_once(timeout_sec=min(0.05, max(0.0, end - time.monotonic())))
-            if every is not None and time.monotonic() >= next_call:
-                next_call += period
-                if every() is False:
-                    return False
-        return True
-
-    def first_diag_after(self, sample):
-        for t, values in self.sim_diags:
-            if values.get('sample', 0) >= sample:
-                return t, values
-        return None
-
-    def close(self):
-        self.executor.shutdown()
-        self.node.destroy_node()
-        self._rclpy.try_shutdown(context=self.context)
 
 
 # -- one run ---------------------------------------------------------------------------------

@@ -7,19 +7,14 @@ and no unbounded latency growth (the last third's p50 within 3x of the first thi
 below 0.5 s, at a subscriber on actuator_command in this process: a queue filling up
 would give seconds; the load alone moves it by 10x). Missed samples are counted and
 reported (-rA shows them), not asserted: they depend on the load. bench/bench_long_run.py
-is the full-length version.
+is the full-length version; both run run_harness.long_run.
 """
 from __future__ import annotations
 
-import sys
-
 import pytest
 
-from conftest import REPO_ROOT, installed_executable
-
-sys.path.insert(0, str(REPO_ROOT / 'bench'))
-from bench_long_run import CommandProbe, RATE_HZ, long_run  # noqa: E402
-from bench_loop import Monitor  # noqa: E402
+from conftest import installed_executable
+from run_harness import RATE_HZ, CommandProbe, Monitor, long_run
 
 SECONDS = 25.0
 WARMUP = 5.0

@@ -73,3 +73,15 @@ def test_no_module_reads_another_objects_underscored_names():
                               for alias in node.names
                               if alias.name.startswith('_') and not alias.name.startswith('__')]
     assert not offenders, offenders
+
+
+def test_no_test_or_package_imports_the_benchmarks():
+    """Benchmarks may change freely: the suite and the packages never import bench/ (the
+    shared measurement harness is test/helpers/run_harness.py)."""
+    import re
+    uses_bench = re.compile(r"""(['"]bench['"]|from bench_|import bench_)""")
+    offenders = [str(path.relative_to(REPO_ROOT)) for path in tracked_files()
+                 if path.suffix == '.py' and path.parts[len(REPO_ROOT.parts)] in ('test', 'src')
+                 and path.resolve() != Path(__file__).resolve()
+                 and uses_bench.search(path.read_text(errors='replace'))]
+    assert not offenders, f'these import bench/: {offenders}'
