@@ -12,6 +12,7 @@ iso_daq_bridge:
     command_timeout_s: 0.05       # s; a lockstep frame unanswered this long gets a HOLD
     stamp_source: target          # target (timestamp field) | sequence (sample_stamp_ns)
     stamp_offset_ns: 0            # ns added to every stamp
+    sequence_jump_samples: 10000  # further ahead is a wild sequence, dropped unless the next frame confirms it
     bias_window_samples: -1       # start-up bias window, samples; -1 = the calibration's
     publish_standard_topics: true # the six WrenchStamped and two Imu beside sensor_frame
     standard_topics_every: 1      # publish the standard topics for every N-th sample (sequence % N == 0)

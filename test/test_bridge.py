@@ -134,7 +134,7 @@ def test_malformed_frames_are_counted_and_dropped(bridge):
     rng = np.random.default_rng(1)
     garbage = b'\x00JNK' + rng.bytes(60)
     bad = [good[:20], garbage, b'XXXX' + good[4:],
-           good[:4] + (2).to_bytes(2, 'little') + good[6:],     # version 2
+           good[:4] + (3).to_bytes(2, 'little') + good[6:],     # version 3
            good[:-4],                                            # wrong length
            protocol.encode_sensor(w + 6, 0, np.zeros(17), 1),    # 17 channels
            protocol.encode_sensor(w + 6, 0, np.full(CHANNELS, math.nan), 1),
@@ -193,20 +193,27 @@ def test_command_path_volts_refusals_and_clipping(bridge):
     assert got[0].flags == 0
     h.send(h.frame(w + 2))
     assert h.spin_until(lambda: len(h.frames) >= 2)
-    h.command((w + 2) * 1_000_000, [5000.0, -5000.0, 0, 0, 0, 0], safe=True)
+    h.command((w + 2) * 1_000_000, [5000.0, -5000.0, 0, 0, 0, 0])
     got = h.commands(0.5)
     assert len(got) == 1
     np.testing.assert_allclose(got[0].values, [10.0, -10.0, 0, 0, 0, 0])   # clipped
-    assert got[0].flags & protocol.FLAG_SAFE
+    assert got[0].flags == 0
     # a duplicate of an answered frame: the same answer again, nothing published
     h.send(h.frame(w + 2))
     again = h.commands(0.5)
     assert len(again) == 1 and again[0].answered_sequence == w + 2
     assert len(h.frames) == 2
-    s = latest_status(h, lambda s: s.commands_received >= 4)
-    assert (s.commands_refused, s.commands_unmatched, s.commands_applied) == (1, 1, 2)
+    # SAFE means zero at the outputs, whatever forces come with the controller's safe_state
+    h.send(h.frame(w + 3))
+    assert h.spin_until(lambda: len(h.frames) >= 3)
+    h.command((w + 3) * 1_000_000, [240.0, -120.0, 0, 0, 0, 0], safe=True)
+    got = h.commands(0.5)
+    assert len(got) == 1 and got[0].flags == protocol.FLAG_SAFE
+    np.testing.assert_array_equal(got[0].values, np.zeros(6))
+    s = latest_status(h, lambda s: s.commands_received >= 5)
+    assert (s.commands_refused, s.commands_unmatched, s.commands_applied) == (1, 1, 3)
     assert s.outputs_clipped == 1
-    np.testing.assert_allclose(s.last_output_v, [10.0, -10.0, 0, 0, 0, 0])
+    np.testing.assert_allclose(s.last_output_v, np.zeros(6))
     refused = [st for d in h.diags for st in d.status
                if st.name == 'iso_daq_bridge: actuator output'
                and st.level == DiagnosticStatus.ERROR and 'non-finite' in st.message]

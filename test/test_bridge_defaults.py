@@ -12,7 +12,8 @@ from iso_daq_bridge.bridge_node import PARAMETERS
 def test_the_node_takes_the_engine_defaults():
     engine = BridgeConfig()
     for name in ('sample_rate_hz', 'watchdog_samples', 'slew_limit_v_per_s',
-                 'late_threshold_s', 'command_timeout_s', 'stamp_source', 'stamp_offset_ns'):
+                 'late_threshold_s', 'command_timeout_s', 'stamp_source', 'stamp_offset_ns',
+                 'sequence_jump_samples'):
         assert PARAMETERS[name].default == getattr(engine, name), name
 
 

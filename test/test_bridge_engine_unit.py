@@ -150,9 +150,9 @@ def test_command_for_the_newest_sample_is_converted_clipped_and_applied():
     sample, _ = feed(eng, 2)
     np.testing.assert_allclose(sample.applied_force, forces(24.0))
     # beyond the +-10 V output range: clipped and counted
-    (out,) = eng.on_command(stamp(2), forces(5000.0), True, 0.0)
+    (out,) = eng.on_command(stamp(2), forces(5000.0), False, 0.0)
     np.testing.assert_allclose(out.volts, np.full(6, 10.0))
-    assert out.flags == protocol.FLAG_SAFE            # the controller's safe_state
+    assert out.flags == 0
     s = eng.status()
     assert (s['commands_received'], s['commands_applied'], s['commands_sent'],
             s['outputs_clipped']) == (2, 2, 2, 1)
@@ -258,10 +258,10 @@ def test_an_unanswered_lockstep_frame_is_answered_with_hold_after_the_timeout():
     np.testing.assert_allclose(hold.volts, np.full(6, 24.0 * V_PER_N))   # previous output
     assert eng.on_tick(10.2) == []                    # answered once
     assert eng.status()['commands_missed'] == 1
-    # the controller's own answer, late, still wins over the bridge's HOLD
-    (out,) = eng.on_command(stamp(1), forces(48.0), False, 10.3)
-    np.testing.assert_allclose(out.volts, np.full(6, 48.0 * V_PER_N))
-    assert eng.status()['commands_stale'] == 0
+    # One answer per sample: the controller's own answer, late, is not sent after the
+    # HOLD (the target has moved on with it); it is counted stale
+    assert eng.on_command(stamp(1), forces(48.0), False, 10.3) == []
+    assert eng.status()['commands_stale'] == 1
 
 
 def test_no_hold_when_the_command_comes_in_time_or_the_timeout_is_off():
@@ -289,20 +289,24 @@ def test_engine_watchdog_zeroes_the_outputs_after_n_samples_and_a_command_resume
         assert feed(eng, seq)[1] == []
     assert eng.state == 'running'
     eng.on_command(stamp(9), forces(24.0), False, 0.0)
-    assert feed(eng, 10)[1] == [] and feed(eng, 11)[1] == []
-    sample, (zero,) = feed(eng, 12)                   # 3rd sample without a command
+    assert all(feed(eng, n)[1] == [] for n in (10, 11, 12))   # 3 samples on command 9
+    sample, (zero,) = feed(eng, 13)                   # the 4th: more than 3 since sample 9
     assert sample is not None                         # still published
     assert (zero.answered_sequence, zero.flags) == (
-        12, protocol.FLAG_WATCHDOG | protocol.FLAG_SAFE)
+        13, protocol.FLAG_WATCHDOG | protocol.FLAG_SAFE)
     np.testing.assert_array_equal(zero.volts, np.zeros(6))
     assert eng.state == 'watchdog'
-    assert len(feed(eng, 13)[1]) == 1                 # every sample, while it lasts
+    assert len(feed(eng, 14)[1]) == 1                 # every sample, while it lasts
     s = eng.status()
     assert (s['watchdog_active'], s['watchdog_trips']) == (True, 1)
     assert eng.counters['watchdog_zero_outputs'] == 2
-    # a fresh command for the newest sample: applied, the watchdog re-armed
-    (out,) = eng.on_command(stamp(13), forces(24.0), False, 0.0)
-    assert out.flags == 0 and eng.state == 'running'
+    # the controller answers sample 14, which already has its (zero) answer: not sent (one
+    # answer per sample) but the watchdog re-arms, so sample 15 is commanded again
+    assert eng.on_command(stamp(14), forces(24.0), False, 0.0) == []
+    assert eng.state == 'running'
+    assert feed(eng, 15)[1] == []
+    (out,) = eng.on_command(stamp(15), forces(24.0), False, 0.0)
+    assert out.flags == 0
     np.testing.assert_allclose(out.volts, np.full(6, 24.0 * V_PER_N))
 
 
@@ -395,27 +399,49 @@ def test_watchdog_refuses_a_limit_below_one():
 
 def test_watchdog_never_trips_before_the_first_command():
     w = Watchdog(3)
-    assert not any(w.sample() for _ in range(100))
-    assert (w.trips, w.since_command, w.armed) == (0, 100, False)
+    assert not any(w.sample(n) for n in range(100))
+    assert (w.trips, w.armed) == (0, False)
 
 
-def test_watchdog_trips_at_the_nth_sample_once_and_re_arms_on_a_fresh_command():
+def test_watchdog_counts_target_samples_from_the_last_commanded_one():
+    """Commanded sample 10: samples 11..13 are within a limit of 3, 14 trips; the count is
+    the target's sequence, so a command that arrives late does not stretch the bound."""
     w = Watchdog(3)
-    w.fresh()
-    assert [w.sample() for _ in range(5)] == [False, False, True, True, True]
+    w.fresh(10)
+    assert [w.sample(n) for n in range(11, 16)] == [False, False, False, True, True]
     assert (w.tripped, w.trips, w.since_command) == (True, 1, 5)
-    w.fresh()
-    assert (w.tripped, w.since_command) == (False, 0)
-    assert [w.sample() for _ in range(3)] == [False, False, True]
+    w.fresh(15)
+    assert not w.tripped
+    assert [w.sample(n) for n in range(16, 20)] == [False, False, False, True]
     assert w.trips == 2
 
 
-def test_watchdog_of_one_sample_trips_on_every_sample_without_a_command():
+def test_watchdog_bound_holds_whatever_the_controller_latency():
+    """The answer to sample k arrives while the target is at k + 4 (a slow controller): with
+    a limit of 3 every sample is too far from its command, however regularly they come."""
+    w = Watchdog(3)
+    tripped = []
+    for n in range(20):
+        if n >= 4:
+            w.fresh(n - 4)
+        tripped.append(w.sample(n))
+    assert all(tripped[5:])
+
+
+def test_watchdog_of_one_sample_trips_when_a_sample_goes_unanswered():
     w = Watchdog(1)
-    w.fresh()
-    assert w.sample() and w.trips == 1
-    w.fresh()
-    assert w.sample() and w.trips == 2
+    w.fresh(0)
+    assert not w.sample(1)
+    assert w.sample(2) and w.trips == 1
+    w.fresh(2)
+    assert not w.sample(3)
+
+
+def test_watchdog_restart_forgets_the_old_session():
+    w = Watchdog(3)
+    w.fresh(1000)
+    w.restart()
+    assert not any(w.sample(n) for n in range(10))      # new session from 0, no command yet
 
 
 def test_a_lockstep_frame_reports_the_answer_to_the_previous_one_as_applied():

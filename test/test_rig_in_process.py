@@ -19,6 +19,7 @@ import signal
 import time
 
 import numpy as np
+import pytest
 
 from batch_probe import BatchProbe
 from conftest import installed_executable, start_udp_bridge
@@ -101,9 +102,11 @@ def test_lockstep_in_process_equals_the_offline_engine_and_controller(
                                   ControllerSettings(sample_rate_hz=LOCK_RATE))
     volts = np.empty((LOCK_SAMPLES, calibration.output_count))
     commands = np.empty((LOCK_SAMPLES, 6))
+    held = np.zeros(calibration.output_count)       # the target's read-back (protocol v2)
     for n in range(LOCK_SAMPLES):
         frame = protocol.SensorFrame(n, n * 100_000, record['raw'][n].astype(float), 1,
-                                     protocol.FLAG_LOCKSTEP)
+                                     protocol.FLAG_LOCKSTEP, held, 2)
+        held = record['applied_v'][n].astype(np.float32).astype(float)
         sample, _ = engine.on_sensor(frame, 0, 0.0)
         commands[n] = controller.step(sample.leg_force, sample.applied_force)
         out, = engine.answer(1, n, commands[n], False)
@@ -111,6 +114,26 @@ def test_lockstep_in_process_equals_the_offline_engine_and_controller(
     scale = np.max(np.abs(volts))
     assert np.max(np.abs(record['applied_v'] - volts)) / scale < 1e-9
     assert np.max(np.abs(got['command'] - commands)) / np.max(np.abs(commands)) < 1e-9
+
+
+@pytest.mark.parametrize('version', [1, 2])
+def test_both_protocol_versions_close_the_loop_and_v2_reads_the_outputs_back(
+        ros_process, tmp_path, version):
+    summary_file = tmp_path / 'rig_summary.json'
+    rig, port = start_rig(ros_process, tmp_path, 2000.0,
+                          controller={'loop_delay_samples': 0},
+                          bridge={'bias_window_samples': 10, 'command_timeout_s': 0.0,
+                                  'loop.summary_file': str(summary_file)})
+    emulator = start_emulator(ros_process, port, '--mode', 'lockstep', '--rate-hz', '2000',
+                              '--samples', '500', '--excitation', 'sine', '--amplitude',
+                              '0.1', '--protocol-version', str(version))
+    assert emulator.popen.wait(timeout=60) == 0, emulator.tail()
+    assert rig.stop() == 0, rig.tail()
+    bridge = json.loads(summary_file.read_text())['bridge']
+    assert bridge['protocol_version'] == version
+    assert bridge['samples_published'] == 490 and bridge['commands_applied'] == 490
+    # v2: every published sample's applied force is the target's read-back; v1: inferred
+    assert bridge['readback_samples'] == (500 if version == 2 else 0)
 
 
 # -- free-running ----------------------------------------------------------------------------
@@ -143,8 +166,13 @@ def test_free_running_in_process_accounts_for_every_sample(ros_process, tmp_path
 
     summary = json.loads(summary_file.read_text())
     target = json.loads(stats.read_text())
-    # The loop: every sample it saw answered or counted as missed; nothing lost to ROS.
-    assert summary['samples'] == summary['answered'] + summary['missed']
+    # The loop: every sample it saw answered, or counted as missed, or already answered by
+    # the bridge (its watchdog zeroes a sample more than watchdog_samples after the last
+    # commanded one, and one answer per sample: the loop's then goes unsent, counted stale);
+    # nothing lost to ROS.
+    assert summary['samples'] == (summary['answered'] + summary['missed']
+                                  + summary['write_failures'])
+    assert summary['write_failures'] <= summary['bridge']['commands_stale']
     assert summary['samples'] >= FREE_SAMPLES - 200 - summary['bridge']['missing_samples'] - 5
     assert summary['records_lost'] == 0
     # The target: every sample it took answered within its period or counted missing.

@@ -45,7 +45,10 @@ class BridgeConfig:
     late_threshold_s: a frame arriving this much behind the target's clock is late (0: off);
     command_timeout_s: lockstep frame unanswered this long -> answered with a HOLD frame;
     stamp_source: 'target' (stamp = target timestamp + offset) or 'sequence' (stamp =
-    sample_stamp_ns(sequence, sample_rate_hz, offset)); stamp_offset_ns: ns."""
+    sample_stamp_ns(sequence, sample_rate_hz, offset)); stamp_offset_ns: ns;
+    sequence_jump_samples: a sequence more than this many samples ahead is taken for a
+    corrupt one (dropped) unless the next frame continues from it (then the stream
+    resynchronises there)."""
 
     sample_rate_hz: float = 1000.0
     watchdog_samples: int = 20
@@ -55,6 +58,7 @@ class BridgeConfig:
     stamp_source: str = 'target'
     stamp_offset_ns: int = 0
     bias_window: int | None = None      # None: the calibration file's
+    sequence_jump_samples: int = 10000
 
     def check(self) -> None:
         if not (math.isfinite(self.sample_rate_hz) and self.sample_rate_hz > 0):
@@ -68,6 +72,9 @@ class BridgeConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f'{name} must be >= 0, got {value}')
+        if self.sequence_jump_samples < 1:
+            raise ValueError(f'sequence_jump_samples must be >= 1, got '
+                             f'{self.sequence_jump_samples}')
         if self.bias_window is not None and self.bias_window < 0:
             raise ValueError(f'bias_window must be >= 0, got {self.bias_window}')
 
@@ -92,7 +99,10 @@ class Sample:
         self.session = session
 
 
-Output = collections.namedtuple('Output', 'answered_sequence session volts flags')
+#: One command frame to send: the sample it answers, the volts, the flags, and the protocol
+#: version of the frame it answers (a target gets its answers in the version it speaks).
+Output = collections.namedtuple('Output', 'answered_sequence session volts flags version',
+                                defaults=(protocol.VERSION,))
 
 
 class BridgeEngine:
@@ -107,7 +117,8 @@ class BridgeEngine:
         self.file_calibration = calibration
         self.calibration = calibration
         self.bias = BiasEstimator(calibration, config.bias_window)
-        self.monitor = StreamMonitor(int(config.late_threshold_s * 1e9))
+        self.monitor = StreamMonitor(int(config.late_threshold_s * 1e9),
+                                     config.sequence_jump_samples)
         self.watchdog = Watchdog(config.watchdog_samples)
         self.limiter = OutputLimiter(calibration.output_low, calibration.output_high,
                                      config.sample_rate_hz, config.slew_limit_v_per_s)
@@ -117,6 +128,7 @@ class BridgeEngine:
         self.last_answered = None      # (session, sequence) of the newest answer sent
         self.last_applied = None       # (session, sequence) of the newest command applied
         self.newest = None             # (session, sequence) of the newest accepted frame
+        self.version = protocol.VERSION   # of the newest accepted frame: answers speak it
         self._last_sample = None       # ((session, sequence), Sample) last published
         # What the outputs held when the previous frame arrived: a free-running target
         # applies the newest command it has at its tick n over [n, n+1), so frame n+1's
@@ -158,10 +170,11 @@ class BridgeEngine:
         """A decoded sensor frame -> (Sample to publish or None, [Output])."""
         c = self.counters
         c['frames_received'] += 1
-        # What the target held over the interval that ended with this frame (protocol v1 has
-        # no read-back), as leg forces for the controller's r. Lockstep: the answer to the
-        # previous frame, the newest volts sent. Free-running: what was newest when the
-        # previous frame arrived (see _held_at_previous).
+        # What the target held over the interval that ended with this frame, as leg forces
+        # for the controller's r. Protocol v2 reads it back (measured); v1 has no read-back,
+        # so it is inferred: lockstep, the answer to the previous frame (the newest volts
+        # sent); free-running, what was newest when the previous frame arrived (see
+        # _held_at_previous).
         held_now = self.limiter.last
         if frame.values.size != self.calibration.channel_count:
             self.reject('wrong_channel_count')
@@ -191,17 +204,32 @@ class BridgeEngine:
                 return last[1], []
             return None, []
         lockstep = bool(frame.flags & protocol.FLAG_LOCKSTEP)
-        held_v = held_now if lockstep or self._held_at_previous is None \
-            else self._held_at_previous
+        readback = frame.applied_v
+        if readback is not None and readback.size == self.calibration.output_count:
+            held_v = readback
+            c['readback_samples'] += 1
+        else:
+            held_v = held_now if lockstep or self._held_at_previous is None \
+                else self._held_at_previous
         self._held_at_previous = held_now
         held = self.calibration.volts_to_newtons(held_v)
-        if verdict.restarted:
+        self.version = frame.version
+        if verdict.restarted or verdict.resynchronised:
             self._stamps.clear()
             self._answers.clear()
             self.last_answered = None
             self.last_applied = None
             self._awaiting = None
             self._last_sample = None
+        if verdict.restarted:
+            # A restarted target may come back with other offsets (another amplifier
+            # setting, a re-zeroed charge amplifier): estimate the bias again, outputs at
+            # zero meanwhile, and publish nothing measured with the old offsets.
+            self.bias = BiasEstimator(self.file_calibration, self.config.bias_window)
+            self.calibration = self.file_calibration
+            self.watchdog.restart()
+            self.limiter.zero()
+            c['bias_restarts'] += 1
         c['frames_accepted'] += 1
         self.newest = (frame.session, frame.sequence)
         raw = frame.values
@@ -223,7 +251,7 @@ class BridgeEngine:
             if len(self._stamps) > _STAMP_HISTORY:
                 self._stamps.popitem(last=False)
         outputs = []
-        if self.watchdog.sample():
+        if self.watchdog.sample(frame.sequence):
             # No fresh command for watchdog_samples samples: zero, answered at once.
             outputs.append(self._answer(frame.session, frame.sequence, self.limiter.zero(),
                                         protocol.FLAG_WATCHDOG | protocol.FLAG_SAFE))
@@ -277,26 +305,34 @@ class BridgeEngine:
             c['commands_refused'] += 1
             self.last_refusal = str(exc)
             return []
-        applied = self.last_applied
-        if self.newest is None or key[0] != self.newest[0] or (
-                applied is not None and key[0] == applied[0] and key[1] <= applied[1]):
-            # answers a sample a command was already applied for, or an older one (the
-            # bridge's own WATCHDOG/HOLD answers do not count: a fresh command wins)
+        if self.newest is None or key[0] != self.newest[0]:
+            c['commands_stale'] += 1      # another session's sample
+            return []
+        answered = self.last_answered
+        if answered is not None and key[0] == answered[0] and key[1] <= answered[1]:
+            # One answer per sample: this sample, or a newer one, already has its answer
+            # (a command, or the bridge's own BIAS, WATCHDOG or HOLD). Not sent, so a
+            # target never sees a second, contradicting answer; but the controller is
+            # alive, so the watchdog re-arms and the next sample is commanded again.
             c['commands_stale'] += 1
+            if self.bias.done:
+                self.watchdog.fresh(key[1])
             return []
         if key[1] != self.newest[1]:
             c['commands_late'] += 1       # a newer sample is already in: still applied
-        self.watchdog.fresh()
+        self.watchdog.fresh(key[1])
         if self._awaiting is not None and self._awaiting[1] <= key[1]:
             self._awaiting = None
-        volts = self.limiter.apply(self.calibration.newtons_to_volts(force))
-        flags = protocol.FLAG_SAFE if safe_state else 0
+        if safe_state:       # SAFE means zero at the outputs, whatever forces came with it
+            volts, flags = self.limiter.zero(), protocol.FLAG_SAFE
+        else:
+            volts, flags = self.limiter.apply(self.calibration.newtons_to_volts(force)), 0
         c['commands_applied'] += 1
         self.last_applied = key
         return [self._answer(key[0], key[1], volts, flags)]
 
     def _answer(self, session, sequence, volts, flags) -> Output:
-        out = Output(sequence, session, volts, flags)
+        out = Output(sequence, session, volts, flags, self.version)
         self.last_answered = (session, sequence)
         self._answers[(session, sequence)] = out
         if len(self._answers) > _ANSWER_CACHE:
@@ -336,6 +372,11 @@ class BridgeEngine:
             'sequence_gaps': m.gap_events,
             'late_frames': m.late,
             'session_restarts': m.restarts,
+            'sequence_jumps': m.jumps,
+            'sequence_jumps_dropped': m.suspect_jumps,
+            'bias_restarts': c['bias_restarts'],
+            'readback_samples': c['readback_samples'],
+            'protocol_version': self.version,
             'saturated_samples': c['saturated_samples'],
             'saturated_channels': [self.calibration.names[i]
                                    for i in np.flatnonzero(self.saturated_channels)],

@@ -25,6 +25,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import rclpy.exceptions
 from diagnostic_msgs.msg import DiagnosticArray
 from iso_interfaces.msg import ActuatorCommand, BridgeStatus, SensorFrame
 from iso_controller.parameters import ParameterSpec, declare_parameters
@@ -74,6 +75,10 @@ PARAMETERS = {
     'stamp_source': _fixed(_ENGINE.stamp_source, 'target (timestamp field) or sequence '
                            '(sample_stamp_ns of the sequence)'),
     'stamp_offset_ns': _fixed(_ENGINE.stamp_offset_ns, 'ns added to every stamp'),
+    'sequence_jump_samples': _fixed(_ENGINE.sequence_jump_samples, 'a frame this many '
+                                    'samples ahead of the newest is dropped as a wild '
+                                    'sequence unless the next one continues from it',
+                                    (1, 2**62)),
     'bias_window_samples': _fixed(-1, "start-up bias window, samples (-1: the calibration's)",
                                   (-1, 10000000)),
     'publish_standard_topics': _fixed(True, 'the six WrenchStamped and two Imu beside '
@@ -199,6 +204,7 @@ class BridgeNode(Node):
             command_timeout_s=float(p['command_timeout_s']),
             stamp_source=str(p['stamp_source']),
             stamp_offset_ns=int(p['stamp_offset_ns']),
+            sequence_jump_samples=int(p['sequence_jump_samples']),
             bias_window=None if int(p['bias_window_samples']) < 0
             else int(p['bias_window_samples']))
         try:
@@ -361,10 +367,12 @@ class BridgeNode(Node):
                        *[k for k in s if k.startswith('rejected_')], 'duplicate_frames',
                        'out_of_order_frames', 'missing_samples', 'sequence_gaps',
                        'late_frames', 'session_restarts', 'samples_republished',
-                       'last_sequence']
+                       'sequence_jumps_dropped', 'sequence_jumps', 'bias_restarts',
+                       'protocol_version', 'readback_samples', 'last_sequence']
         bad = {k: delta.get(k, 0) for k in ('rejected', 'duplicate_frames',
                                              'out_of_order_frames', 'missing_samples',
-                                             'late_frames', 'session_restarts')}
+                                             'late_frames', 'session_restarts',
+                                             'sequence_jumps_dropped', 'sequence_jumps')}
         bad = {k: v for k, v in bad.items() if v}
         if s['state'] == 'waiting':
             status('sensor stream', warn, 'no sensor frame yet', stream_keys)
@@ -469,9 +477,16 @@ def serve(bridge: 'BridgeNode', stop) -> int:
     return 0
 
 
+#: What a bad start-up raises: reported in one line (node_main), never a traceback. A value
+#: outside a parameter's range is refused by rclpy at declaration.
+START_ERRORS = (BackendError, CalibrationError, ValueError,
+                rclpy.exceptions.InvalidParameterValueException,
+                rclpy.exceptions.InvalidParameterTypeException)
+
+
 def main(argv=None):
     return node_main('iso_daq_bridge', lambda context: BridgeNode(context),
-                     serve, (BackendError, CalibrationError), argv)
+                     serve, START_ERRORS, argv)
 
 
 class Acquisition(threading.Thread):

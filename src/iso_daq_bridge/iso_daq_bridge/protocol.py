@@ -1,25 +1,29 @@
-"""The bridge's UDP protocol with a real-time target, version 1 (docs/udp_protocol.md).
+"""The bridge's UDP protocol with a real-time target, versions 1 and 2
+(docs/udp_protocol.md). The bridge speaks both and answers each frame in its version.
 
 Two datagrams, both little-endian, fixed 32-byte header then float32 values:
 
   sensor frame (target -> bridge), magic b'ISOS':
     off size type    field
       0    4 char[4] magic 'ISOS'
-      4    2 uint16  version (1)
+      4    2 uint16  version (1 or 2)
       6    2 uint16  flags (bit 0 LOCKSTEP: not paced in real time)
       8    4 uint32  session: chosen by the target at start; a new value = target restart
-     12    2 uint16  channel_count
-     14    2 uint16  reserved, 0
+     12    2 uint16  channel_count c
+     14    2 uint16  v1: reserved, 0; v2: output_count m (0: no read-back)
      16    8 uint64  sequence: sample index at the target, from 0, +1 per sample
      24    8 uint64  timestamp_ns: sample time on the target's clock, ns
      32  4*c float32 raw channel values, V, in the calibration's channel order
+   v2 only:
+   32+4c 4*m float32 read-back: the output voltages the target held over the interval
+                     that ends at this sample, V, in the calibration's output order
 
-  command frame (bridge -> target), magic b'ISOC':
+  command frame (bridge -> target), magic b'ISOC', the same in both versions:
       0    4 char[4] magic 'ISOC'
-      4    2 uint16  version (1)
-      6    2 uint16  flags (bit 0 SAFE: outputs forced to zero; bit 1 WATCHDOG: no fresh
-                     command; bit 2 BIAS: start-up bias window; bit 3 HOLD: no command
-                     arrived in time, the previous output repeated)
+      4    2 uint16  version (that of the frame answered)
+      6    2 uint16  flags (bit 0 SAFE: outputs zero; bit 1 WATCHDOG: no fresh command;
+                     bit 2 BIAS: bias window, outputs zero; bit 3 HOLD: no command arrived
+                     in time, the previous output repeated)
       8    4 uint32  session: echo of the sensor frame's session
      12    2 uint16  channel_count
      14    2 uint16  reserved, 0
@@ -41,11 +45,13 @@ import numpy as np
 __all__ = [
     'COMMAND_MAGIC', 'FLAG_BIAS', 'FLAG_HOLD', 'FLAG_LOCKSTEP', 'FLAG_SAFE', 'FLAG_WATCHDOG',
     'HEADER', 'HEADER_SIZE', 'MAX_CHANNELS', 'REJECT_REASONS', 'SENSOR_MAGIC', 'VERSION',
+    'VERSIONS',
     'CommandFrame', 'ProtocolError', 'SensorFrame', 'decode_command', 'decode_sensor',
     'encode_command', 'encode_sensor',
 ]
 
-VERSION = 1
+VERSION = 2                  # the newest; what encode_* write unless told otherwise
+VERSIONS = (1, 2)            # what a receiver accepts
 SENSOR_MAGIC = b'ISOS'
 COMMAND_MAGIC = b'ISOC'
 HEADER = struct.Struct('<4sHHIHHQQ')
@@ -76,13 +82,17 @@ class ProtocolError(ValueError):
 
 @dataclasses.dataclass(frozen=True)
 class SensorFrame:
-    """One sample from the target. values: raw channel values, V (float64 copy of float32)."""
+    """One sample from the target. values: raw channel values, V (float64 copy of float32).
+    applied_v: (v2) the output voltages the target held over the interval ending at this
+    sample, V, or None (v1, or a v2 target without read-back)."""
 
     sequence: int
     timestamp_ns: int
     values: np.ndarray
     session: int = 0
     flags: int = 0
+    applied_v: np.ndarray | None = None
+    version: int = 1
 
 
 @dataclasses.dataclass(frozen=True)
@@ -94,20 +104,29 @@ class CommandFrame:
     session: int = 0
     flags: int = 0
     command_counter: int = 0
+    version: int = 1
 
 
-def _encode(magic, version, flags, session, sequence, second, values) -> bytes:
+def _encode(magic, version, flags, session, sequence, second, values, extra=None) -> bytes:
+    if version not in VERSIONS:
+        raise ValueError(f'protocol version {version}: this end speaks {VERSIONS}')
     values = np.asarray(values, dtype='<f4').ravel()
-    if values.size > MAX_CHANNELS:
-        raise ValueError(f'{values.size} channels: at most {MAX_CHANNELS} fit in one frame')
-    return HEADER.pack(magic, version, flags, session, values.size, 0, sequence,
-                       second) + values.tobytes()
+    extra = np.zeros(0, '<f4') if extra is None else np.asarray(extra, dtype='<f4').ravel()
+    if values.size + extra.size > MAX_CHANNELS:
+        raise ValueError(f'{values.size + extra.size} values: at most {MAX_CHANNELS} fit in '
+                         'one frame')
+    return HEADER.pack(magic, version, flags, session, values.size, extra.size, sequence,
+                       second) + values.tobytes() + extra.tobytes()
 
 
 def encode_sensor(sequence: int, timestamp_ns: int, values, session: int = 0,
-                  flags: int = 0, version: int = VERSION) -> bytes:
-    """Sensor frame bytes. values in V; stored as float32."""
-    return _encode(SENSOR_MAGIC, version, flags, session, sequence, timestamp_ns, values)
+                  flags: int = 0, version: int = VERSION, applied_v=None) -> bytes:
+    """Sensor frame bytes. values in V; stored as float32. applied_v (version 2 only): the
+    read-back of the outputs held over the interval ending at this sample, V."""
+    if applied_v is not None and version < 2:
+        raise ValueError('a version 1 sensor frame has no read-back (applied_v)')
+    return _encode(SENSOR_MAGIC, version, flags, session, sequence, timestamp_ns, values,
+                   applied_v)
 
 
 def encode_command(answered_sequence: int, values, session: int = 0, flags: int = 0,
@@ -117,38 +136,53 @@ def encode_command(answered_sequence: int, values, session: int = 0, flags: int 
                    command_counter, values)
 
 
-def _decode(data: bytes, magic: bytes, expected_channels: int | None):
+def _finite_values(data, count, offset, what):
+    raw = np.frombuffer(data, dtype='<f4', count=count, offset=offset)
+    with np.errstate(invalid='ignore'):      # a signalling NaN warns on any arithmetic
+        finite = np.isfinite(raw)
+        if not finite.all():
+            bad = [int(i) for i in np.flatnonzero(~finite)]
+            raise ProtocolError('non_finite', f'{what} {bad} are not finite')
+        return raw.astype(float)
+
+
+def _decode(data: bytes, magic: bytes, expected_channels: int | None, sensor: bool):
     if len(data) < HEADER_SIZE:
         raise ProtocolError('truncated', f'{len(data)} bytes, shorter than the '
                             f'{HEADER_SIZE}-byte header')
-    got_magic, version, flags, session, count, _reserved, first, second = \
+    got_magic, version, flags, session, count, second_count, first, second = \
         HEADER.unpack_from(data)
     if got_magic != magic:
         raise ProtocolError('bad_magic', f'magic {got_magic!r}, expected {magic!r}')
-    if version != VERSION:
-        raise ProtocolError('wrong_version', f'version {version}, this end speaks {VERSION}')
-    expected_size = HEADER_SIZE + VALUE_SIZE * count
+    if version not in VERSIONS:
+        raise ProtocolError('wrong_version', f'version {version}, this end speaks '
+                            f'{", ".join(map(str, VERSIONS))}')
+    # Version 2 sensor frames carry the read-back after the inputs; elsewhere the field is
+    # reserved and ignored.
+    readback = second_count if sensor and version >= 2 else 0
+    expected_size = HEADER_SIZE + VALUE_SIZE * (count + readback)
     if len(data) != expected_size:
         raise ProtocolError('wrong_length', f'{len(data)} bytes, a frame of {count} '
-                            f'channels has {expected_size}')
+                            f'channels{f" and {readback} read-back values" if readback else ""}'
+                            f' has {expected_size}')
     if expected_channels is not None and count != expected_channels:
         raise ProtocolError('wrong_channel_count', f'{count} channels, the calibration '
                             f'has {expected_channels}')
-    values = np.frombuffer(data, dtype='<f4', count=count, offset=HEADER_SIZE).astype(float)
-    if not np.isfinite(values).all():
-        bad = [int(i) for i in np.flatnonzero(~np.isfinite(values))]
-        raise ProtocolError('non_finite', f'channels {bad} are not finite')
-    return flags, session, first, second, values
+    values = _finite_values(data, count, HEADER_SIZE, 'channels')
+    applied = _finite_values(data, readback, HEADER_SIZE + VALUE_SIZE * count,
+                             'read-back outputs') if readback else None
+    return version, flags, session, first, second, values, applied
 
 
 def decode_sensor(data: bytes, expected_channels: int | None = None) -> SensorFrame:
     """Parse a sensor frame; ProtocolError (with .reason) if it is not a valid one."""
-    flags, session, sequence, stamp, values = _decode(data, SENSOR_MAGIC, expected_channels)
-    return SensorFrame(sequence, stamp, values, session, flags)
+    version, flags, session, sequence, stamp, values, applied = _decode(
+        data, SENSOR_MAGIC, expected_channels, sensor=True)
+    return SensorFrame(sequence, stamp, values, session, flags, applied, version)
 
 
 def decode_command(data: bytes, expected_channels: int | None = None) -> CommandFrame:
     """Parse a command frame; ProtocolError (with .reason) if it is not a valid one."""
-    flags, session, answered, counter, values = _decode(data, COMMAND_MAGIC,
-                                                        expected_channels)
-    return CommandFrame(answered, values, session, flags, counter)
+    version, flags, session, answered, counter, values, _ = _decode(
+        data, COMMAND_MAGIC, expected_channels, sensor=False)
+    return CommandFrame(answered, values, session, flags, counter, version)

@@ -36,6 +36,12 @@ ticks the outputs go to zero, as a real target's hardware watchdog does when the
 controller process dies; the next new command resumes them. It is armed by the first
 command (a controller that starts late does not trip it) and counts its trips.
 
+Protocol (--protocol-version, default 2): version 2 frames carry the read-back of the
+output volts held over the interval ending at the sample, so the bridge reports the force
+really applied; version 1 frames do not (the bridge infers it). Either way the target side
+keeps docs/udp_protocol.md's rules: an answer is applied only if it answers a newer sample
+than the last one applied, and a SAFE answer means zero at the outputs.
+
 --log FILE.npz writes every sample (see _Log) so the physics can be compared with the
 offline core loop; --stats-json FILE writes the summary (see Emulator.summary) at exit.
 """
@@ -114,6 +120,9 @@ def parse_args(argv=None):
     p.add_argument('--spin-us', type=float, default=SPIN_US,
                    help='realtime: busy-wait (polling the socket) this long before each '
                    'tick, sleeping before that, us')
+    p.add_argument('--protocol-version', type=int, choices=protocol.VERSIONS,
+                   default=protocol.VERSION, help='protocol version of the frames sent '
+                   '(2: with the read-back of the applied outputs)')
     p.add_argument('--watchdog-samples', type=int, default=20,
                    help='realtime: zero the outputs after this many samples without a new '
                    'command, until one comes (0: off)')
@@ -256,6 +265,7 @@ class Emulator:
         self.sent = 0             # frames sent (0..sent-1)
         self.start_ns = None      # perf-counter time of tick 0 (realtime)
         self._pending = []        # (arrival ns, CommandFrame) received, not yet taken
+        self.held_v = np.zeros(self.channels)   # volts held over the last interval (read-back)
 
     # -- plant and frames ---------------------------------------------------------------
     def frame(self, n: int, lockstep: bool) -> bytes:
@@ -274,9 +284,11 @@ class Emulator:
             block['payload_accel'][i] = reading.payload_accel
             block['sensor_force'][i] = reading.leg_force
             block['raw'][i] = raw
+        version = self.args.protocol_version
         return protocol.encode_sensor(n, sample_stamp_ns(n, self.args.rate_hz), raw,
                                       self.session,
-                                      protocol.FLAG_LOCKSTEP if lockstep else 0)
+                                      protocol.FLAG_LOCKSTEP if lockstep else 0, version,
+                                      self.held_v if version >= 2 else None)
 
     def send(self, data: bytes) -> None:
         try:
@@ -291,6 +303,7 @@ class Emulator:
             block['applied_v'][i] = volts
             block['applied_force'][i] = force
         self.rig.apply(force)
+        self.held_v = volts
         self.count = n + 1
 
     # -- commands -------------------------------------------------------------------------
@@ -390,6 +403,8 @@ class Emulator:
                     else:
                         self.stats['stale'] += 1
             volts = answer.values.astype(np.float32).astype(float)
+            if answer.flags & protocol.FLAG_SAFE:      # SAFE: zero, whatever it carries
+                volts = np.zeros(self.channels)
             block['answered'][i] = True
             block['command_sequence'][i] = n
             block['flags'][i] = answer.flags
@@ -434,6 +449,8 @@ class Emulator:
                     stats['stale'] += 1
                     continue
                 newest, newest_v, newest_flags = k, frame.values, frame.flags
+                if newest_flags & protocol.FLAG_SAFE:  # SAFE: zero, whatever it carries
+                    newest_v = zero_v
                 newest_f = None
                 fresh = True
             if n > 0:

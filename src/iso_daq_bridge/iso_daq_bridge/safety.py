@@ -2,8 +2,10 @@
 
   * StreamMonitor: sequence numbers of the incoming sensor frames: accepts the next sample,
     counts gaps (missing samples), drops duplicates and frames out of order, detects a
-    target restart (new session) and late frames (arrival behind the target's clock).
-  * Watchdog: counts samples since the last fresh, valid command; trips after N.
+    target restart (new session), a wild sequence jump (dropped unless the next frame
+    confirms it) and late frames (arrival behind the target's clock).
+  * Watchdog: counts the target's samples since the last sample a fresh, valid command
+    answered; trips when more than N have passed.
   * OutputLimiter: clips output volts to each channel's range and limits the slew rate.
   * check_command: refuses NaN/inf or wrongly sized commands.
 """
@@ -38,10 +40,11 @@ class Verdict:
     """What StreamMonitor.accept decided. accepted: publish it; reason if not."""
 
     accepted: bool
-    reason: str = ''          # 'duplicate' or 'out_of_order' when dropped
+    reason: str = ''          # 'duplicate', 'out_of_order' or 'sequence_jump' when dropped
     gap: int = 0              # samples missing before this one
     restarted: bool = False   # first frame of a new target session
     late: bool = False
+    resynchronised: bool = False   # a confirmed sequence jump: the stream goes on from here
 
 
 _ACCEPTED = Verdict(True)
@@ -50,13 +53,26 @@ _ACCEPTED = Verdict(True)
 class StreamMonitor:
     """Sequence and timing checks of the sensor stream.
 
-    Late: the frame arrived more than late_threshold_ns behind the target's clock, the
-    target-to-local clock offset being the smallest arrival - timestamp seen so far (the
-    least-delayed frame). 0 disables it; lockstep frames are never late.
+    Sequence jumps: a frame more than `jump_samples` ahead of the newest is dropped
+    ('sequence_jump', counted in suspect_jumps) as a corrupt sequence, so one bad frame
+    cannot make every following good one out of order. If the next frame continues from
+    it (its sequence + 1), the target really jumped: the stream resynchronises there
+    (counted in `jumps`, the skipped samples not in `gaps`).
+
+    Late: the frame arrived more than late_threshold_ns behind the target's clock. The
+    target-to-local clock offset is the smallest arrival - timestamp seen (the least-delayed
+    frame), let rise by up to CLOCK_DRIFT of the target time since: a target clock up to
+    that much slower than ours is not taken for ever later frames. 0 disables it; lockstep
+    frames are never late.
     """
 
-    def __init__(self, late_threshold_ns: int = 0):
+    #: How fast the offset estimate may follow a target clock slower than the local one
+    #: (200 ppm: a crystal's tolerance, twice over).
+    CLOCK_DRIFT = 200e-6
+
+    def __init__(self, late_threshold_ns: int = 0, jump_samples: int = 10000):
         self.late_threshold_ns = int(late_threshold_ns)
+        self.jump_samples = int(jump_samples)
         self.session = None
         self.last_sequence = None
         self.gaps = 0                # missing samples (sum of gap sizes)
@@ -65,7 +81,11 @@ class StreamMonitor:
         self.out_of_order = 0
         self.restarts = 0
         self.late = 0
+        self.jumps = 0               # confirmed sequence jumps (resynchronised)
+        self.suspect_jumps = 0       # frames dropped as a wild sequence
+        self._jump_candidate = None
         self._offset_ns = None
+        self._offset_stamp_ns = 0
 
     def accept(self, session: int, sequence: int, timestamp_ns: int, arrival_ns: int,
                lockstep: bool = False) -> Verdict:
@@ -77,6 +97,8 @@ class StreamMonitor:
             self.session = session
             self.last_sequence = None
             self._offset_ns = None
+            self._jump_candidate = None
+        resynchronised = False
         if self.last_sequence is not None:
             if sequence == self.last_sequence:
                 self.duplicates += 1
@@ -84,7 +106,17 @@ class StreamMonitor:
             if sequence < self.last_sequence:
                 self.out_of_order += 1
                 return Verdict(False, 'out_of_order')
-        gap = 0 if self.last_sequence is None else sequence - self.last_sequence - 1
+            if sequence - self.last_sequence > self.jump_samples:
+                if self._jump_candidate is None or sequence != self._jump_candidate + 1:
+                    self._jump_candidate = sequence
+                    self.suspect_jumps += 1
+                    return Verdict(False, 'sequence_jump')
+                resynchronised = True
+                self.jumps += 1
+                self._offset_ns = None
+        self._jump_candidate = None
+        gap = 0 if self.last_sequence is None or resynchronised \
+            else sequence - self.last_sequence - 1
         if gap:
             self.gaps += gap
             self.gap_events += 1
@@ -92,20 +124,29 @@ class StreamMonitor:
         late = False
         if self.late_threshold_ns > 0 and not lockstep:
             offset = arrival_ns - timestamp_ns
+            if self._offset_ns is not None:      # let the estimate follow a slow clock
+                self._offset_ns += int(self.CLOCK_DRIFT * max(0, timestamp_ns
+                                                                - self._offset_stamp_ns))
+            self._offset_stamp_ns = timestamp_ns
             if self._offset_ns is None or offset < self._offset_ns:
                 self._offset_ns = offset
             if offset - self._offset_ns > self.late_threshold_ns:
                 late = True
                 self.late += 1
-        if not (gap or restarted or late):
+        if not (gap or restarted or late or resynchronised):
             return _ACCEPTED                 # the common case, without building a Verdict
-        return Verdict(True, gap=gap, restarted=restarted, late=late)
+        return Verdict(True, gap=gap, restarted=restarted, late=late,
+                       resynchronised=resynchronised)
 
 
 class Watchdog:
-    """Trips when `limit` samples in a row arrived without a fresh command.
+    """Counted in the target's own samples: trips on the first sample more than `limit`
+    samples after the newest sample a fresh command answered, whatever the controller's
+    latency. So at most `limit` samples are driven by one command; the output is zero
+    from sample k + limit + 1 on, k the last commanded sample.
 
-    sample() once per accepted sensor sample, fresh() when a valid command arrives.
+    sample(sequence) once per accepted sensor sample, fresh(sequence) when a valid command
+    for that sample arrives; restart() for a new target session (sequences start again).
     """
 
     def __init__(self, limit: int):
@@ -116,19 +157,30 @@ class Watchdog:
         self.tripped = False
         self.trips = 0
         self.armed = False            # only after the first command: no trip at start-up
+        self._commanded = None        # the newest sequence a fresh command answered
 
-    def sample(self) -> bool:
-        """Count one sample; returns True if the watchdog is (now) tripped."""
-        self.since_command += 1
-        if self.armed and not self.tripped and self.since_command >= self.limit:
+    def sample(self, sequence: int) -> bool:
+        """Count the target's sample `sequence`; True if the watchdog is (now) tripped."""
+        if self._commanded is not None:
+            self.since_command = sequence - self._commanded
+        if self.armed and not self.tripped and self.since_command > self.limit:
             self.tripped = True
             self.trips += 1
         return self.tripped
 
-    def fresh(self) -> None:
-        self.since_command = 0
+    def fresh(self, sequence: int) -> None:
+        """A valid command answered sample `sequence` (the newest so far)."""
+        if self._commanded is None or sequence > self._commanded:
+            self._commanded = sequence
         self.tripped = False
         self.armed = True
+
+    def restart(self) -> None:
+        """A new target session: no command yet, nothing to trip on."""
+        self._commanded = None
+        self.since_command = 0
+        self.tripped = False
+        self.armed = False
 
 
 class OutputLimiter:

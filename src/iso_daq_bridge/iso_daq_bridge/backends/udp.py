@@ -117,7 +117,7 @@ class UdpBackend:
         if self.reply_to is None:
             return False
         data = protocol.encode_command(output.answered_sequence, output.volts,
-                                       output.session, output.flags, counter)
+                                       output.session, output.flags, counter, output.version)
         try:
             self.sock.sendto(data, self.reply_to)
         except OSError:
