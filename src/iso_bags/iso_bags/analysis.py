@@ -17,6 +17,14 @@ fit weights every frequency by its relative error; Levy's direct fit of eq. 27
 (``fit_second_order``) weights the top of the band by s^2 and is too sensitive to noise there
 for measured data. Given the loop filter L(j w), the design values come out (as in the
 offline demo); without it, the effective ones.
+
+Lightly damped modes ring for seconds (decay time tau = 1 / (zeta omega), core/frf_plan.py),
+so the estimate follows rules set by tau (docs/bags.md, Estimating a transmissibility): the
+first tau ln(1 / 0.002) of the session are dropped (the start-up ring-down); without an
+asked resolution, the Welch segment is long enough to resolve the narrowest peak to 1 %;
+every bin carries its coherence and the random error that follows from it, and bins below
+the coherence threshold are flagged and left out of the fits; and the analysis warns, in
+words, where the session cannot support what was asked.
 """
 
 from __future__ import annotations
@@ -28,13 +36,17 @@ import numpy as np
 import scipy.signal
 
 # ModalProjection and modal_projection are the core's, named here for the analysis' users
+from iso_controller.core.frf_plan import (PEAK_BIAS_TOLERANCE, magnitude_random_error,
+                                          modal_decay_times_s, peak_bias,
+                                          segment_for_peak_bias_s, settle_time_s)
 from iso_controller.core.identify import (ModalProjection, identify_mode, isotropy_spread,
                                           modal_projection)
 from iso_controller.core.mechanism import MechanismModel
 
 __all__ = ['ModalProjection', 'FrequencyResponse', 'ModeResult', 'SessionAnalysis',
-           'modal_projection', 'h1_estimate', 'welch_segment', 'analyse_session',
-           'compare_sessions', 'DOF_NAMES', 'CLOSED_LOOP_BAND_HZ', 'OPEN_LOOP_BAND_HZ']
+           'modal_projection', 'h1_estimate', 'welch_segment', 'segment_from_decay',
+           'analyse_session', 'compare_sessions', 'DOF_NAMES', 'CLOSED_LOOP_BAND_HZ',
+           'OPEN_LOOP_BAND_HZ', 'MIN_AVERAGES']
 
 DOF_NAMES = ('x', 'y', 'z', 'rx', 'ry', 'rz')
 #: Default fit bands, Hz. Closed loop: up to 30 Hz, because the payload accelerometer (an
@@ -45,6 +57,10 @@ DOF_NAMES = ('x', 'y', 'z', 'rx', 'ry', 'rz')
 #: need a wider band.
 CLOSED_LOOP_BAND_HZ = (2.0, 30.0)
 OPEN_LOOP_BAND_HZ = (2.0, 250.0)
+#: Welch segments are at most a quarter of the analysed samples: with 50 % overlap that is
+#: at least 7 averages; fewer than MIN_AVERAGES are warned about (random error, see
+#: core.frf_plan.magnitude_random_error).
+MIN_AVERAGES = 7
 
 
 @dataclasses.dataclass
@@ -57,11 +73,27 @@ class FrequencyResponse:
     coherence: np.ndarray
     averages: int
 
+    @property
+    def random_error(self) -> np.ndarray:
+        """(F, C) normalised random error of |H1| from the coherence and the averages."""
+        return magnitude_random_error(self.coherence, self.averages)
+
 
 def welch_segment(sample_rate_hz: float, samples: int, resolution_hz: float = 0.5) -> int:
     """Welch segment length: a power of two near fs / resolution, at most samples / 4."""
     target = max(16.0, sample_rate_hz / resolution_hz)
     length = 2 ** int(round(math.log2(target)))
+    while length > max(16, samples // 4):
+        length //= 2
+    return int(length)
+
+
+def segment_from_decay(sample_rate_hz: float, samples: int, decay_time_s: float) -> int:
+    """Welch segment for a loop whose slowest decay time is tau: the power of two at least
+    core.frf_plan.segment_for_peak_bias_s(tau) long (27 tau: 1 % at the narrowest peak), at
+    most samples / 4."""
+    wanted = segment_for_peak_bias_s(decay_time_s) * sample_rate_hz
+    length = 2 ** max(4, int(math.ceil(math.log2(max(16.0, wanted)))))
     while length > max(16, samples // 4):
         length //= 2
     return int(length)
@@ -101,6 +133,11 @@ class ModeResult:
     abs_t: dict           # frequency (Hz, as text) -> |T|
     peak_abs_t: float
     peak_frequency_hz: float
+    abs_t_coherence: dict = dataclasses.field(default_factory=dict)     # same keys
+    abs_t_random_error: dict = dataclasses.field(default_factory=dict)  # relative, same keys
+    abs_t_valid: dict = dataclasses.field(default_factory=dict)   # coherence >= threshold
+    decay_time_s: float = float('nan')    # the loop's decay time the rules used for it
+    peak_bias: float = float('nan')       # expected flattening of its peak (frf_plan)
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -120,6 +157,9 @@ class SessionAnalysis:
     time_s: np.ndarray
     payload_accel: np.ndarray
     payload_rms: list     # per DOF, SI units
+    transient_s: float = 0.0              # start of the session left out, s
+    min_coherence: float = 0.8            # the gate of the fits and of abs_t_valid
+    warnings: list = dataclasses.field(default_factory=list)   # what it cannot support
 
     def isotropy(self) -> dict:
         """Spread across the modes, (max - min) / mean, of eta, corner and damping."""
@@ -129,8 +169,10 @@ class SessionAnalysis:
     def summary(self) -> dict:
         return {'label': self.label, 'sample_rate_hz': self.sample_rate_hz,
                 'duration_s': self.duration_s, 'samples': self.samples,
+                'transient_dropped_s': self.transient_s,
                 'welch_averages': self.per_mode.averages,
                 'resolution_hz': float(self.per_mode.frequencies_hz[1]),
+                'min_coherence': self.min_coherence, 'warnings': list(self.warnings),
                 'modes': [m.as_dict() for m in self.modes],
                 'isotropy_spread': self.isotropy(),
                 'payload_accel_rms': dict(zip(DOF_NAMES, self.payload_rms))}
@@ -142,8 +184,9 @@ def _at(f, h, f0):
 
 def analyse_session(base_accel, payload_accel, sample_rate_hz: float, model: MechanismModel,
                     label: str = 'session', band_hz=CLOSED_LOOP_BAND_HZ,
-                    resolution_hz: float = 0.5, min_coherence: float = 0.8,
-                    table_hz=(1.0, 5.0, 10.0, 50.0), loop_filter=None) -> SessionAnalysis:
+                    resolution_hz: float | None = 0.5, min_coherence: float = 0.8,
+                    table_hz=(1.0, 5.0, 10.0, 50.0), loop_filter=None,
+                    decay_time_s=None, transient_s: float | None = None) -> SessionAnalysis:
     """Transmissibility per DOF and per mode, and the eq.-27 fit per mode.
 
     Args:
@@ -152,9 +195,14 @@ def analyse_session(base_accel, payload_accel, sample_rate_hz: float, model: Mec
         sample_rate_hz: the sample rate, Hz.
         model: the rig's mechanism model (defines the modes).
         band_hz: fit band, Hz; only frequencies with coherence >= min_coherence are used.
-        resolution_hz: target Welch resolution, Hz.
+        resolution_hz: target Welch resolution, Hz; None: from the decay (segment_from_decay).
         loop_filter: callable f_hz -> L(j 2 pi f) of the controller's band-limiting filter,
             or None (the identified values are then the effective ones).
+        decay_time_s: the decay time of the loop that ran, s: a number for the whole loop
+            (core.frf_plan.loop_decay_time_s) or one per mode; None: the open loop's,
+            core.frf_plan.modal_decay_times_s(model), which a closed loop only shortens.
+        transient_s: start of the session to leave out, s; None: the ring-down rule
+            settle_time_s(max decay), but at most half the session (and then a warning).
     """
     base_accel = np.asarray(base_accel, dtype=float)
     payload_accel = np.asarray(payload_accel, dtype=float)
@@ -165,12 +213,42 @@ def analyse_session(base_accel, payload_accel, sample_rate_hz: float, model: Mec
     count = base_accel.shape[0]
     if count < 64:
         raise ValueError(f'{count} samples are too few for a transmissibility estimate')
-    segment = welch_segment(sample_rate_hz, count, resolution_hz)
+    fs = float(sample_rate_hz)
+    decay = np.broadcast_to(modal_decay_times_s(model) if decay_time_s is None
+                            else np.asarray(decay_time_s, dtype=float), (6,)).copy()
+    warnings = []
+    needed = settle_time_s(float(decay.max()))
+    if transient_s is None:
+        transient_s = min(needed, 0.5 * count / fs)
+        if transient_s < needed:
+            warnings.append(
+                f'the session ({count / fs:.3g} s) is too short for the loop\'s ring-down: '
+                f'its slowest decay is {decay.max():.3g} s per e-fold, so the first '
+                f'{needed:.3g} s should be left out before estimating; left out only '
+                f'{transient_s:.3g} s (half the session): record a longer one')
+    elif not 0.0 <= transient_s < count / fs:
+        raise ValueError(f'transient_s must be in [0, {count / fs:g}) s (the session), got '
+                         f'{transient_s}')
+    first = int(round(transient_s * fs))
+    base, payload = base_accel[first:], payload_accel[first:]
+    if base.shape[0] < 64:
+        raise ValueError(f'{base.shape[0]} samples are left after the transient: too few')
+    if resolution_hz is None:
+        segment = segment_from_decay(fs, base.shape[0], float(decay.max()))
+    else:
+        if not resolution_hz > 0:
+            raise ValueError(f'resolution_hz must be positive, got {resolution_hz}')
+        segment = welch_segment(fs, base.shape[0], resolution_hz)
     projection = modal_projection(model)
-    per_dof = h1_estimate(base_accel, payload_accel, sample_rate_hz, segment)
-    per_mode = h1_estimate(projection.base_modal(base_accel),
-                           projection.payload_modal(payload_accel), sample_rate_hz, segment)
+    per_dof = h1_estimate(base, payload, fs, segment)
+    per_mode = h1_estimate(projection.base_modal(base), projection.payload_modal(payload),
+                           fs, segment)
     f = per_mode.frequencies_hz
+    resolution = float(f[1])
+    if per_mode.averages < MIN_AVERAGES:
+        warnings.append(f'{per_mode.averages} Welch averages (fewer than {MIN_AVERAGES}): '
+                        'the random error is large; record a longer session')
+    random_error = per_mode.random_error
     modes = []
     for i in range(6):
         h, coh = per_mode.response[:, i], per_mode.coherence[:, i]
@@ -186,19 +264,42 @@ def analyse_session(base_accel, payload_accel, sample_rate_hz: float, model: Mec
         mag = np.abs(h)
         valid = (f > 0) & np.isfinite(mag)
         peak = int(np.argmax(np.where(valid, mag, -np.inf)))
+        keys = [f'{t:g}' for t in table_hz]
+        coherence_at = {k: float(np.interp(t, f, coh)) for k, t in zip(keys, table_hz)}
+        bias = float(peak_bias(resolution, decay[i]))
         modes.append(ModeResult(
             mode=i + 1, natural_frequency_hz=float(model.natural_frequencies_hz[i]),
             eta=float(values[0]), corner_hz=float(values[1]), damping_ratio=float(values[2]),
             fit_residual=float(values[3]), band_hz=tuple(float(b) for b in band_hz),
             mean_coherence=float(np.mean(coh[in_band])) if in_band.any() else float('nan'),
-            abs_t={f'{t:g}': _at(f, h, t) for t in table_hz},
-            peak_abs_t=float(mag[peak]), peak_frequency_hz=float(f[peak])))
+            abs_t={k: _at(f, h, t) for k, t in zip(keys, table_hz)},
+            peak_abs_t=float(mag[peak]), peak_frequency_hz=float(f[peak]),
+            abs_t_coherence=coherence_at,
+            abs_t_random_error={k: float(np.interp(t, f, random_error[:, i]))
+                                for k, t in zip(keys, table_hz)},
+            abs_t_valid={k: bool(coherence_at[k] >= min_coherence) for k in keys},
+            decay_time_s=float(decay[i]), peak_bias=bias))
+        low = [k for k in keys if coherence_at[k] < min_coherence]
+        if low:
+            warnings.append(f'mode {i + 1}: coherence below {min_coherence:g} at '
+                            f'{", ".join(low)} Hz: |T| there is not trustworthy (flagged)')
+        if bias > PEAK_BIAS_TOLERANCE:
+            segment_s = segment_for_peak_bias_s(decay[i])
+            warnings.append(
+                f'mode {i + 1} ({model.natural_frequencies_hz[i]:.2f} Hz, decay '
+                f'{decay[i]:.3g} s): its half-power bandwidth is '
+                f'{1 / (math.pi * decay[i]):.3g} Hz and the resolution {resolution:.3g} Hz '
+                f'flattens its peak by about {100 * min(bias, 1.0):.0f} %; for 1 % use '
+                f'segments of {segment_s:.3g} s (--resolution-hz '
+                f'{1 / segment_s:.2g}) and a session of at least '
+                f'{needed + 4.5 * segment_s:.3g} s. Off resonance the estimate is unaffected')
     rms = np.sqrt(np.mean((payload_accel - payload_accel.mean(axis=0)) ** 2, axis=0))
-    return SessionAnalysis(label=label, sample_rate_hz=float(sample_rate_hz),
-                           duration_s=count / float(sample_rate_hz), samples=count,
-                           per_dof=per_dof, per_mode=per_mode, modes=modes,
-                           time_s=np.arange(count) / float(sample_rate_hz),
-                           payload_accel=payload_accel, payload_rms=[float(v) for v in rms])
+    return SessionAnalysis(label=label, sample_rate_hz=fs, duration_s=count / fs,
+                           samples=count, per_dof=per_dof, per_mode=per_mode, modes=modes,
+                           time_s=np.arange(count) / fs, payload_accel=payload_accel,
+                           payload_rms=[float(v) for v in rms],
+                           transient_s=first / fs, min_coherence=float(min_coherence),
+                           warnings=warnings)
 
 
 def compare_sessions(closed: SessionAnalysis, open_loop: SessionAnalysis) -> dict:

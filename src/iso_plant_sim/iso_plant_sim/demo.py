@@ -8,6 +8,8 @@ and law on the rig's in-process loop, every sample published on the batch topics
 topics), with a periodic sweep exciting every mode equally for settle + window seconds of
 simulated time, and a recorder (iso_record) writing the run's bag to <out>/bags/<run>; the
 analysis reads the bags, last whole sweep period of each (iso_plant_sim/demo_report.py).
+The settle time follows from the loop's slowest decay (core/frf_plan.py), so a lightly
+damped rig (--rig) runs longer; the period before the analysed one checks the steady state.
 
 DDS: the environment's (source env.sh: loopback-only profile, ROS_DOMAIN_ID as set).
 """
@@ -26,18 +28,31 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from iso_controller.core.frf_plan import loop_decay_time_s, settle_time_s
 from iso_controller.core.identify import SWEEP_END_HZ, modal_sweep
 from iso_controller.core.mechanism import mechanism_model
+from iso_controller.core.plant import DiscretePlant
 from iso_controller.core.rig import RigError, default_rig_path, load_rig
-from iso_controller.core.settings import ControllerSettings
+from iso_controller.core.settings import ControllerSettings, build_controller
 
 from . import demo_report
 from .processes import NodeProcess
 
-#: (name, controller mode, settle time s): the open loop rings for seconds (passive damping
-#: ~0.4 % at 42 Hz), the closed loops settle in well under a second.
-RUNS = (('open loop', 'off', 2.0), ('isotropic', 'isotropic', 1.0),
-        ('decentralized', 'decentralized', 0.5))
+#: (name, controller mode). Each run waits until its loop's start-up ring-down has decayed
+#: (core.frf_plan: settle_time_s of the loop's slowest decay; the open loop rings longest,
+#: 0.87 s per e-fold on the default rig, 2.9 s on a lightly damped one), then analyses one
+#: sweep period and checks it against the period before (demo_report.analyse_run).
+RUNS = (('open loop', 'off'), ('isotropic', 'isotropic'), ('decentralized', 'decentralized'))
+
+
+def settle_for(model, mode: str, sample_rate_hz: float, period_s: float):
+    """(settle s, decay time s) of a run: the loop's slowest decay time tau and the time
+    tau ln(1 / TRANSIENT_TOLERANCE) before the analysed period, at least one period (the
+    steady-state check compares the last period with the one before)."""
+    settings = ControllerSettings(mode=mode, sample_rate_hz=sample_rate_hz)
+    controller = None if mode == 'off' else build_controller(model, settings)
+    decay = loop_decay_time_s(DiscretePlant(model, sample_rate_hz), controller)
+    return max(period_s, settle_time_s(decay)), decay
 
 
 def executable(package: str, name: str) -> str:
@@ -53,8 +68,8 @@ def executable(package: str, name: str) -> str:
     return str(path)
 
 
-def run_case(name: str, mode: str, settle_s: float, args, model, workdir: Path,
-             bag_dir: Path, progress) -> demo_report.RunRecord:
+def run_case(name: str, mode: str, settle_s: float, decay_s: float, args, model,
+             workdir: Path, bag_dir: Path, progress) -> demo_report.RunRecord:
     """One run: controller, recorder and simulator as processes; the bag is the result."""
     from iso_bags import BagError, open_bag, read_sensor_frames
 
@@ -98,11 +113,15 @@ def run_case(name: str, mode: str, settle_s: float, args, model, workdir: Path,
     order = np.unique(index, return_index=True)[1]          # a resent sample appears twice
     base, payload = frames.base_accel[order], frames.payload_accel[order]
     window = slice(total - period, total)
+    before = slice(max(0, total - 2 * period), total - period)
     progress(f'  {name}: {total} samples in {wall:.1f} s ({total / wall:.0f} steps/s), '
              f'bag {bag} ({len(frames)} frames); {sim_summary}')
     return demo_report.RunRecord(name, settings, fs, period, base[window].copy(),
                                  payload[window].copy(), frames.applied_force[order][window],
-                                 wall, max_frequency_hz=0.9 * SWEEP_END_HZ)
+                                 wall, max_frequency_hz=0.9 * SWEEP_END_HZ,
+                                 settle_s=total / fs - args.period_s, decay_time_s=decay_s,
+                                 base_before=base[before].copy(),
+                                 payload_before=payload[before].copy())
 
 
 def _watch(name, sim, others, recorder, progress):
@@ -190,6 +209,9 @@ def main(argv=None) -> int:
     parser.add_argument('--sample-rate-hz', type=float, default=10000.0)
     parser.add_argument('--period-s', type=float, default=1.0,
                         help='sweep period = analysis window, s (1 s: 1 Hz resolution)')
+    parser.add_argument('--settle-s', type=float, default=None,
+                        help='time before the analysed period, s (default: from the loop\'s '
+                             'slowest decay, tau ln(1/0.002), at least one period)')
     parser.add_argument('--loop', choices=('in_process', 'topics'), default='in_process',
                         help='in_process (default): iso_sim_rig, plant and law on the '
                              "rig's in-process loop, every sample recorded on the batch "
@@ -226,13 +248,18 @@ def main(argv=None) -> int:
     started = time.monotonic()
     try:
         with tempfile.TemporaryDirectory(prefix='iso_demo_') as tmp:
-            for name, mode, settle in RUNS:
+            for name, mode in RUNS:
                 if name in wanted:
+                    settle, decay = settle_for(model, mode, args.sample_rate_hz,
+                                               args.period_s)
+                    if args.settle_s is not None:
+                        settle = args.settle_s
                     progress(f'run {len(records) + 1}/{len(wanted)}: {name} '
-                             f'({settle + args.period_s:g} s at {args.sample_rate_hz:g} Hz, '
+                             f'({settle + args.period_s:.3g} s at {args.sample_rate_hz:g} Hz: '
+                             f'{settle:.3g} s to settle, slowest decay {decay:.3g} s; '
                              'lockstep, recorded)')
-                    records.append(run_case(name, mode, settle, args, model, Path(tmp),
-                                            bag_dir, progress))
+                    records.append(run_case(name, mode, settle, decay, args, model,
+                                            Path(tmp), bag_dir, progress))
     except RuntimeError as error:
         print(f'iso_demo: {error}', file=sys.stderr)
         return 1
@@ -242,6 +269,8 @@ def main(argv=None) -> int:
     analyses = [demo_report.analyse_run(model, r) for r in records]
     print()
     print(demo_report.table(model, analyses))
+    for warning in demo_report.warnings(analyses):
+        print(f'warning: {warning}')
     demo_report.plot(model, analyses, args.out / 'transmissibility.png',
                      args.out / 'payload_acceleration.png')
     (args.out / 'demo.json').write_text(json.dumps(demo_report.summary(model, analyses),

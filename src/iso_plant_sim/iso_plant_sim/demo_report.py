@@ -6,6 +6,11 @@ equally; the modal transmissibility is the DFT ratio over whole periods of a ste
 (core/identify.py, periodic_modal_transmissibility), exact at the period's harmonics, and each
 mode's eta, corner frequency and damping ratio are identified from it (identify_modes). The
 sweep, the identification and the spread are the core's, as the tests use them.
+
+That DFT is exact only once the start-up ring-down has died out: a run settles for its loop's
+decay time tau times ln(1 / 0.002) first (core/frf_plan.py), and the period before the
+analysed one bounds what is left (core.identify.periodic_settling_error); above
+ESTIMATE_TOLERANCE the demo says so.
 """
 
 from __future__ import annotations
@@ -16,13 +21,20 @@ import math
 import numpy as np
 
 from iso_controller.core.design import transmissibility_isotropic
+from iso_controller.core.frf_plan import settle_time_s
 from iso_controller.core.identify import (identify_modes, isotropy_spread,
-                                          periodic_modal_transmissibility)
+                                          periodic_modal_transmissibility,
+                                          periodic_settling_error)
 from iso_controller.core.settings import ControllerSettings
 
 TABLE_FREQUENCIES_HZ = (1.0, 5.0, 10.0, 50.0)
 IDENTIFICATION_BAND_HZ = {'isotropic': (1.0, 20.0), 'decentralized': (1.0, 200.0),
                           'off': (1.0, 200.0)}
+#: The relative error of |T| the demo's figures are meant to hold to; a run whose steady
+#: state check finds more left of its start-up transient is flagged.
+ESTIMATE_TOLERANCE = 0.01
+#: Where the table's |T| figures are read (the isolation band the tests hold to 1 %), Hz.
+ISOLATION_BAND_HZ = (1.0, 10.0)
 
 
 @dataclasses.dataclass
@@ -38,6 +50,10 @@ class RunRecord:
     command: np.ndarray
     wall_time_s: float = float('nan')
     max_frequency_hz: float = 225.0       # the analysis stops where the sweep's energy does
+    settle_s: float = float('nan')        # simulated time before the window
+    decay_time_s: float = 0.0             # the loop's slowest decay time, s (core.frf_plan)
+    base_before: np.ndarray | None = None       # the period before the window, if recorded
+    payload_before: np.ndarray | None = None
 
 
 @dataclasses.dataclass
@@ -48,6 +64,7 @@ class RunAnalysis:
     eta: np.ndarray
     corner_hz: np.ndarray
     damping_ratio: np.ndarray
+    settling_error: np.ndarray | None = None    # (F, 6) bound on the transient left, or None
 
     def magnitude_at(self, f_hz: float) -> np.ndarray:
         k = int(np.argmin(np.abs(self.frequencies_hz - f_hz)))
@@ -61,7 +78,49 @@ def analyse_run(model, record: RunRecord) -> RunAnalysis:
     f, modal = f[keep], modal[keep]
     found = identify_modes(model, f, modal, record.settings,
                            band_hz=IDENTIFICATION_BAND_HZ[record.settings.mode])
-    return RunAnalysis(record, f, modal, found.eta, found.corner_hz, found.damping_ratio)
+    settling = None
+    p = record.period_samples
+    if record.base_before is not None and record.base_before.shape[0] == p:
+        _, settling = periodic_settling_error(
+            model, np.vstack([record.base_before, record.base_accel]),
+            np.vstack([record.payload_before, record.payload_accel]), record.sample_rate_hz,
+            p, record.decay_time_s)
+        settling = settling[keep]
+    return RunAnalysis(record, f, modal, found.eta, found.corner_hz, found.damping_ratio,
+                       settling)
+
+
+def isolation_band_settling_error(analysis: RunAnalysis) -> np.ndarray | None:
+    """Per mode, the largest bound on the transient left at 1-10 Hz (relative), or None."""
+    if analysis.settling_error is None:
+        return None
+    f = analysis.frequencies_hz
+    band = (f >= ISOLATION_BAND_HZ[0]) & (f <= ISOLATION_BAND_HZ[1])
+    return np.nanmax(analysis.settling_error[band], axis=0)
+
+
+def warnings(analyses: list[RunAnalysis]) -> list[str]:
+    """What the runs cannot support: a settle time shorter than the loop's ring-down needs,
+    no period before the window to check the steady state, or a transient left above
+    ESTIMATE_TOLERANCE in the isolation band."""
+    out = []
+    for a in analyses:
+        r = a.record
+        needed = settle_time_s(r.decay_time_s)
+        if r.settle_s < needed * (1 - 1e-6):
+            out.append(f'{r.name}: settled {r.settle_s:.3g} s, but the loop rings for '
+                       f'{r.decay_time_s:.3g} s per e-fold and needs {needed:.3g} s '
+                       '(--settle-s) for its start-up transient to fall below 0.2 %')
+        error = isolation_band_settling_error(a)
+        if error is None:
+            out.append(f'{r.name}: no whole period before the window: the steady state is '
+                       'not checked (settle for at least one period)')
+        elif np.nanmax(error) > ESTIMATE_TOLERANCE:
+            worst = int(np.nanargmax(error))
+            out.append(f'{r.name}: not in steady state: the start-up transient may still '
+                       f'change |T| by up to {100 * error[worst]:.1g} % at 1-10 Hz (mode '
+                       f'{worst + 1}); settle longer')
+    return out
 
 
 def design_magnitude(model, settings: ControllerSettings, f_hz) -> np.ndarray:
@@ -102,6 +161,9 @@ def summary(model, analyses: list[RunAnalysis]) -> dict:
         out['runs'][a.record.name] = {
             'settings': a.record.settings.to_dict(),
             'wall_time_s': a.record.wall_time_s,
+            'settle_s': a.record.settle_s, 'decay_time_s': a.record.decay_time_s,
+            'settling_error_1_10hz': (None if isolation_band_settling_error(a) is None
+                                      else isolation_band_settling_error(a).tolist()),
             'eta': a.eta.tolist(), 'corner_hz': a.corner_hz.tolist(),
             'damping_ratio': a.damping_ratio.tolist(),
             'spread': {'eta': isotropy_spread(a.eta),

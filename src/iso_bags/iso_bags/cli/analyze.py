@@ -22,6 +22,9 @@ import numpy as np
 
 from iso_controller import topics as contract
 from iso_controller.core.control_law import filter_response
+from iso_controller.core.frf_plan import loop_decay_time_s
+from iso_controller.core.plant import DiscretePlant
+from iso_controller.core.settings import build_controller
 
 from ..analysis import (CLOSED_LOOP_BAND_HZ, DOF_NAMES, OPEN_LOOP_BAND_HZ, analyse_session,
                         compare_sessions)
@@ -44,12 +47,28 @@ def parse_args(argv=None):
                         metavar=('LOW', 'HIGH'), help='fit band of the sessions, Hz')
     parser.add_argument('--open-band-hz', type=float, nargs=2, default=OPEN_LOOP_BAND_HZ,
                         metavar=('LOW', 'HIGH'), help='fit band of the open loop, Hz')
-    parser.add_argument('--resolution-hz', type=float, default=0.5,
-                        help='Welch frequency resolution, Hz')
-    parser.add_argument('--min-coherence', type=float, default=0.8)
+    parser.add_argument('--resolution-hz', type=float, default=None,
+                        help='Welch frequency resolution, Hz (default: from the loop\'s '
+                             'decay time, fine enough to resolve its narrowest peak to 1 %%, '
+                             'at least 7 averages)')
+    parser.add_argument('--decay-s', type=float, default=None,
+                        help='slowest decay time of the sessions\' loop, s (default: that of '
+                             'the sampled loop with --params/--set, the default law without '
+                             'them); sets the start-up transient left out and the window')
+    parser.add_argument('--transient-s', type=float, default=None,
+                        help='start of each session to leave out, s (default: decay time x '
+                             'ln(1/0.002), at most half the session)')
+    parser.add_argument('--min-coherence', type=float, default=0.8,
+                        help='bins below it are flagged and left out of the fits')
     parser.add_argument('--no-plots', action='store_true')
     add_settings_options(parser)
     args = parser.parse_args(argv)
+    for name in ('resolution_hz', 'decay_s'):
+        value = getattr(args, name)
+        if value is not None and not value > 0:
+            parser.error(f'--{name.replace("_", "-")} must be positive, got {value}')
+    if args.transient_s is not None and not args.transient_s >= 0:
+        parser.error(f'--transient-s must be zero or positive, got {args.transient_s}')
     args.use_filter = bool(args.params or args.overrides)
     return args
 
@@ -67,12 +86,25 @@ def _load(path: str, topic: str):
     return frames
 
 
-def _analyse(path, args, model, band, loop_filter):
+def _loop_decay_s(args, model, sample_rate_hz: float) -> float:
+    """The sessions' loop decay time: --decay-s, else the sampled loop of the settings."""
+    if args.decay_s is not None:
+        return args.decay_s
+    settings, _ = settings_from_args(args, sample_rate_hz)
+    controller = None if settings.mode == 'off' else build_controller(model, settings)
+    return loop_decay_time_s(DiscretePlant(model, sample_rate_hz), controller)
+
+
+def _analyse(path, args, model, band, loop_filter, open_loop=False):
     frames = _load(path, args.topic)
-    return analyse_session(frames.base_accel, frames.payload_accel, frames.sample_rate_hz(),
+    fs = frames.sample_rate_hz()
+    # the open loop's modes ring for 1 / (zeta omega) each: analyse_session's default
+    decay = None if open_loop else _loop_decay_s(args, model, fs)
+    return analyse_session(frames.base_accel, frames.payload_accel, fs,
                            model, label=_label(path), band_hz=tuple(band),
                            resolution_hz=args.resolution_hz, min_coherence=args.min_coherence,
-                           loop_filter=loop_filter)
+                           loop_filter=loop_filter, decay_time_s=decay,
+                           transient_s=args.transient_s)
 
 
 def plot_transmissibility(path: Path, session, c_over_k: float, open_loop=None) -> None:
@@ -89,8 +121,13 @@ def plot_transmissibility(path: Path, session, c_over_k: float, open_loop=None) 
             fo = open_loop.per_mode.frequencies_hz
             ax.loglog(fo[fo > 0], np.abs(open_loop.per_mode.response[fo > 0, i]), '--',
                       color='0.5', lw=0.9, label='open loop')
-        ax.loglog(f[keep], np.abs(session.per_mode.response[keep, i]), lw=1.3,
-                  label=session.label)
+        magnitude = np.abs(session.per_mode.response[keep, i])
+        trusted = session.per_mode.coherence[keep, i] >= session.min_coherence
+        line, = ax.loglog(f[keep], np.where(trusted, magnitude, np.nan), lw=1.3,
+                          label=session.label)
+        ax.loglog(f[keep], np.where(trusted, np.nan, magnitude), lw=0.6, alpha=0.5,
+                  color=line.get_color(),
+                  label=f'coherence < {session.min_coherence:g} (flagged)')
         if math.isfinite(mode.corner_hz):
             w = 2 * np.pi * mode.corner_hz
             s = 2j * np.pi * f[keep]
@@ -145,7 +182,7 @@ def main(argv=None) -> int:
         spec = settings.filters()
         loop_filter = lambda f_hz: filter_response(spec, 2j * np.pi * np.asarray(f_hz))  # noqa
     sessions = [_analyse(p, args, model, args.band_hz, loop_filter) for p in args.bags]
-    open_loop = _analyse(args.open_loop, args, model, args.open_band_hz, None) \
+    open_loop = _analyse(args.open_loop, args, model, args.open_band_hz, None, open_loop=True) \
         if args.open_loop else None
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -155,9 +192,11 @@ def main(argv=None) -> int:
                'open_loop': open_loop.summary() if open_loop else None,
                'comparisons': [compare_sessions(s, open_loop) for s in sessions]
                if open_loop else []}
-    for s in sessions:
+    for s in sessions + ([open_loop] if open_loop else []):
         print(f'\n{s.label}: {s.samples} samples at {s.sample_rate_hz:g} Hz '
-              f'({s.duration_s:.1f} s), {s.per_mode.averages} Welch averages')
+              f'({s.duration_s:.1f} s, the first {s.transient_s:.2f} s left out), '
+              f'{s.per_mode.averages} Welch averages, resolution '
+              f'{s.per_mode.frequencies_hz[1]:.3g} Hz')
         print(f"{'mode':>4} {'f_n Hz':>8} {'eta':>7} {'f_c Hz':>8} {'zeta':>7} {'coh':>6}")
         for m in s.modes:
             print(f'{m.mode:>4} {m.natural_frequency_hz:>8.2f} {m.eta:>7.3f} '
@@ -165,6 +204,10 @@ def main(argv=None) -> int:
         spread = s.isotropy()
         print('isotropy spread (max-min)/mean: ' + ', '.join(
             f'{k} {100 * v:.1f} %' for k, v in spread.items()))
+        for warning in s.warnings:
+            print(f'warning: {warning}')
+        if s is open_loop:
+            continue
         if not args.no_plots:
             plot_transmissibility(out / f'transmissibility_{s.label}.png', s, model.c_over_k,
                                   open_loop)

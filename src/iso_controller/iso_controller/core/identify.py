@@ -31,6 +31,7 @@ from .frequency import modal_excitation
 
 __all__ = ['ModeIdentification', 'SecondOrderFit', 'fit_second_order', 'identify_mode',
            'ModalProjection', 'modal_projection', 'periodic_modal_transmissibility',
+           'periodic_settling_error',
            'ModesIdentification', 'identify_modes', 'isotropy_spread', 'modal_sweep',
            'SWEEP_END_HZ']
 
@@ -197,6 +198,40 @@ def periodic_modal_transmissibility(model, base_accel, payload_accel, sample_rat
     frequencies = np.arange(1, base_f.shape[0] + 1) * sample_rate_hz / period_samples
     with np.errstate(divide='ignore', invalid='ignore'):   # harmonics the input lacks
         return frequencies, payload_f / base_f
+
+
+def periodic_settling_error(model, base_accel, payload_accel, sample_rate_hz: float,
+                            period_samples: int, decay_time_s: float):
+    """What the start-up transient still adds to the last period's estimate, per harmonic.
+
+    periodic_modal_transmissibility is exact only in steady state. Before it, the estimate
+    from period k is T_ss + E mu^k, with |mu| = rho = exp(-P / tau) for the loop's slowest
+    decay time tau (core.frf_plan): the change from the period before to the last one,
+    |E mu^(k-1) (mu - 1)| >= |E| rho^(k-1) (1 - rho), bounds the error left in the last one,
+    |E| rho^k <= change rho / (1 - rho). Needs two whole periods.
+
+    Args:
+        model, base_accel, payload_accel, sample_rate_hz, period_samples: as for
+            periodic_modal_transmissibility.
+        decay_time_s: the loop's slowest decay time tau, s (0: no transient).
+
+    Returns:
+        (frequencies_hz (F,), relative error (F, 6)) at the harmonics of the period.
+    """
+    base_accel = np.asarray(base_accel, dtype=float)
+    payload_accel = np.asarray(payload_accel, dtype=float)
+    p = int(period_samples)
+    if base_accel.shape[0] < 2 * p:
+        raise ValueError(f'need two whole periods ({2 * p} samples) to check the steady '
+                         f'state, got {base_accel.shape[0]}')
+    f, last = periodic_modal_transmissibility(model, base_accel[-p:], payload_accel[-p:],
+                                              sample_rate_hz, p)
+    _, before = periodic_modal_transmissibility(model, base_accel[-2 * p:-p],
+                                                payload_accel[-2 * p:-p], sample_rate_hz, p)
+    rho = math.exp(-p / sample_rate_hz / decay_time_s) if decay_time_s > 0 else 0.0
+    with np.errstate(divide='ignore', invalid='ignore'):
+        change = np.abs(last - before) / np.abs(last)
+    return f, change * rho / (1.0 - rho)
 
 
 @dataclasses.dataclass(frozen=True)
