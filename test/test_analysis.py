@@ -16,6 +16,7 @@ import scipy.signal
 
 from iso_controller.core.design import transmissibility_isotropic
 from iso_controller.core.frequency import modal_excitation, sampled_transmissibility
+from iso_controller.core.frf_plan import loop_decay_time_s, modal_decay_times_s, settle_time_s
 from iso_controller.core.mechanism import mechanism_model
 from iso_controller.core.plant import DiscretePlant
 from iso_controller.core.rig import default_rig
@@ -144,6 +145,28 @@ def test_open_and_closed_loop_compared(tmp_path, model, ros_env):
     comparison = summary['comparisons'][0]
     assert all(m['reduction_at_open_peak_db'] > 20 for m in comparison['modes'])
     assert 'reduction at the open-loop peaks' in proc.stdout
+    # the start-up ring-down left out: the open loop's modes', the closed loop's own
+    open_decay = modal_decay_times_s(model).max()
+    assert summary['open_loop']['transient_dropped_s'] == pytest.approx(
+        settle_time_s(open_decay), abs=1e-3)
+    closed_decay = loop_decay_time_s(DiscretePlant(model, settings.sample_rate_hz),
+                                     build_controller(model, settings))
+    assert summary['sessions'][0]['transient_dropped_s'] == pytest.approx(
+        settle_time_s(closed_decay), abs=1e-3)
+    # 12 s cannot resolve the open loop's 42 Hz peaks (half-power bandwidth 0.37 Hz): said
+    assert any(w.startswith('mode 1 (42.08 Hz') for w in summary['open_loop']['warnings'])
+    assert 'warning: mode 1 (42.08 Hz' in proc.stdout
+    for mode in summary['sessions'][0]['modes']:   # each |T| with its coherence and error
+        assert mode['abs_t_valid']['1'] and mode['abs_t_coherence']['1'] >= 0.8
+        assert 0 < mode['abs_t_random_error']['1'] < 0.2    # 12 s: ~10 averages
+
+
+def test_bad_estimation_options_are_refused(tmp_path, ros_env):
+    for option in (['--decay-s', '-1'], ['--resolution-hz', '0'], ['--transient-s', '-2']):
+        proc = subprocess.run([installed_executable('iso_bags', 'iso_analyze'),
+                               str(tmp_path / 'no_bag')] + option, env=ros_env,
+                              capture_output=True, text=True, timeout=60)
+        assert proc.returncode == 2 and option[0] in proc.stderr, proc.stderr
 
 
 def test_h1_is_exact_for_a_pure_gain():

@@ -15,7 +15,8 @@ from iso_controller.core.excitation import BaseExcitation
 from iso_controller.core.frequency import modal_excitation, sampled_transmissibility
 from iso_controller.core.frf_plan import (loop_decay_time_s, magnitude_random_error,
                                           modal_decay_times_s, peak_bias,
-                                          segment_for_peak_bias_s, settle_time_s)
+                                          segment_for_peak_bias_s, settle_for_loop,
+                                          settle_time_s)
 from iso_controller.core.identify import modal_sweep
 from iso_controller.core.mechanism import mechanism_model
 from iso_controller.core.plant import DiscretePlant
@@ -26,7 +27,6 @@ from iso_controller.core.simulate import simulate
 from conftest import REPO_ROOT
 from iso_bags.analysis import analyse_session
 from iso_plant_sim import demo_report
-from iso_plant_sim.demo import settle_for
 
 FS = 10000.0
 PERIOD_S = 1.0          # the demo's sweep period: 1 Hz harmonics
@@ -53,14 +53,14 @@ def _controller(model, mode):
 def _demo_run(model, mode, settle_s=None):
     """A demo run over the core simulator: settle (the demo's rule unless given), then the
     period before the window and the window, analysed as the demo analyses its bags."""
-    rule_settle, decay = settle_for(model, mode, FS, PERIOD_S)
+    settings = ControllerSettings(mode=mode, sample_rate_hz=FS)
+    rule_settle, decay = settle_for_loop(model, settings, min_settle_s=PERIOD_S)
     settle = rule_settle if settle_s is None else settle_s
     period = int(round(PERIOD_S * FS))
     total = int(round(settle * FS)) + period
     base = BaseExcitation(modal_sweep(model, PERIOD_S), FS).samples(0, total)
     result = simulate(DiscretePlant(model, FS), _controller(model, mode), base)
     window, before = slice(total - period, total), slice(total - 2 * period, total - period)
-    settings = ControllerSettings(mode=mode, sample_rate_hz=FS)
     record = demo_report.RunRecord(
         mode, settings, FS, period, result.base_accel[window], result.payload_accel[window],
         result.command[window], settle_s=settle, decay_time_s=decay,
@@ -155,7 +155,7 @@ def test_welch_estimate_of_a_random_session(asymmetric, tmp_path):
         assert mode.abs_t_coherence['1'] > 0.99 and mode.abs_t_random_error['1'] < 0.01
         assert mode.abs_t['1'] == pytest.approx(1.0, abs=0.01)
     warnings = ' '.join(analysis.warnings)
-    assert 'mode 1 (27.05 Hz' in warnings and 'flattens its peak' in warnings
+    assert 'mode 1 (27.05 Hz' in warnings and 'does not resolve its peak' in warnings
 
 
 def test_welch_warns_when_the_session_is_too_short(asymmetric):

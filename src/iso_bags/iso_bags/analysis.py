@@ -182,6 +182,12 @@ def _at(f, h, f0):
     return float(abs(np.interp(f0, f, h.real) + 1j * np.interp(f0, f, h.imag)))
 
 
+def _smoothing(bias: float, what: str) -> str:
+    """What a window does to a peak, in words: the bias formula holds only while small."""
+    return f'does not resolve {what}' if bias > 0.3 else \
+        f'flattens {what} by about {100 * bias:.0f} %'
+
+
 def analyse_session(base_accel, payload_accel, sample_rate_hz: float, model: MechanismModel,
                     label: str = 'session', band_hz=CLOSED_LOOP_BAND_HZ,
                     resolution_hz: float | None = 0.5, min_coherence: float = 0.8,
@@ -216,6 +222,8 @@ def analyse_session(base_accel, payload_accel, sample_rate_hz: float, model: Mec
     fs = float(sample_rate_hz)
     decay = np.broadcast_to(modal_decay_times_s(model) if decay_time_s is None
                             else np.asarray(decay_time_s, dtype=float), (6,)).copy()
+    # one decay per mode: each mode's own resonance; one for the loop: its slowest pole
+    per_mode_decay = decay_time_s is None or np.ndim(decay_time_s) == 1
     warnings = []
     needed = settle_time_s(float(decay.max()))
     if transient_s is None:
@@ -283,16 +291,26 @@ def analyse_session(base_accel, payload_accel, sample_rate_hz: float, model: Mec
         if low:
             warnings.append(f'mode {i + 1}: coherence below {min_coherence:g} at '
                             f'{", ".join(low)} Hz: |T| there is not trustworthy (flagged)')
-        if bias > PEAK_BIAS_TOLERANCE:
+        if per_mode_decay and bias > PEAK_BIAS_TOLERANCE:
             segment_s = segment_for_peak_bias_s(decay[i])
             warnings.append(
                 f'mode {i + 1} ({model.natural_frequencies_hz[i]:.2f} Hz, decay '
                 f'{decay[i]:.3g} s): its half-power bandwidth is '
                 f'{1 / (math.pi * decay[i]):.3g} Hz and the resolution {resolution:.3g} Hz '
-                f'flattens its peak by about {100 * min(bias, 1.0):.0f} %; for 1 % use '
-                f'segments of {segment_s:.3g} s (--resolution-hz '
-                f'{1 / segment_s:.2g}) and a session of at least '
-                f'{needed + 4.5 * segment_s:.3g} s. Off resonance the estimate is unaffected')
+                f'{_smoothing(bias, "its peak")}; for 1 % use '
+                f'segments of {segment_s:.3g} s (--resolution-hz {1 / segment_s:.2g}) and a '
+                f'session of at least {needed + 4.5 * segment_s:.3g} s. Off resonance the '
+                'estimate is unaffected')
+    loop_bias = float(peak_bias(resolution, decay.max()))
+    if not per_mode_decay and loop_bias > PEAK_BIAS_TOLERANCE:
+        segment_s = segment_for_peak_bias_s(decay.max())
+        warnings.append(
+            f'the loop\'s slowest pole (decay {decay.max():.3g} s, bandwidth '
+            f'{1 / (math.pi * decay.max()):.3g} Hz) is narrower than the resolution '
+            f'{resolution:.3g} Hz, which {_smoothing(loop_bias, "a feature that narrow")}; for 1 % '
+            f'use segments of {segment_s:.3g} s '
+            f'(--resolution-hz {1 / segment_s:.2g}) and a session of at least '
+            f'{needed + 4.5 * segment_s:.3g} s')
     rms = np.sqrt(np.mean((payload_accel - payload_accel.mean(axis=0)) ** 2, axis=0))
     return SessionAnalysis(label=label, sample_rate_hz=fs, duration_s=count / fs,
                            samples=count, per_dof=per_dof, per_mode=per_mode, modes=modes,

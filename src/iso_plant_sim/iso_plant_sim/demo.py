@@ -28,31 +28,20 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from iso_controller.core.frf_plan import loop_decay_time_s, settle_time_s
+from iso_controller.core.frf_plan import settle_for_loop
 from iso_controller.core.identify import SWEEP_END_HZ, modal_sweep
 from iso_controller.core.mechanism import mechanism_model
-from iso_controller.core.plant import DiscretePlant
 from iso_controller.core.rig import RigError, default_rig_path, load_rig
-from iso_controller.core.settings import ControllerSettings, build_controller
+from iso_controller.core.settings import ControllerSettings
 
 from . import demo_report
 from .processes import NodeProcess
 
 #: (name, controller mode). Each run waits until its loop's start-up ring-down has decayed
-#: (core.frf_plan: settle_time_s of the loop's slowest decay; the open loop rings longest,
+#: (core.frf_plan.settle_for_loop, at least one period: the open loop rings longest,
 #: 0.87 s per e-fold on the default rig, 2.9 s on a lightly damped one), then analyses one
 #: sweep period and checks it against the period before (demo_report.analyse_run).
 RUNS = (('open loop', 'off'), ('isotropic', 'isotropic'), ('decentralized', 'decentralized'))
-
-
-def settle_for(model, mode: str, sample_rate_hz: float, period_s: float):
-    """(settle s, decay time s) of a run: the loop's slowest decay time tau and the time
-    tau ln(1 / TRANSIENT_TOLERANCE) before the analysed period, at least one period (the
-    steady-state check compares the last period with the one before)."""
-    settings = ControllerSettings(mode=mode, sample_rate_hz=sample_rate_hz)
-    controller = None if mode == 'off' else build_controller(model, settings)
-    decay = loop_decay_time_s(DiscretePlant(model, sample_rate_hz), controller)
-    return max(period_s, settle_time_s(decay)), decay
 
 
 def executable(package: str, name: str) -> str:
@@ -225,6 +214,8 @@ def main(argv=None) -> int:
     parser.add_argument('--runs', default='open loop,isotropic,decentralized',
                         help='comma-separated subset of: ' + ', '.join(r[0] for r in RUNS))
     args = parser.parse_args(argv)
+    if args.settle_s is not None and not args.settle_s >= 0:
+        parser.error(f'--settle-s must be zero or positive, got {args.settle_s}')
 
     try:
         rig = load_rig(args.rig or default_rig_path())
@@ -250,8 +241,11 @@ def main(argv=None) -> int:
         with tempfile.TemporaryDirectory(prefix='iso_demo_') as tmp:
             for name, mode in RUNS:
                 if name in wanted:
-                    settle, decay = settle_for(model, mode, args.sample_rate_hz,
-                                               args.period_s)
+                    # at least a period: the steady-state check needs the one before
+                    settle, decay = settle_for_loop(
+                        model, ControllerSettings(mode=mode,
+                                                  sample_rate_hz=args.sample_rate_hz),
+                        min_settle_s=args.period_s)
                     if args.settle_s is not None:
                         settle = args.settle_s
                     progress(f'run {len(records) + 1}/{len(wanted)}: {name} '
@@ -277,8 +271,10 @@ def main(argv=None) -> int:
                                                    indent=2))
     print(f'\nwrote {args.out}/transmissibility.png, payload_acceleration.png, demo.json; '
           f'bags in {bag_dir}/; {time.monotonic() - started:.0f} s in all')
+    rig_option = f' --rig {args.rig}' if args.rig else ''
     print(f'analyse a bag again with: iso_analyze {bag_dir}/isotropic '
-          f'--open-loop {bag_dir}/open_loop --out {args.out}/analysis')
+          f'--open-loop {bag_dir}/open_loop{rig_option} --set mode=isotropic '
+          f'--out {args.out}/analysis')
     return 0
 
 

@@ -107,7 +107,7 @@ def warnings(analyses: list[RunAnalysis]) -> list[str]:
     for a in analyses:
         r = a.record
         needed = settle_time_s(r.decay_time_s)
-        if r.settle_s < needed * (1 - 1e-6):
+        if r.settle_s < needed - 1.0 / r.sample_rate_hz:     # the run rounds to samples
             out.append(f'{r.name}: settled {r.settle_s:.3g} s, but the loop rings for '
                        f'{r.decay_time_s:.3g} s per e-fold and needs {needed:.3g} s '
                        '(--settle-s) for its start-up transient to fall below 0.2 %')
@@ -118,7 +118,7 @@ def warnings(analyses: list[RunAnalysis]) -> list[str]:
         elif np.nanmax(error) > ESTIMATE_TOLERANCE:
             worst = int(np.nanargmax(error))
             out.append(f'{r.name}: not in steady state: the start-up transient may still '
-                       f'change |T| by up to {100 * error[worst]:.1g} % at 1-10 Hz (mode '
+                       f'change |T| by up to {100 * error[worst]:.3g} % at 1-10 Hz (mode '
                        f'{worst + 1}); settle longer')
     return out
 

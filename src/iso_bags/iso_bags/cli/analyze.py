@@ -53,8 +53,9 @@ def parse_args(argv=None):
                              'at least 7 averages)')
     parser.add_argument('--decay-s', type=float, default=None,
                         help='slowest decay time of the sessions\' loop, s (default: that of '
-                             'the sampled loop with --params/--set, the default law without '
-                             'them); sets the start-up transient left out and the window')
+                             'the sampled loop with --params/--set, the open loop\'s modes '
+                             'without them); sets the start-up transient left out and the '
+                             'window')
     parser.add_argument('--transient-s', type=float, default=None,
                         help='start of each session to leave out, s (default: decay time x '
                              'ln(1/0.002), at most half the session)')
@@ -86,10 +87,14 @@ def _load(path: str, topic: str):
     return frames
 
 
-def _loop_decay_s(args, model, sample_rate_hz: float) -> float:
-    """The sessions' loop decay time: --decay-s, else the sampled loop of the settings."""
+def _loop_decay_s(args, model, sample_rate_hz: float):
+    """The sessions' loop decay time: --decay-s, else that of the sampled loop with the
+    --params/--set settings, else None (analyse_session then takes the open loop's modes,
+    which ring at least as long as a loop that damps them)."""
     if args.decay_s is not None:
         return args.decay_s
+    if not args.use_filter:
+        return None
     settings, _ = settings_from_args(args, sample_rate_hz)
     controller = None if settings.mode == 'off' else build_controller(model, settings)
     return loop_decay_time_s(DiscretePlant(model, sample_rate_hz), controller)

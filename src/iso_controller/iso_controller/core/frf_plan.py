@@ -25,10 +25,12 @@ import math
 
 import numpy as np
 
+from .plant import DiscretePlant
+from .settings import build_controller
 from .simulate import ClosedLoop
 
 __all__ = ['TRANSIENT_TOLERANCE', 'PEAK_BIAS_TOLERANCE', 'HANN_NOISE_BANDWIDTH_BINS',
-           'modal_decay_times_s', 'loop_decay_time_s', 'settle_time_s',
+           'modal_decay_times_s', 'loop_decay_time_s', 'settle_time_s', 'settle_for_loop',
            'half_power_bandwidth_hz', 'peak_bias', 'segment_for_peak_bias_s',
            'magnitude_random_error']
 
@@ -72,6 +74,17 @@ def settle_time_s(decay_time_s: float, tolerance: float = TRANSIENT_TOLERANCE) -
     if not 0.0 < tolerance < 1.0:
         raise ValueError(f'tolerance must be in (0, 1), got {tolerance}')
     return float(decay_time_s) * math.log(1.0 / tolerance)
+
+
+def settle_for_loop(model, settings, min_settle_s: float = 0.0):
+    """(settle time s, decay time s) of a run of the loop `settings` make on `model`.
+
+    The decay time is the sampled loop's slowest (loop_decay_time_s, at
+    settings.sample_rate_hz; mode 'off': the open loop), the settle time settle_time_s of
+    it, at least min_settle_s (the demo: one sweep period, for its steady-state check)."""
+    controller = None if settings.mode == 'off' else build_controller(model, settings)
+    decay = loop_decay_time_s(DiscretePlant(model, settings.sample_rate_hz), controller)
+    return max(float(min_settle_s), settle_time_s(decay)), decay
 
 
 def half_power_bandwidth_hz(decay_time_s) -> np.ndarray:
