@@ -184,3 +184,10 @@ def test_low_coherence_bins_are_flagged(asymmetric):
     assert flagged and all(m.abs_t_coherence['50'] < 0.8 for m in flagged)
     assert all(m.abs_t_valid['1'] for m in analysis.modes)
     assert any('coherence below 0.8 at 50 Hz' in w for w in analysis.warnings)
+
+
+def test_bad_decay_time_is_refused(asymmetric):
+    rng = np.random.default_rng(0)
+    data = rng.standard_normal((4096, 6))
+    with pytest.raises(ValueError, match='decay_time_s must be positive'):
+        analyse_session(data, data, FS, asymmetric, decay_time_s=0.0)

@@ -224,6 +224,9 @@ def analyse_session(base_accel, payload_accel, sample_rate_hz: float, model: Mec
                             else np.asarray(decay_time_s, dtype=float), (6,)).copy()
     # one decay per mode: each mode's own resonance; one for the loop: its slowest pole
     per_mode_decay = decay_time_s is None or np.ndim(decay_time_s) == 1
+    if not np.all(np.isfinite(decay) & (decay > 0)):
+        raise ValueError(f'decay_time_s must be positive and finite (one number, or one per '
+                         f'mode), got {decay_time_s}')
     warnings = []
     needed = settle_time_s(float(decay.max()))
     if transient_s is None:

@@ -205,10 +205,12 @@ def periodic_settling_error(model, base_accel, payload_accel, sample_rate_hz: fl
     """What the start-up transient still adds to the last period's estimate, per harmonic.
 
     periodic_modal_transmissibility is exact only in steady state. Before it, the estimate
-    from period k is T_ss + E mu^k, with |mu| = rho = exp(-P / tau) for the loop's slowest
-    decay time tau (core.frf_plan): the change from the period before to the last one,
-    |E mu^(k-1) (mu - 1)| >= |E| rho^(k-1) (1 - rho), bounds the error left in the last one,
-    |E| rho^k <= change rho / (1 - rho). Needs two whole periods.
+    from period k is T_ss + E mu^k when one pole pair dominates the transient, with
+    |mu| = rho = exp(-P / tau) for the loop's slowest decay time tau (core.frf_plan): the
+    change from the period before to the last one, |E mu^(k-1) (mu - 1)|
+    >= |E| rho^(k-1) (1 - rho), bounds the error left in the last one,
+    |E| rho^k <= change rho / (1 - rho). With several poles of similar decay it is an
+    estimate, not a bound. Needs two whole periods.
 
     Args:
         model, base_accel, payload_accel, sample_rate_hz, period_samples: as for
