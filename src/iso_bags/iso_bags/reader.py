@@ -31,10 +31,24 @@ class BagInfo:
     start_ns: int
     end_ns: int
     message_count: int
+    custom_data: dict = dataclasses.field(default_factory=dict)   # metadata.yaml's notes
 
     @property
     def duration_s(self) -> float:
         return (self.end_ns - self.start_ns) / 1e9
+
+
+def _custom_data(path: Path) -> dict:
+    """metadata.yaml's custom_data (the recorder's notes), {} if there is none."""
+    meta = path / 'metadata.yaml'
+    if not meta.is_file():
+        return {}
+    try:
+        from ruamel.yaml import YAML
+        info = YAML(typ='safe').load(meta.read_text()).get('rosbag2_bagfile_information', {})
+    except Exception:
+        return {}
+    return dict(info.get('custom_data') or {})
 
 
 def resolve_topic(available, wanted: str) -> str:
@@ -85,7 +99,8 @@ class Bag:
         self.info = BagInfo(path=self.path, storage=storage, topics=topics,
                             counts=counts, start_ns=self._reader.start_time,
                             end_ns=self._reader.end_time,
-                            message_count=self._reader.message_count)
+                            message_count=self._reader.message_count,
+                            custom_data=_custom_data(self.path))
 
     def close(self) -> None:
         self._reader.close()

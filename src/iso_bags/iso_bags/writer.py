@@ -70,6 +70,7 @@ class BagWriter:
         self._file_start_ns: int | None = None
         self.message_count = 0
         self.closed = False
+        self._custom_data: dict[str, str] = {}
         if self.split:
             self.path.mkdir(parents=True)
         self._open_file()
@@ -167,11 +168,20 @@ class BagWriter:
         else:
             storage.conn.commit()
 
+    def set_custom_data(self, key: str, value: str) -> None:
+        """A key: value string pair for metadata.yaml's custom_data (rosbag2's place for a
+        recorder's own notes; `ros2 bag info` shows it). Written at close."""
+        if self.closed:
+            raise BagWriteError(f'{self.path} is closed: custom data goes in before close')
+        self._custom_data[str(key)] = str(value)
+
     def close(self) -> None:
         """Finish the bag: index/summary of the storage files and metadata.yaml."""
         if self.closed:
             return
         self.closed = True
+        for key, value in self._custom_data.items():
+            self._writer.set_custom_data(key, value)
         self._close_file()
         if self.split:
             self._write_split_metadata()
@@ -204,6 +214,7 @@ class BagWriter:
             'message_count': sum(f['message_count'] for f in files),
             'topics_with_message_count': topics,
             'files': [f['files'][0] for f in files],
+            'custom_data': dict(self._custom_data),
         })
         yaml = YAML(typ='safe')
         yaml.default_flow_style = False

@@ -46,6 +46,9 @@ CLOCK_TOPIC = '/clock'
 #: What the rig samples (iso_interfaces/RigInfo), announced once by the simulator and the
 #: bridge on topics, latched (reliable, transient local, depth 1): rig_info.py.
 RIG_INFO_TOPIC = 'rig_info'
+#: What a recorder has written (iso_interfaces/RecorderProgress): the lockstep simulators'
+#: backpressure (docs/bags.md).
+RECORDER_PROGRESS_TOPIC = 'recorder/progress'
 
 #: Queue depth of the per-sample topics (reliable, keep-last). Deep enough for a second's
 #: worth of bursts at 1 kHz; lockstep never has more than one sample in flight.

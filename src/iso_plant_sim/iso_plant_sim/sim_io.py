@@ -56,6 +56,7 @@ class SimLoopIO:
         self.watchdog_tripped = False
         self.watchdog_trips = 0
         self.commands = 0
+        self.gate = None               # lockstep: a core.backpressure.RecorderGate, or None
 
     # -- LoopIO ----------------------------------------------------------------------------
     def wait(self, timeout_s: float) -> list[LoopSample]:
@@ -65,6 +66,9 @@ class SimLoopIO:
         if self.clock == 'lockstep':
             if self._handed == self.rig.index:
                 return []              # unanswered: the loop writes before it waits again
+            if self.gate is not None and not self.gate.allows(self.rig.index):
+                time.sleep(min(timeout_s, 0.001))     # a recorder is behind: let it catch up
+                return []
             return [self._sample(time.time_ns())]
         return self._wait_realtime(timeout_s)
 

@@ -92,6 +92,13 @@ SIM_PARAMETERS = {
                                           'sensor_frame has this many subscribers (a recorder '
                                           'that must not miss sample 0)', (0, 100),
                                           read_only=True),
+    'recorder_lead_samples': ParameterSpec(20000, 'iso_sim_rig, lockstep, with '
+                                           'wait_for_subscribers: run at most this many '
+                                           "samples ahead of the slowest recorder's written "
+                                           'ones (recorder/progress), so a recording that '
+                                           'falls behind holds the simulation instead of '
+                                           'losing samples (0: no backpressure)',
+                                           (0, 1000000000), read_only=True),
     'command_watchdog_samples': ParameterSpec(20, 'realtime: no fresh command for this many '
                                               'samples drives the actuators to zero (0: '
                                               'never), as the rig bridge does', (0, 1000000)),

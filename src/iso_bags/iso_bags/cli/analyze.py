@@ -78,9 +78,23 @@ def _label(path: str) -> str:
     return re.sub(r'[^A-Za-z0-9_.-]+', '_', Path(path).resolve().name) or 'bag'
 
 
+def recording_note(custom_data: dict) -> str | None:
+    """What the recorder said of its losses (the bag's custom_data), as a warning line, or
+    None when it recorded every sample (or the bag was not made by iso_record)."""
+    if custom_data.get('iso_record.complete') != 'false':
+        return None
+    import json
+    missing = json.loads(custom_data.get('iso_record.missing_samples', '{}'))
+    lost = ', '.join(f'{topic} {count}' for topic, count in missing.items() if count)
+    return f'the recording is incomplete: samples missing per topic (iso_record): {lost}'
+
+
 def _load(path: str, topic: str):
     with open_bag(path) as bag:
         frames = read_sensor_frames(bag, topic)
+        note = recording_note(bag.info.custom_data)
+    if note:
+        print(f'warning: {path}: {note}')
     if len(frames) < 64:
         raise BagError(f'{path}: {len(frames)} sensor samples on {frames.topic}: too few to '
                        'analyse')

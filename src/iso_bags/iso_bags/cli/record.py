@@ -13,6 +13,13 @@ missing), the largest writer backlog (messages received but not yet written), an
 --executor single the middleware's 'message lost' events (they hang the EventsExecutor).
 A per-sample topic whose batch topic (same namespace) brings samples carries every N-th
 sample only, by design: its gaps are not losses and are not counted ('thinned').
+
+Backpressure: what has been written is published on ``recorder/progress``
+(iso_interfaces/RecorderProgress) as it goes; a lockstep simulator told to wait for
+recorders runs no further ahead of it than its recorder_lead_samples, so a lockstep
+session is recorded whole whatever the load (docs/bags.md). At close the bag is read back:
+the samples it holds must be the samples the recorder counted, or iso_record says so and
+exits 1; the counts and losses go into the bag's metadata (custom_data).
 """
 
 from __future__ import annotations
@@ -184,6 +191,28 @@ class Recorder:
     def missing(self) -> int:
         return sum(g.missing for g in self.counted().values())
 
+    def progress(self, message_class):
+        """What has been written, as a RecorderProgress message."""
+        msg = message_class(recorder=self.node.get_fully_qualified_name())
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        names = sorted(self.gaps)
+        msg.topics = names
+        msg.last_sample_index = [-1 if self.gaps[t].last is None else int(self.gaps[t].last)
+                                 for t in names]
+        msg.samples_written = [int(self.gaps[t].received) for t in names]
+        msg.missing_samples = int(self.missing())
+        return msg
+
+    @staticmethod
+    def custom_data(report: dict) -> dict:
+        """The recording's counts for the bag's metadata (custom_data, strings): samples
+        and missing samples per counted topic, and whether none were missing."""
+        import json
+        missing = report['missing_samples']
+        return {'iso_record.samples': json.dumps(report['samples'], sort_keys=True),
+                'iso_record.missing_samples': json.dumps(missing, sort_keys=True),
+                'iso_record.complete': 'true' if not any(missing.values()) else 'false'}
+
     def report(self) -> dict:
         counted = self.counted()
         return {'messages': self.written, 'per_topic': dict(self.counts),
@@ -221,6 +250,19 @@ def main(argv=None) -> int:
         print(text, flush=True)
 
     recorder = Recorder(node, writer, args.topics or contract.SESSION_TOPICS, log)
+    from iso_interfaces.msg import RecorderProgress
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    progress_pub = node.create_publisher(RecorderProgress, contract.RECORDER_PROGRESS_TOPIC,
+                                         QoSProfile(depth=1,
+                                                    reliability=ReliabilityPolicy.RELIABLE))
+    progress_sent = [None, 0.0]          # (what was last published, when)
+
+    def publish_progress(now):
+        state = (recorder.written, len(recorder.gaps))
+        if state != progress_sent[0] or now - progress_sent[1] >= 0.5:
+            progress_pub.publish(recorder.progress(RecorderProgress))
+            progress_sent[:] = [state, now]
+
     # The middleware's 'message lost' event hangs rclpy's EventsExecutor (this wheel) in
     # spin_once once messages are lost in a burst: only the SingleThreadedExecutor gets it.
     recorder.lost_events_wanted = args.executor == 'single'
@@ -237,6 +279,7 @@ def main(argv=None) -> int:
             if recorder.pending:
                 recorder.drain()
             now = time.monotonic()
+            publish_progress(now)
             if now >= next_scan:
                 recorder.rescan()
                 next_scan = now + args.rescan_s
@@ -264,8 +307,10 @@ def main(argv=None) -> int:
             if recorder.written > before:
                 quiet_until = time.monotonic() + QUIET_S
         recorder.drain()
-        writer.close()
         report = recorder.report()
+        for key, value in recorder.custom_data(report).items():
+            writer.set_custom_data(key, value)
+        writer.close()
         thinned = (f'; thinned (every sample in a batch topic, gaps not counted) '
                    f'{report["thinned"]}' if report['thinned'] else '')
         log(f'{PROG}: closed {args.output}: {report["messages"]} messages; per topic '
@@ -275,7 +320,28 @@ def main(argv=None) -> int:
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
+    disagreement = verify_bag(args.output, recorder)
+    if disagreement:
+        log(f'{PROG}: error: the bag does not hold what was recorded: {disagreement}')
+        return 1
     return 0
+
+
+def verify_bag(path, recorder: Recorder) -> str:
+    """Read the closed bag back: '' if it holds exactly the samples the recorder counted per
+    topic, else what differs."""
+    from .. import open_bag
+
+    counters = {topic: IndexGapCounter(counter.span_reader)
+                for topic, counter in recorder.gaps.items()}
+    with open_bag(path) as bag:
+        for topic, _type, _stamp, data in bag.raw_messages(list(counters)):
+            counters[topic].add_raw(data)
+    differ = [f'{topic}: {counters[topic].received} samples in the bag, '
+              f'{counter.received} recorded'
+              for topic, counter in recorder.gaps.items()
+              if counters[topic].received != counter.received]
+    return '; '.join(differ)
 
 
 def entry(argv=None) -> int:

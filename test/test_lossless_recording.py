@@ -1,0 +1,79 @@
+"""A lockstep session is recorded whole whatever the load (docs/bags.md, backpressure).
+
+iso_sim_rig (10 kHz lockstep, the demo's path) and iso_record, beside two CPU hogs this test
+starts itself; the recorder is also frozen (SIGSTOP) for 8 s mid-session, far longer than
+the transport can buffer at full lockstep speed. The simulator waits for it
+(recorder/progress, recorder_lead_samples) instead of outrunning it: the bag holds every
+sample, in order, the recorder's own check of the bag passes, and its metadata says the
+recording is complete.
+"""
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from conftest import installed_executable
+
+from iso_bags import open_bag, read_actuator_commands, read_sensor_frames
+
+RATE = 10000.0
+SECONDS = 6.0                  # about one demo run
+SAMPLES = int(RATE * SECONDS)
+
+
+@pytest.fixture
+def two_cpu_hogs():
+    """Two busy-looping processes at normal priority, for the length of the test."""
+    hogs = [subprocess.Popen([sys.executable, '-c', 'while True: pass']) for _ in range(2)]
+    yield hogs
+    for hog in hogs:
+        hog.kill()
+        hog.wait()
+
+
+def test_a_lockstep_session_beside_two_hogs_and_a_frozen_recorder_is_recorded_whole(
+        ros_process, tmp_path, two_cpu_hogs):
+    bag = tmp_path / 'session'
+    recorder = ros_process([installed_executable('iso_bags', 'iso_record'), str(bag),
+                            '--rescan-s', '0.2'])
+    recorder.wait_for_output('iso_record: recording to', timeout=30)
+    summary = tmp_path / 'summary.json'
+    sim = ros_process([installed_executable('iso_plant_sim', 'iso_sim_rig'), '--ros-args',
+                       '-p', f'sample_rate_hz:={RATE}', '-p', f'duration_s:={SECONDS}',
+                       '-p', 'wait_for_subscribers:=1', '-p', 'recorder_lead_samples:=20000',
+                       '-p', 'excitation.z.kind:=sweep', '-p', 'excitation.z.amplitude:=0.1',
+                       '-p', f'loop.summary_file:={summary}'])
+    sim.wait_for_output('in-process loop', timeout=60)
+    recorder.wait_for_output('subscribed /sensor_frame_batch', timeout=60)
+    time.sleep(2.0)                                   # the session is under way
+    recorder.popen.send_signal(signal.SIGSTOP)
+    try:
+        time.sleep(8.0)
+        assert sim.poll() is None, 'the simulator finished while its recorder was frozen'
+    finally:
+        recorder.popen.send_signal(signal.SIGCONT)
+    deadline = time.monotonic() + 240.0
+    while sim.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert sim.poll() == 0, sim.tail()
+    time.sleep(1.0)
+    assert recorder.stop(timeout=30) == 0, recorder.tail()     # its own bag check passed
+
+    done = json.loads(summary.read_text())
+    assert done['simulated_samples'] == SAMPLES
+    assert done['recorder_backpressure'] and done['recorder_waits'] > 0
+    with open_bag(bag) as session:
+        frames, commands = read_sensor_frames(session), read_actuator_commands(session)
+        custom = session.info.custom_data
+    for got in (frames, commands):
+        index = np.asarray(got.sample_index, dtype=np.int64)
+        np.testing.assert_array_equal(index, np.arange(SAMPLES))
+    assert custom['iso_record.complete'] == 'true'
+    recorded = json.loads(custom['iso_record.samples'])
+    assert recorded['/sensor_frame_batch'] == recorded['/actuator_command_batch'] == SAMPLES
