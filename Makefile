@@ -31,12 +31,13 @@ COLCON_BUILD_ARGS ?=
 PYTEST_ARGS ?=
 DEMO_ARGS ?=
 
-.PHONY: help setup lint test demo demo-offline clean distclean
+.PHONY: help setup lint test test-loaded demo demo-offline clean distclean
 
 help:
 	@echo "make setup      venv + pinned requirements + colcon build (idempotent)"
 	@echo "make lint       ruff over src/ test/ bench/ tools/ (rules in ruff.toml)"
 	@echo "make test       setup, lint, then pytest over test/"
+	@echo "make test-loaded  the same beside two CPU hogs it starts and stops itself (HOGS=2)"
 	@echo "make demo       setup, then the demo over real topics: iso_demo (DEMO_ARGS='...')"
 	@echo "make demo-offline  setup, then the same cases without ROS: iso_demo_offline"
 	@echo "make clean      remove build/ install/ log/"
@@ -82,6 +83,11 @@ test: setup lint
 	python -m pytest $(PYTEST_ARGS); rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "make test: pytest collected no tests (exit 5): failing" >&2; fi; \
 	exit $$rc
+
+HOGS ?= 2
+test-loaded: setup lint
+	@set +e; source ./env.sh || exit 1; \
+	python3 tools/with_cpu_hogs.py --hogs $(HOGS) -- python -m pytest $(PYTEST_ARGS)
 
 demo: setup
 	@set +e; source ./env.sh || exit 1; set -e; iso_demo $(DEMO_ARGS)

@@ -24,8 +24,8 @@ def test_killed_controller_on_the_rig_path(ros_process, private_domain, tmp_path
                       '--ros-args', '-p', f'sample_rate_hz:={FS}', '-p', 'lowpass_hz:=150.0',
                       '-p', 'loop_delay_samples:=1', '-p', 'input:=frame',
                       '-p', 'mode:=decentralized',
-                      # r from its own command: the bridge's applied_force is the newest volts
-                      # sent, a sample early for a free-running target (docs/safety.md)
+                      # r from its own command: the kill and the resume, not the passive
+                      # force's source, are what is under test here
                       '-p', 'use_applied_force:=false']
     controller = ros_process(controller_cmd, env=env)
     controller.wait_for_output('decentralized control')
@@ -57,8 +57,8 @@ def test_killed_controller_on_the_rig_path(ros_process, private_domain, tmp_path
     long_zero = [g for g in gaps if not live[g + 1:g + 1 + int(1.5 * FS)].any()]
     assert long_zero, 'the outputs never stayed at zero after the kill'
     last_live = long_zero[0]
-    # the zeros are the bridge's watchdog answers (how fast it trips after the last command:
-    # test_bridge_watchdog.py, within N + 3 samples)
+    # the zeros are the bridge's watchdog answers (its bound, N samples after the last
+    # commanded one: test_protocol_rules.py, test_bridge_watchdog.py)
     assert np.all(rec['flags'][last_live + 5:last_live + int(FS)] != 0)
     # and the new controller takes the loop back
     assert live[last_live + 1 + int(1.5 * FS):].sum() > 200, 'the loop did not resume'

@@ -85,8 +85,9 @@ def test_watchdog_zeroes_outputs_and_the_loop_resumes(ros_process, rclpy_context
     assert on.sum() > 400
     # the first sample after the last answered one from which the outputs are zero
     zero_from = next(n for n in seq if n > last and off[n])
-    # N samples without a command trip the watchdog; + 1 for the emulator's hold and
-    # + 2 samples of margin for the round trip of the last command at 500 Hz
+    # The bridge answers sample last + N + 1 with zero (its bound, in the target's samples:
+    # test_protocol_rules.py); the emulator holds it from its next tick (+ 1); + 1 sample
+    # of margin for that answer's round trip on a loaded machine at 500 Hz
     assert zero_from <= last + N + 3, (last, zero_from)
     assert np.all(off[zero_from:zero_from + 20])             # and they stay zero
     resumed = np.flatnonzero(on & (seq > zero_from + 20))

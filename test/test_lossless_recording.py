@@ -61,8 +61,7 @@ def test_a_lockstep_session_beside_two_hogs_and_a_frozen_recorder_is_recorded_wh
     deadline = time.monotonic() + 240.0
     while sim.poll() is None and time.monotonic() < deadline:
         time.sleep(0.2)
-    assert sim.poll() == 0, sim.tail()
-    time.sleep(1.0)
+    assert sim.poll() == 0, sim.tail()            # it exits once the last sample is written
     assert recorder.stop(timeout=30) == 0, recorder.tail()     # its own bag check passed
 
     done = json.loads(summary.read_text())
