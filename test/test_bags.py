@@ -440,3 +440,49 @@ def test_tools_report_bad_bags_without_traceback(tmp_path, ros_env, tool, case, 
     assert 'Traceback' not in proc.stderr
     assert proc.stderr.startswith(f'{tool}: error: {bag}'), proc.stderr
     assert any(text in proc.stderr for text in expected), proc.stderr
+
+
+@pytest.mark.parametrize('split', [False, True])
+def test_custom_data_reaches_the_metadata_and_iso_analyze_reports_a_loss(tmp_path, split):
+    """The recorder's notes (custom_data) survive close, split or not, and a bag recorded
+    with losses makes iso_analyze say so."""
+    from iso_bags.cli.analyze import recording_note
+
+    path = tmp_path / 'noted'
+    with BagWriter(path, split_size_bytes=200 if split else None) as writer:
+        writer.add_topic('/sensor_frame', 'iso_interfaces/msg/SensorFrame')
+        for n in range(5):
+            writer.write('/sensor_frame', START_NS + n, encode_sensor_frame(
+                START_NS + n, n, [0.0] * 6, [0.0] * 6, [0.0] * 6))
+        writer.set_custom_data('iso_record.complete', 'false')
+        writer.set_custom_data('iso_record.missing_samples', '{"/sensor_frame": 3}')
+    with pytest.raises(Exception):
+        writer.set_custom_data('late', 'x')                # closed: nothing to add to
+    with open_bag(path) as bag:
+        custom = bag.info.custom_data
+    assert custom == {'iso_record.complete': 'false',
+                      'iso_record.missing_samples': '{"/sensor_frame": 3}'}
+    note = recording_note(custom)
+    assert 'incomplete' in note and '/sensor_frame 3' in note
+    assert recording_note({'iso_record.complete': 'true'}) is None
+    assert recording_note({}) is None
+
+
+def test_the_recorders_check_of_its_bag_names_a_topic_whose_count_differs(tmp_path):
+    from types import SimpleNamespace
+
+    from iso_bags.cli.record import verify_bag
+    from iso_bags.monitor import IndexGapCounter
+
+    path = tmp_path / 'checked'
+    with BagWriter(path) as writer:
+        writer.add_topic('/sensor_frame', 'iso_interfaces/msg/SensorFrame')
+        for n in range(5):
+            writer.write('/sensor_frame', START_NS + n, encode_sensor_frame(
+                START_NS + n, n, [0.0] * 6, [0.0] * 6, [0.0] * 6))
+    counted = IndexGapCounter()
+    counted.add(0, 5)
+    assert verify_bag(path, SimpleNamespace(gaps={'/sensor_frame': counted})) == ''
+    counted.add(5, 2)                                   # the recorder counted 7
+    text = verify_bag(path, SimpleNamespace(gaps={'/sensor_frame': counted}))
+    assert '/sensor_frame: 5 samples in the bag, 7 recorded' == text
