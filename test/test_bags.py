@@ -16,7 +16,8 @@ from iso_interfaces.msg import (ActuatorCommand, ActuatorCommandBatch, Controlle
                                 SensorFrame, SensorFrameBatch)
 
 from conftest import installed_executable
-from iso_bags import (BagCorruptError, BagWriter, SuiteTypesError, TopicNotFoundError,
+from iso_bags import (BagCorruptError, BagWriteError, BagWriter, SuiteTypesError,
+                      TopicNotFoundError,
                       encode_actuator_command, encode_actuator_command_batch,
                       encode_sensor_frame, encode_sensor_frame_batch, open_bag,
                       read_actuator_commands, read_sensor_frames, suite_typestore,
@@ -456,7 +457,7 @@ def test_custom_data_reaches_the_metadata_and_iso_analyze_reports_a_loss(tmp_pat
                 START_NS + n, n, [0.0] * 6, [0.0] * 6, [0.0] * 6))
         writer.set_custom_data('iso_record.complete', 'false')
         writer.set_custom_data('iso_record.missing_samples', '{"/sensor_frame": 3}')
-    with pytest.raises(Exception):
+    with pytest.raises(BagWriteError):
         writer.set_custom_data('late', 'x')                # closed: nothing to add to
     with open_bag(path) as bag:
         custom = bag.info.custom_data
