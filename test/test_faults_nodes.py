@@ -260,11 +260,20 @@ def test_killed_controller_zeroes_the_actuators_and_a_restart_resumes(
     killed_at = applied[-1][0]
     probe.spin_until(lambda: applied[-1][0] > killed_at + 1000, 30.0, '1 s more')
     zero = [i for i, f in applied if i > killed_at and np.all(f == 0.0)]
-    # the watchdog's 50 samples, plus what this probe lags behind the simulator when it
-    # sees the kill (up to tens of ms on a loaded machine)
-    assert zero and zero[0] - killed_at <= 50 + 30, (killed_at, zero[:3])
+    assert zero, 'the actuators were never zeroed after the kill'
+    # Counted in the simulator's samples, so whatever this probe lags behind it on a
+    # loaded machine: the last command is held for the watchdog's 50 samples at most
+    # (+ 1: the sample it arrived for), then zero.
+    by_index = dict(applied)
+    first_zero = zero[0]
+    last = by_index[first_zero - 1]
+    held = 0
+    while first_zero - 1 - held in by_index and \
+            np.array_equal(by_index[first_zero - 1 - held], last):
+        held += 1
+    assert 1 <= held <= 50 + 1, (killed_at, first_zero, held)
     # held at zero from then on (a command still in flight at the kill may land once)
-    last_second = [f for i, f in applied if i > killed_at + 200]
+    last_second = [f for i, f in applied if i > first_zero + 200]
     assert last_second and all(np.all(f == 0.0) for f in last_second)
     ros_process([exe, *controller_args], env=env)
     restarted_at = applied[-1][0]

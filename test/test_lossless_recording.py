@@ -76,3 +76,46 @@ def test_a_lockstep_session_beside_two_hogs_and_a_frozen_recorder_is_recorded_wh
     assert custom['iso_record.complete'] == 'true'
     recorded = json.loads(custom['iso_record.samples'])
     assert recorded['/sensor_frame_batch'] == recorded['/actuator_command_batch'] == SAMPLES
+
+
+def test_the_two_process_lockstep_path_waits_for_a_frozen_recorder_too(ros_process, tmp_path):
+    """iso_plant_sim with iso_controller_node over the per-sample topics (iso_demo --loop
+    topics): one message per sample, so the lead is capped at half a queue; a recorder
+    frozen for 4 s (some 10 000 samples at this path's pace, ten queues' worth) still
+    gets every sample."""
+    samples = 8000                                    # 0.8 s at 10 kHz
+    bag = tmp_path / 'session'
+    recorder = ros_process([installed_executable('iso_bags', 'iso_record'), str(bag),
+                            '--rescan-s', '0.2', '--topics', '/sensor_frame',
+                            '/actuator_command'])
+    recorder.wait_for_output('iso_record: recording to', timeout=30)
+    ros_process([installed_executable('iso_controller', 'iso_controller_node'), '--ros-args',
+                 '-p', 'input:=frame']).wait_for_output('control of rig', timeout=60)
+    summary = tmp_path / 'summary.json'
+    sim = ros_process([installed_executable('iso_plant_sim', 'iso_plant_sim'), '--ros-args',
+                       '-p', f'duration_s:={samples / RATE}', '-p', 'wait_for_subscribers:=2',
+                       '-p', 'publish_legs:=false', '-p', 'publish_imu:=false',
+                       '-p', 'excitation.z.kind:=sweep', '-p', 'excitation.z.amplitude:=0.1',
+                       '-p', f'summary_file:={summary}'])
+    sim.wait_for_output('recorder(s) report progress', timeout=60)
+    time.sleep(0.5)
+    recorder.popen.send_signal(signal.SIGSTOP)
+    try:
+        time.sleep(4.0)
+        assert sim.poll() is None, 'the simulator finished while its recorder was frozen'
+    finally:
+        recorder.popen.send_signal(signal.SIGCONT)
+    deadline = time.monotonic() + 240.0
+    while sim.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert sim.poll() == 0, sim.tail()
+    assert recorder.stop(timeout=30) == 0, recorder.tail()
+    done = json.loads(summary.read_text())
+    assert done['samples'] == samples and done['recorder_waits'] > 0
+    with open_bag(bag) as session:
+        frames, commands = read_sensor_frames(session), read_actuator_commands(session)
+        custom = session.info.custom_data
+    for got in (frames, commands):
+        np.testing.assert_array_equal(np.asarray(got.sample_index, dtype=np.int64),
+                                      np.arange(samples))
+    assert custom['iso_record.complete'] == 'true'

@@ -46,6 +46,8 @@ from iso_controller.loop_publisher import StandardTopics
 from iso_controller.node_main import node_main
 from iso_controller.parameters import ParameterSpec, declare_parameters
 from iso_controller.rig_info import announce_rig
+
+from .recorder_gate import recorder_gate, wait_for_progress, wait_until_recorded
 from iso_controller.core.simulated_rig import SensorErrors, SimulatedRig
 
 
@@ -92,7 +94,7 @@ SIM_PARAMETERS = {
                                           'sensor_frame has this many subscribers (a recorder '
                                           'that must not miss sample 0)', (0, 100),
                                           read_only=True),
-    'recorder_lead_samples': ParameterSpec(20000, 'iso_sim_rig, lockstep, with '
+    'recorder_lead_samples': ParameterSpec(20000, 'lockstep, with '
                                            'wait_for_subscribers: run at most this many '
                                            "samples ahead of the slowest recorder's written "
                                            'ones (recorder/progress), so a recording that '
@@ -137,6 +139,7 @@ class PlantSimNode(Node):
         self.stop = False                        # node_main's StopSignals, once serving
         self.submit = lambda change: change()   # in-process: replaced by the loop's hand-off
         self.sim_io = None                       # in-process: the SimLoopIO
+        self.recorder_gate = None                # lockstep with recorders: the RecorderGate
         declare_parameters(self, SIM_PARAMETERS)
 
         self.sample_rate_hz = self.get_parameter('sample_rate_hz').value
@@ -202,10 +205,13 @@ class PlantSimNode(Node):
 
     def run_summary(self) -> dict:
         """The run as plain data: samples, simulated seconds, the counters, the latency."""
+        gate = self.recorder_gate
         summary = {'samples': self.rig.index,
                    'seconds': self.rig.index / self.sample_rate_hz,
                    'clock_mode': self.clock_mode, **self.stats,
-                   'saturated_samples': self.rig.saturated_samples}
+                   'saturated_samples': self.rig.saturated_samples,
+                   'recorder_backpressure': bool(gate and gate.active),
+                   'recorder_waits': gate.refusals if gate else 0}
         for key, value in latency_summary(self.latency).items():
             summary[key] = float(value) if isinstance(value, str) else value
         return summary
@@ -429,9 +435,16 @@ def wait_for_subscribers(node: PlantSimNode, executor) -> None:
 
 
 def run_lockstep(node: PlantSimNode, executor) -> None:
-    """Publish a sample, wait for its answer, apply it, repeat."""
+    """Publish a sample, wait for its answer, apply it, repeat; while a recorder is more
+    than recorder_lead_samples behind, wait for it (recorder_gate.py)."""
     timeout = node.get_parameter('resend_timeout_s').value
+    # One message per sample: no more in flight than half the topics' queue depth.
+    gate = None if node.frame_publisher is None else \
+        recorder_gate(node, node.frame_publisher.topic_name,
+                      max_lead=topics.SAMPLE_QUEUE_DEPTH // 2)
     wait_for_subscribers(node, executor)
+    wait_for_progress(gate, executor, node)
+    node.recorder_gate = gate
     stamp_ns = node.publish_sample()
     sent_at = time.monotonic()
     while node.running():
@@ -444,7 +457,11 @@ def run_lockstep(node: PlantSimNode, executor) -> None:
                 node.rig.apply(node.command_force(msg))
                 if node.max_samples is not None and node.rig.index >= node.max_samples:
                     node.done = True
+                    wait_until_recorded(gate, node.rig.index - 1, executor, node)
                     return
+                while gate is not None and not gate.allows(node.rig.index) \
+                        and node.running():
+                    executor.spin_once(timeout_sec=0.005)     # a recorder is behind
                 stamp_ns = node.publish_sample()
                 sent_at = time.monotonic()
                 continue

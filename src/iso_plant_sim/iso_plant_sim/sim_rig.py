@@ -20,7 +20,7 @@ from __future__ import annotations
 import sys
 import time
 
-from iso_controller import topics
+from .recorder_gate import recorder_gate, wait_for_progress, wait_until_recorded
 
 __all__ = ['main']
 
@@ -28,8 +28,7 @@ __all__ = ['main']
 def _wait_for_recorders(controller, executor, wanted: int, gate=None) -> None:
     """Hold sample 0 until sensor_frame_batch has `wanted` subscribers, then let matching
     settle (the count runs ahead of the match), so a recorder misses nothing; with a gate,
-    also until that many recorders report their progress (5 s at most: a recorder that
-    reports none, not iso_record, gets no backpressure, and the log says so)."""
+    also until they report their progress."""
     if not wanted:
         return
     publisher = controller.loop_publisher.frame_batch_pub
@@ -38,59 +37,7 @@ def _wait_for_recorders(controller, executor, wanted: int, gate=None) -> None:
     settle = time.monotonic() + 1.0
     while time.monotonic() < settle:
         executor.spin_once(timeout_sec=0.05)
-    if gate is None or not gate.active:
-        return
-    give_up = time.monotonic() + 5.0
-    while gate.reporting < wanted and time.monotonic() < give_up:
-        executor.spin_once(timeout_sec=0.05)
-    if gate.reporting < wanted:
-        gate.active = False
-        controller.get_logger().warning(
-            f'{gate.reporting} of {wanted} recorders report their progress on '
-            f'{topics.RECORDER_PROGRESS_TOPIC}: no backpressure, a slow recorder may lose '
-            'samples')
-
-
-def _wait_until_recorded(gate, last_index: int, executor, node, timeout_s=60.0) -> None:
-    """Before exiting (the publisher's unacknowledged batches die with the process), wait
-    until the recorders the gate waits for have written the last sample."""
-    if gate is None or not gate.active:
-        return
-    give_up = time.monotonic() + timeout_s
-    while (gate.slowest() is None or gate.slowest() < last_index) \
-            and time.monotonic() < give_up:
-        executor.spin_once(timeout_sec=0.05)
-    if gate.slowest() is None or gate.slowest() < last_index:
-        node.get_logger().warning(f'the recorders had not written the last sample after '
-                                  f'{timeout_s:g} s')
-
-
-def _recorder_gate(sim, controller):
-    """Lockstep backpressure (core/backpressure.py) fed by recorder/progress, or None."""
-    wanted = sim.get_parameter('wait_for_subscribers').value
-    lead = sim.get_parameter('recorder_lead_samples').value
-    if sim.clock_mode != 'lockstep' or not wanted or not lead:
-        return None
-    from iso_interfaces.msg import RecorderProgress
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-
-    from iso_controller.core.backpressure import RecorderGate
-
-    gate = RecorderGate(wanted, lead)
-    sim.create_subscription(
-        RecorderProgress, topics.RECORDER_PROGRESS_TOPIC,
-        lambda m: gate.update(m.recorder, m.topics, m.last_sample_index),
-        QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
-    batch_topic = controller.loop_publisher.frame_batch_pub.topic_name
-
-    def forget_the_gone():        # a recorder that stopped must not hold the loop forever
-        present = [f"{i.node_namespace.rstrip('/')}/{i.node_name}"
-                   for i in sim.get_subscriptions_info_by_topic(batch_topic)]
-        for name in gate.keep_only(present):
-            sim.get_logger().info(f'recorder {name} has gone: no longer waited for')
-
-    sim.create_timer(0.5, forget_the_gone)
-    return gate
+    wait_for_progress(gate, executor, controller)
 
 
 def main(argv=None) -> int:
@@ -130,7 +77,7 @@ def main(argv=None) -> int:
             runtime = controller.runtime
             sim.submit = lambda change: runtime.submit(lambda rt: change())
             process.add_nodes([controller, sim])
-            io.gate = _recorder_gate(sim, controller)
+            io.gate = recorder_gate(sim, controller.loop_publisher.frame_batch_pub.topic_name)
             _wait_for_recorders(controller, process.executor,
                                 sim.get_parameter('wait_for_subscribers').value, io.gate)
             code = process.serve(runtime, options, done=lambda: io.done)
@@ -142,7 +89,7 @@ def main(argv=None) -> int:
                 end = time.monotonic() + 0.3           # let the last batches leave
                 while time.monotonic() < end:
                     process.executor.spin_once(timeout_sec=0.05)
-                _wait_until_recorded(io.gate, sim.rig.index - 1, process.executor, sim)
+                wait_until_recorded(io.gate, sim.rig.index - 1, process.executor, sim)
             write_summary(sim, runtime, clock=sim.clock_mode, simulated_samples=sim.rig.index,
                           watchdog_trips=io.watchdog_trips,
                           recorder_backpressure=bool(io.gate and io.gate.active),
