@@ -215,20 +215,27 @@ class ControlLaw:
         modal = 1.0 - 1.0 / (1.0 + loop)
         return np.einsum('ij,...j,jk->...ik', self.psi, modal, self.psi_inv)
 
+    def mode_block(self, i: int, sample_rate_hz: float):
+        """(A, B, C, D) of the digital H_i(z): the bilinear transform of H_i(s) with the filter
+        corners pre-warped, as a cascade of biquads (one input, one output).
+
+        Raises:
+            DesignError: H_i(s) has a pole in the right half plane.
+        """
+        zeros, poles, gain = self.mode_zpk(i, sample_rate_hz)
+        if np.any(poles.real >= 0.0):
+            raise DesignError(f'the sub-controller of mode {i + 1} is unstable with these '
+                              'filters (a pole of 1/(1 + L N) in the right half plane)')
+        zd, pd, kd = scipy.signal.bilinear_zpk(zeros, poles, gain, sample_rate_hz)
+        return _sos_state_space(scipy.signal.zpk2sos(zd, pd, kd, pairing='nearest'))
+
     def discretize(self, sample_rate_hz: float) -> 'DiscreteLaw':
         """Bilinear (Tustin) discretisation, filter corners pre-warped to their digital spec."""
         if not (math.isfinite(sample_rate_hz) and sample_rate_hz > 0.0):
             raise ValueError(f'sample rate must be positive, got {sample_rate_hz}')
         if not self.active:
             return DiscreteLaw.off(sample_rate_hz)
-        blocks = []
-        for i in range(6):
-            zeros, poles, gain = self.mode_zpk(i, sample_rate_hz)
-            if np.any(poles.real >= 0.0):
-                raise DesignError(f'the sub-controller of mode {i + 1} is unstable with these '
-                                 'filters (a pole of 1/(1 + L N) in the right half plane)')
-            zd, pd, kd = scipy.signal.bilinear_zpk(zeros, poles, gain, sample_rate_hz)
-            blocks.append(_sos_state_space(scipy.signal.zpk2sos(zd, pd, kd, pairing='nearest')))
+        blocks = [self.mode_block(i, sample_rate_hz) for i in range(6)]
         a = scipy.linalg.block_diag(*[blk[0] for blk in blocks])
         b = scipy.linalg.block_diag(*[blk[1] for blk in blocks])
         c = scipy.linalg.block_diag(*[blk[2] for blk in blocks])

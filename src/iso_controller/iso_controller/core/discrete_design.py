@@ -1,0 +1,462 @@
+"""A delay-aware discrete design per mode: the sampled loop made to match the continuous one.
+
+The continuous design (design.py, eq. 26) realised sampled (control_law.py) with linear
+extrapolation of r (controller.py) is good at 10 kHz without extra loop delay and breaks down
+below (docs/control_law.md, the section on the discrete design). Here each mode's sampled
+plant is taken as it is: the mode's relative motion xi (eq. 5, 7) under the held modal force
+(zero-order hold), the loop delay of D whole samples and the base motion entering in
+continuous time,
+
+    xi_dd + (c/k) w^2 xi_d + w^2 xi = (w^2 / k) u - d_Phi_dd,   r = k xi + c xi_d (eq. 1),
+
+and the mode's controller u = K(z) r is designed so that the sampled closed loop's
+transmissibility q_Phi / d_Phi at the sample instants equals the continuous loop's (eq. 15
+with the same filters L and the eq. 26 gains) over the design band.
+
+For one frequency the sampled transmissibility is a Moebius function of the controller,
+T = T_open + beta kappa / (1 - kappa P), kappa = z^-D K (Sherman-Morrison on the 2-state
+mode), so the controller that gives T exactly is known at every frequency. K is sought as
+
+    K(z) = E(z) - H_i(z) F(z),   E, F finite impulse responses of PREDICTOR_TAPS taps,
+
+where H_i is the continuous design's sub-controller 1 / (1 + L N_i), discretised as today.
+E predicts the passive force over the hold and the delay (today's extrapolation is
+E = F = 1 + a (1 - z^-1)); F reshapes the design part. K is linear in the taps, so the fit
+is one weighted linear least-squares problem per mode: the weight is dT/dK / T, which makes
+the residual the relative error of T to first order. Above the design band the same fit
+pulls towards the continuous design sampled with extrapolation (the reference), with a
+weight that is lowered step by step until the band is met: that is the trade between the
+band and what the loop transmits above it, chosen as the least departure from today's law.
+
+The result is checked exactly on the whole sampled 6-DOF loop (simulate.ClosedLoop) and
+refused, with the reason and the lowest corner frequency that passes, when it is unstable,
+has less than the stated stability margin, misses the band, or is not isotropic.
+SI units; frequencies in Hz where a name ends in _hz.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+
+import numpy as np
+import scipy.linalg
+
+from .control_law import ControlLaw, DiscreteLaw, FilterSpec, filter_response
+from .controller import DiscreteController
+from .design import DesignError, isotropic_gains, transmissibility_modal
+from .identify import identify_mode, isotropy_spread
+from .mechanism import MechanismModel
+from .plant import DiscretePlant
+from .simulate import ClosedLoop
+
+__all__ = ['BAND_HZ', 'FIT_BAND_HZ', 'IDENTIFICATION_BAND_HZ', 'PREDICTOR_TAPS',
+           'STABILITY_DECAY_RATE', 'TOLERANCE', 'SPREAD_TOLERANCE', 'DesignRefused',
+           'DiscreteDesign', 'ModeDesign', 'design_discrete', 'best_corner_hz',
+           'mode_loop_coefficients', 'reference_loop_delay']
+
+#: Every mode within TOLERANCE of the continuous loop from BAND_HZ[0] to BAND_HZ[1], Hz.
+BAND_HZ = (0.5, 10.0)
+#: The fit runs to twice the band, so that the identified eta, f_c and zeta hold too.
+FIT_BAND_HZ = (0.5, 20.0)
+#: Where eta, f_c and zeta are identified (eqs. 23-25), Hz: 4x the paper's corner.
+IDENTIFICATION_BAND_HZ = (1.0, 20.0)
+#: Relative error of T against the continuous loop accepted in BAND_HZ (the issue's 5 %).
+TOLERANCE = 0.05
+#: Spread (max - min) / mean of the identified eta, f_c, zeta across modes accepted.
+SPREAD_TOLERANCE = 0.05
+#: Error aimed at when trading the band against the frequencies above it.
+AIM = 0.01
+#: Taps of E and F (z^0 .. z^-(PREDICTOR_TAPS - 1)).
+PREDICTOR_TAPS = 5
+#: Stability margin: every pole of the sampled loop decays at least this fast, 1/s
+#: (|z| <= exp(-rate / fs), a time constant of at most 1 s).
+STABILITY_DECAY_RATE = 1.0
+#: Weights tried above the band, largest (closest to the reference) first.
+_REFERENCE_WEIGHTS = (1.0, 0.3, 0.1, 0.03, 0.01, 0.003)
+#: Weights of F - E tried, relative to the band's rows (0: F free).
+_TIE_WEIGHTS = (0.01, 0.0)
+
+
+class DesignRefused(DesignError):
+    """The rate and delay cannot meet this design; best_corner_hz is the lowest corner
+    frequency (same eta and zeta) that passes, or None when none does."""
+
+    def __init__(self, reason: str, best_corner_hz: float | None):
+        hint = (f'; the lowest corner that passes at this rate and delay is '
+                f'{best_corner_hz:.3g} Hz' if best_corner_hz is not None
+                else '; no corner below the mechanism\'s limit passes at this rate and delay')
+        super().__init__(reason + hint)
+        self.reason = reason
+        self.best_corner_hz = best_corner_hz
+
+
+@functools.lru_cache(maxsize=64)
+def _mode_plant(omega: float, c_over_k: float, sample_rate_hz: float):
+    """Continuous (A, b_a) and ZOH-sampled (Phi, gamma_u) of one mode, state [xi, xi_d];
+    the modal force u is in units of k (u/k), so that r/k = xi + (c/k) xi_d."""
+    a = np.array([[0.0, 1.0], [-omega ** 2, -c_over_k * omega ** 2]])
+    big = np.zeros((3, 3))
+    big[:2, :2] = a
+    big[1, 2] = omega ** 2
+    e = scipy.linalg.expm(big / sample_rate_hz)
+    parts = a, np.array([0.0, -1.0]), e[:2, :2], e[:2, 2]
+    for part in parts:
+        part.flags.writeable = False         # shared through the cache
+    return parts
+
+
+def _solve2(m, v):
+    """m^-1 v for a stack of 2x2 matrices (F, 2, 2) and vectors (F, 2)."""
+    det = m[:, 0, 0] * m[:, 1, 1] - m[:, 0, 1] * m[:, 1, 0]
+    return np.stack([m[:, 1, 1] * v[:, 0] - m[:, 0, 1] * v[:, 1],
+                     m[:, 0, 0] * v[:, 1] - m[:, 1, 0] * v[:, 0]], axis=1) / det[:, None]
+
+
+def mode_loop_coefficients(omega: float, c_over_k: float, sample_rate_hz: float,
+                           loop_delay_samples: int, frequencies_hz):
+    """(T_open, beta, P) of one mode's sampled loop at frequencies_hz, such that
+
+        T = T_open + beta kappa / (1 - kappa P),  kappa = z^-D K(z),  z = e^{j w / fs}
+
+    is q_Phi / d_Phi at the sample instants for a controller u[n] = K(z) r[n] whose command
+    acts D samples later and is held (the loop of simulate.ClosedLoop, one mode). P is the
+    sampled plant from held force to r; exact, the base motion is not sampled."""
+    a, b_a, phi, gamma_u = _mode_plant(omega, c_over_k, sample_rate_hz)
+    w = 2.0 * np.pi * np.asarray(frequencies_hz, dtype=float)
+    z = np.exp(1j * w / sample_rate_hz)
+    eye = np.eye(2)
+    m0 = z[:, None, None] * eye - phi
+    # Base acceleration e^{jwt} over one sample: (jw - A)^-1 (z - Phi) b_a (plant.py).
+    gamma_a = _solve2(1j * w[:, None, None] * eye - a, m0 @ b_a)
+    x_open = _solve2(m0, gamma_a)
+    g = _solve2(m0, np.broadcast_to(gamma_u, x_open.shape))
+    c = np.array([1.0, c_over_k])
+    t_open = 1.0 - w ** 2 * x_open[:, 0]           # q = xi + d, d = a / (jw)^2
+    beta = -w ** 2 * g[:, 0] * (x_open @ c)
+    return t_open, beta, g @ c
+
+
+def _block_response(block, z):
+    """c (zI - a)^-1 b + d of a SISO state-space block at z (F,)."""
+    a, b, c, d = block
+    n = a.shape[0]
+    m = z[:, None, None] * np.eye(n) - a
+    return (c @ np.linalg.solve(m, np.broadcast_to(b, (z.size, n, 1)))).ravel() + d[0, 0]
+
+
+def reference_loop_delay(model: MechanismModel, law: ControlLaw, sample_rate_hz: float,
+                         loop_delay_samples: int) -> int:
+    """The loop delay of the reference above the band: the continuous design sampled with
+    extrapolation at this delay, or at none when that loop is unstable (there is no steady
+    state to compare with, and no delay is the best today's law does at this rate)."""
+    loop = ClosedLoop(DiscretePlant(model, sample_rate_hz),
+                      DiscreteController(law.discretize(sample_rate_hz),
+                                         loop_delay_samples=loop_delay_samples),
+                      loop_delay_samples)
+    return loop_delay_samples if loop.is_stable() else 0
+
+
+@dataclasses.dataclass(frozen=True)
+class ModeDesign:
+    """One mode's K(z) = E(z) - H_i(z) F(z) and how well it meets the continuous loop."""
+
+    e_taps: np.ndarray           # E: coefficients of z^0, z^-1, ...
+    f_taps: np.ndarray           # F
+    band_error: float            # max |T / T_continuous - 1| in BAND_HZ (this mode alone)
+    reference_weight: float      # weight towards the reference above the band
+    tie_weight: float            # weight of F - E (0: F free)
+
+    def response(self, h, z) -> np.ndarray:
+        """K(z) given H_i(z) = h at z."""
+        lags = np.stack([z ** -k for k in range(self.e_taps.size)], 1)
+        return lags @ self.e_taps - h * (lags @ self.f_taps)
+
+
+@dataclasses.dataclass(frozen=True)
+class DiscreteDesign:
+    """The discrete design of every mode and the checks it passed.
+
+    Attributes:
+        law: the ControlLaw (continuous gains, filters, Psi) it refines.
+        modes: ModeDesign per mode.
+        sample_rate_hz, loop_delay_samples: the loop it is designed for.
+        spectral_radius: max |z| over the poles of the whole sampled 6-DOF loop.
+        identified: {'eta', 'corner_hz', 'zeta'}: (6,) arrays identified per mode from the
+            sampled loop (eqs. 23-25, the loop filter divided out).
+        spread: isotropy_spread of each of them, a fraction.
+    """
+
+    law: ControlLaw
+    modes: tuple
+    sample_rate_hz: float
+    loop_delay_samples: int
+    spectral_radius: float
+    identified: dict
+    spread: dict
+
+    @property
+    def band_error(self) -> float:
+        return max(m.band_error for m in self.modes)
+
+    def discrete_law(self) -> DiscreteLaw:
+        """The law as the loop runs it, on r without extrapolation (E is the prediction, so
+        the controller's delay compensation must be off); f = Psi K Psi^-1 r."""
+        blocks = [self.law.mode_block(i, self.sample_rate_hz) for i in range(6)]
+        return _realise(self.law, blocks, self.modes, self.sample_rate_hz)
+
+
+def _realise(law: ControlLaw, h_blocks, modes, sample_rate_hz: float) -> DiscreteLaw:
+    blocks = [_mode_controller(h, mode) for h, mode in zip(h_blocks, modes)]
+    a = scipy.linalg.block_diag(*[blk[0] for blk in blocks])
+    b = scipy.linalg.block_diag(*[blk[1] for blk in blocks])
+    c = scipy.linalg.block_diag(*[blk[2] for blk in blocks])
+    d = np.diag([blk[3][0, 0] for blk in blocks])
+    return DiscreteLaw(a=a, b=b @ law.psi_inv, c=law.psi @ c, d=law.psi @ d @ law.psi_inv,
+                       sample_rate_hz=sample_rate_hz)
+
+
+def _mode_controller(h_block, mode: ModeDesign):
+    """(A, B, C, D) of one mode's K(z) = E(z) - H_i(z) F(z), modal r in, modal u out.
+    States: the last taps - 1 inputs, then H_i's biquads (h_block, ControlLaw.mode_block)."""
+    a_h, b_h, c_h, d_h = h_block
+    n_d, n_h = mode.e_taps.size - 1, a_h.shape[0]
+    # Delay line [r[n-1], ..., r[n-taps+1]]; v = F r feeds H_i; u = E r - H_i v.
+    shift = np.eye(n_d, k=-1)
+    into = np.eye(n_d, 1)
+    f0, f_tail = mode.f_taps[0], mode.f_taps[1:][None, :]
+    e0, e_tail = mode.e_taps[0], mode.e_taps[1:][None, :]
+    a = np.block([[shift, np.zeros((n_d, n_h))], [b_h @ f_tail, a_h]])
+    b = np.vstack([into, b_h * f0])
+    c = np.hstack([e_tail - d_h * f_tail, -c_h])
+    d = np.array([[e0 - d_h[0, 0] * f0]])
+    return a, b, c, d
+
+
+def _mode_radius(h_block, mode: ModeDesign, omega, c_over_k, fs, delay) -> float:
+    """max |z| over the poles of one mode's sampled loop: the mode (2 states), the
+    controller (_mode_controller), the command pipeline (delay samples)."""
+    _, _, phi, gamma_u = _mode_plant(omega, c_over_k, fs)
+    a_k, b_k, c_k, d_k = _mode_controller(h_block, mode)
+    c_r = np.array([[1.0, c_over_k]])
+    n_k = a_k.shape[0]
+    n = 2 + n_k + delay
+    a = np.zeros((n, n))
+    # State [xi, xi_d, controller, commands c[n-1] .. c[n-delay]], the loop of ClosedLoop.
+    command_row = np.hstack([d_k @ c_r, c_k, np.zeros((1, delay))])
+    applied = command_row if delay == 0 else np.eye(1, n, n - 1)
+    a[:2] = gamma_u[:, None] @ applied
+    a[:2, :2] += phi
+    a[2:2 + n_k, :2] = b_k @ c_r
+    a[2:2 + n_k, 2:2 + n_k] = a_k
+    if delay:
+        a[2 + n_k] = command_row
+        a[3 + n_k:, 2 + n_k:n - 1] = np.eye(delay - 1)
+    return float(np.max(np.abs(np.linalg.eigvals(a))))
+
+
+def _fit_frequencies(sample_rate_hz: float) -> np.ndarray:
+    band = np.geomspace(FIT_BAND_HZ[0], FIT_BAND_HZ[1], 30)
+    above = np.geomspace(FIT_BAND_HZ[1] * 1.1, 0.49 * sample_rate_hz, 40)
+    return np.concatenate([band, above])
+
+
+def _continuous_mode(law: ControlLaw, i: int, omega: float, c_over_k: float, f):
+    """The same mode in continuous time with the same filters (eq. 15 with L N_i)."""
+    s = 2j * np.pi * f
+    loop = filter_response(law.filters, s) * (law.gains.g_P[i] + law.gains.g_I[i] / s
+                                              + law.gains.g_II[i] / s ** 2)
+    return transmissibility_modal(s, [omega], c_over_k, loop[:, None])[:, 0]
+
+
+def _closed(coefficients, kappa):
+    t_open, beta, plant = coefficients
+    return t_open + beta * kappa / (1.0 - kappa * plant)
+
+
+def _required(coefficients, t):
+    """kappa = z^-D K that gives the transmissibility t (the Moebius map inverted)."""
+    t_open, beta, plant = coefficients
+    delta = t - t_open
+    return delta / (beta + delta * plant)
+
+
+def _design_mode(law, i, h_block, omega, c_over_k, fs, delay, reference_delay,
+                 f) -> ModeDesign:
+    z = np.exp(2j * np.pi * f / fs)
+    target = _continuous_mode(law, i, omega, c_over_k, f)
+    loop = mode_loop_coefficients(omega, c_over_k, fs, delay, f)
+    h = _block_response(h_block, z)
+    taps = PREDICTOR_TAPS
+    # E(1) = F(1) = 1, as for today's extrapolation: K keeps the design's static gain
+    # 1 - H_i(1) exactly, which sets the slowest pole of the loop (1 - K(1) P(1) = H_i(1)).
+    # So E = 1 + sum_k e_k (z^-k - 1), F likewise, and K = 1 - H_i + basis @ taps.
+    lag = np.stack([z ** -k - 1.0 for k in range(1, taps)], 1)
+    basis = np.hstack([lag, -h[:, None] * lag])
+    static = 1.0 - h
+    # Reference above the band: today's law, K = (1 + a (1 - z^-1)) (1 - H_i), in the loop
+    # at reference_delay; as a K for this loop's delay, the one that gives the same T.
+    extrapolation = 0.5 + reference_delay
+    kappa_ref = z ** -reference_delay * (1.0 + extrapolation * (1.0 - 1.0 / z)) * (1.0 - h)
+    t_ref = _closed(mode_loop_coefficients(omega, c_over_k, fs, reference_delay, f)
+                    if reference_delay != delay else loop, kappa_ref)
+    band = f <= FIT_BAND_HZ[1]
+    wanted_t = np.where(band, target, t_ref)
+    wanted = _required(loop, wanted_t) * z ** delay
+    # dT/dK / T at the wanted K: the residual is then T's relative error, to first order.
+    t_open, beta, plant = loop
+    sensitivity = z ** -delay * beta / ((1.0 - z ** -delay * wanted * plant) ** 2 * wanted_t)
+    in_band = f <= BAND_HZ[1]
+    limit = math.exp(-STABILITY_DECAY_RATE / fs)
+    band_scale = np.median(np.abs(basis[band] * sensitivity[band, None]))
+    best = last = None
+    for tie in _TIE_WEIGHTS:
+        # F - E penalised: large alternating F taps (a high controller gain near Nyquist)
+        # are what makes a fit ring; today's law has F = E.
+        tie_rows = tie * band_scale * np.hstack([-np.eye(taps - 1), np.eye(taps - 1)])
+        for weight in _REFERENCE_WEIGHTS:
+            w = sensitivity * np.where(band, 1.0, weight)
+            rows = basis * w[:, None]
+            rhs = (wanted - static) * w
+            fit = np.linalg.lstsq(np.vstack([rows.real, rows.imag, tie_rows]),
+                                  np.concatenate([rhs.real, rhs.imag, np.zeros(taps - 1)]),
+                                  rcond=None)[0]
+            t = _closed(loop, z ** -delay * (static + basis @ fit))
+            error = float(np.max(np.abs(t[in_band] / target[in_band] - 1.0)))
+            e_fit, f_fit = fit[:taps - 1], fit[taps - 1:]
+            last = ModeDesign(e_taps=np.r_[1.0 - e_fit.sum(), e_fit],
+                              f_taps=np.r_[1.0 - f_fit.sum(), f_fit], band_error=error,
+                              reference_weight=float(weight), tie_weight=float(tie))
+            # A fit that makes this mode's loop ring or creep is no candidate.
+            if _mode_radius(h_block, last, omega, c_over_k, fs, delay) > limit:
+                continue
+            if best is None or error < best.band_error:
+                best = last
+            if error <= AIM:
+                return last
+    return best if best is not None else last
+
+
+def _identify(law, h_blocks, modes, model, fs, delay) -> dict:
+    """eta, corner_hz, zeta per mode from each mode's exact sampled response."""
+    f = np.geomspace(IDENTIFICATION_BAND_HZ[0], IDENTIFICATION_BAND_HZ[1], 40)
+    z = np.exp(2j * np.pi * f / fs)
+    loop_filter = filter_response(law.filters, 2j * np.pi * f)
+    found = {'eta': [], 'corner_hz': [], 'zeta': []}
+    for i, mode in enumerate(modes):
+        k = mode.response(_block_response(h_blocks[i], z), z)
+        t = _closed(mode_loop_coefficients(model.omega[i], model.c_over_k, fs, delay, f),
+                    z ** -delay * k)
+        ident = identify_mode(f, t, model.omega[i], model.c_over_k, loop_filter,
+                              band_hz=IDENTIFICATION_BAND_HZ)
+        found['eta'].append(ident.eta)
+        found['corner_hz'].append(ident.corner_hz)
+        found['zeta'].append(ident.damping_ratio)
+    return {name: np.array(values) for name, values in found.items()}
+
+
+def _check(model, law, fs, delay):
+    """The design and the reason it fails (None when it passes)."""
+    if not (math.isfinite(fs) and fs > 0):
+        raise DesignError(f'sample rate must be positive, got {fs}')
+    f = _fit_frequencies(fs)
+    reference_delay = reference_loop_delay(model, law, fs, delay)
+    h_blocks = [law.mode_block(i, fs) for i in range(6)]
+    shared = {}
+    modes = []
+    for i, omega in enumerate(model.omega):
+        # Modes of equal frequency (the symmetric pairs) share one design.
+        key = round(float(omega), 6)
+        if key not in shared:
+            shared[key] = _design_mode(law, i, h_blocks[i], float(omega), model.c_over_k,
+                                       fs, delay, reference_delay, f)
+        modes.append(shared[key])
+    modes = tuple(modes)
+    loop = ClosedLoop(DiscretePlant(model, fs),
+                      DiscreteController(_realise(law, h_blocks, modes, fs),
+                                         loop_delay_samples=delay, delay_compensation=False),
+                      delay)
+    radius = float(np.max(np.abs(loop.eigenvalues())))
+    identified = _identify(law, h_blocks, modes, model, fs, delay)
+    spread = {name: isotropy_spread(values) for name, values in identified.items()}
+    result = DiscreteDesign(law=law, modes=modes, sample_rate_hz=float(fs),
+                            loop_delay_samples=int(delay), spectral_radius=radius,
+                            identified=identified, spread=spread)
+    limit = math.exp(-STABILITY_DECAY_RATE / fs)
+    worst = int(np.argmax([m.band_error for m in modes]))
+    if radius >= 1.0:
+        reason = f'the sampled loop is unstable (a pole at |z| = {radius:.4g})'
+    elif radius > limit:
+        reason = (f'the sampled loop has too little stability margin (a pole at |z| = '
+                  f'{radius:.6g}, decaying slower than {STABILITY_DECAY_RATE:g}/s)')
+    elif result.band_error > TOLERANCE:
+        reason = (f'mode {worst + 1} ({model.natural_frequencies_hz[worst]:.4g} Hz) is '
+                  f'{100 * result.band_error:.3g} % off the continuous loop below '
+                  f'{BAND_HZ[1]:g} Hz (at most {100 * TOLERANCE:g} %)')
+    elif not all(math.isfinite(v) and v <= SPREAD_TOLERANCE for v in spread.values()):
+        name, value = max(spread.items(), key=lambda kv: kv[1] if math.isfinite(kv[1])
+                          else math.inf)
+        reason = (f'not isotropic: the identified {name} spreads {100 * value:.3g} % across '
+                  f'the modes (at most {100 * SPREAD_TOLERANCE:g} %)')
+    else:
+        reason = None
+    return result, reason
+
+
+def _isotropic_law(model, eta, corner_hz, zeta, filters):
+    gains = isotropic_gains(model.omega, model.c_over_k, eta, 2 * math.pi * corner_hz, zeta)
+    return ControlLaw.isotropic(model, gains, filters)
+
+
+def best_corner_hz(model: MechanismModel, eta: float, zeta: float, filters: FilterSpec,
+                   sample_rate_hz: float, loop_delay_samples: int,
+                   from_hz: float, steps: int = 10) -> float | None:
+    """The lowest corner frequency from from_hz up (same eta, zeta) whose discrete design
+    passes, on a geometric grid of `steps` corners up to 95 % of the mechanism's limit
+    omega_1 / sqrt(eta) (eq. 26, g_P > 0); None if none does. Hz."""
+    limit_hz = 0.95 * model.natural_frequencies_hz.min() / math.sqrt(eta)
+    if from_hz >= limit_hz:
+        return None
+    for corner in np.geomspace(from_hz, limit_hz, steps)[1:]:
+        try:
+            law = _isotropic_law(model, eta, float(corner), zeta, filters)
+            _, reason = _check(model, law, sample_rate_hz, loop_delay_samples)
+        except DesignError:
+            continue
+        if reason is None:
+            return float(corner)
+    return None
+
+
+def design_discrete(model: MechanismModel, law: ControlLaw, sample_rate_hz: float,
+                    loop_delay_samples: int, corner_hz: float | None = None,
+                    eta: float | None = None, zeta: float | None = None,
+                    search_corner: bool = True) -> DiscreteDesign:
+    """The discrete design of `law` (an isotropic ControlLaw) for this rate and delay.
+
+    Args:
+        model: the mechanism the law is for.
+        law: the continuous design (eq. 26 gains, filters, Psi) to match.
+        sample_rate_hz: the loop's sample rate, Hz.
+        loop_delay_samples: whole samples of loop delay beyond the hold (0 in lockstep).
+        corner_hz, eta, zeta: the design's parameters, used to search the best corner when
+            it is refused (search_corner); without them no corner is searched.
+
+    Raises:
+        DesignRefused: the rate and delay cannot meet it (reason and best_corner_hz).
+        DesignError: a filter that cannot be discretised at this rate.
+    """
+    if int(loop_delay_samples) != loop_delay_samples or loop_delay_samples < 0:
+        raise DesignError(f'loop_delay_samples must be a whole number >= 0, '
+                          f'got {loop_delay_samples}')
+    result, reason = _check(model, law, float(sample_rate_hz), int(loop_delay_samples))
+    if reason is None:
+        return result
+    best = None
+    if search_corner and None not in (corner_hz, eta, zeta):
+        best = best_corner_hz(model, eta, zeta, law.filters, float(sample_rate_hz),
+                              int(loop_delay_samples), corner_hz)
+    raise DesignRefused(f'discrete design at {sample_rate_hz:g} Hz with '
+                        f'{int(loop_delay_samples)} extra sample(s) of delay refused: {reason}',
+                        best)
