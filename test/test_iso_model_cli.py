@@ -4,6 +4,7 @@ import json
 import math
 import shutil
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -56,3 +57,44 @@ def test_offline_demo_writes_its_figure_and_numbers(tmp_path):
     assert max(corners) - min(corners) < 0.05 * 5.0          # isotropic within 5 %
     png = (tmp_path / 'transmissibility_offline.png').read_bytes()
     assert png[:8] == b'\x89PNG\r\n\x1a\n' and len(png) > 20_000
+
+
+ASYMMETRIC_RIG = str(Path(__file__).parent / 'data' / 'asymmetric_rig.yaml')
+
+
+def offline_design(*args):
+    return json.loads(run('iso_demo_offline', '--design', 'discrete', *args, '--json').stdout)
+
+
+def test_offline_discrete_design_json_is_the_documented_object():
+    out = offline_design('--sample-rate-hz', '2000', '--loop-delay-samples', '1')
+    assert out['refused'] is None and 'best_corner_hz' not in out
+    assert len(out['modes']) == 6
+    for mode in out['modes']:
+        assert set(mode) == {'natural_frequency_hz', 'eta', 'corner_hz', 'zeta',
+                             't_rel_error_10hz'}
+        assert mode['t_rel_error_10hz'] < 0.05
+        assert mode['corner_hz'] == pytest.approx(5.0, rel=0.05)
+    assert set(out['spread']) == {'eta', 'corner_hz', 'zeta'}
+    assert max(out['spread'].values()) <= 0.05
+    np.testing.assert_allclose([m['natural_frequency_hz'] for m in out['modes']],
+                               [42.08, 42.08, 82.03, 83.28, 114.65, 114.65], atol=0.01)
+
+
+def test_offline_discrete_design_refusal_names_the_reason_and_the_corner():
+    out = offline_design('--sample-rate-hz', '1000', '--loop-delay-samples', '1')
+    assert 'off the continuous loop' in out['refused']
+    assert out['best_corner_hz'] == pytest.approx(6.55, abs=0.01)
+    # The corner it names passes.
+    again = offline_design('--sample-rate-hz', '1000', '--loop-delay-samples', '1',
+                           '--corner-hz', str(out['best_corner_hz']))
+    assert again['refused'] is None
+    # Another rig: the asymmetric test rig's modes (39.5 to 134.8 Hz) from --rig.
+    other = offline_design('--sample-rate-hz', '10000', '--loop-delay-samples', '1',
+                           '--rig', ASYMMETRIC_RIG)
+    assert other['modes'][0]['natural_frequency_hz'] == pytest.approx(39.54, abs=0.01)
+    assert other['refused'] is None
+    assert max(m['t_rel_error_10hz'] for m in other['modes']) < 0.02
+    bad = run('iso_demo_offline', '--design', 'discrete', '--loop-delay-samples', '-1',
+              '--json', check=False)
+    assert bad.returncode == 2 and '--loop-delay-samples' in bad.stderr

@@ -5,6 +5,12 @@ for: the isotropic design at 10 kHz with and without delay compensation, at 1 kH
 decentralized g_I baseline; prints per mode the identified eta, corner frequency and damping
 ratio and |T| at 1/5/10/50 Hz against eq. 27; writes the six modal transmissibilities as a
 PNG (like the paper's Figs. 3 and 5) and the numbers as JSON into --out.
+
+With --design (continuous or discrete), --sample-rate-hz and --loop-delay-samples it runs one
+case instead: that design on the sampled loop with that delay, per mode the identified eta,
+corner and damping (1 to 20 Hz) and |T / T_continuous - 1| at 10 Hz, their spread across
+modes, and whether the design is refused (docs/control_law.md, the discrete design); --json
+prints it as one JSON object.
 """
 
 from __future__ import annotations
@@ -22,8 +28,10 @@ from ..core.control_law import ControlLaw, FilterSpec, filter_response
 from ..core.controller import DiscreteController
 from ..core.design import (DesignError, decentralized_gains, isotropic_gains,
                            transmissibility_isotropic)
+from ..core.discrete_design import (IDENTIFICATION_BAND_HZ, DesignRefused, default_filters,
+                                    design_discrete)
 from ..core.frequency import continuous_transmissibility, sampled_transmissibility
-from ..core.identify import identify_mode
+from ..core.identify import identify_mode, isotropy_spread
 from ..core.mechanism import mechanism_model
 from ..core.plant import DiscretePlant
 from ..core.rig import RigError, default_rig_path, load_rig
@@ -112,6 +120,86 @@ def plot(path: Path, frequencies_hz, results: list[dict], open_loop, eq27, title
     plt.close(fig)
 
 
+def one_design(model, design: str, eta: float, corner_hz: float, zeta: float,
+               sample_rate_hz: float, loop_delay_samples: int) -> dict:
+    """The --design report: one design on the sampled loop, measured on the whole 6-DOF loop
+    against the same loop in continuous time with the same filters."""
+    filters = default_filters(sample_rate_hz)
+    gains = isotropic_gains(model.omega, model.c_over_k, eta, 2 * math.pi * corner_hz, zeta)
+    law = ControlLaw.isotropic(model, gains, filters)
+    refused, best_corner = None, None
+    if design == 'discrete':
+        try:
+            result = design_discrete(model, law, sample_rate_hz, loop_delay_samples,
+                                     corner_hz, eta, zeta)
+        except DesignRefused as refusal:
+            refused, best_corner, result = refusal.reason, refusal.best_corner_hz, \
+                refusal.attempt
+        controller = DiscreteController(result.discrete_law(),
+                                        loop_delay_samples=loop_delay_samples,
+                                        delay_compensation=False)
+    else:
+        controller = DiscreteController(law.discretize(sample_rate_hz),
+                                        loop_delay_samples=loop_delay_samples)
+    f = np.unique(np.r_[np.geomspace(*IDENTIFICATION_BAND_HZ, 40), 10.0])
+    at_10 = int(np.argmin(np.abs(f - 10.0)))
+    try:
+        sampled = np.einsum('kii->ki', sampled_transmissibility(
+            DiscretePlant(model, sample_rate_hz), controller, f,
+            plant_delay_samples=loop_delay_samples))
+    except ValueError as unstable:               # no steady state to measure
+        sampled = None
+        refused = refused or str(unstable)
+    continuous = np.einsum('kii->ki', continuous_transmissibility(model, law, f))
+    loop_filter = filter_response(filters, 2j * math.pi * f)
+    modes = []
+    for i in range(6):
+        mode = {'natural_frequency_hz': float(model.natural_frequencies_hz[i]), 'eta': None,
+                'corner_hz': None, 'zeta': None, 't_rel_error_10hz': None}
+        if sampled is not None:
+            ident = identify_mode(f, sampled[:, i], model.omega[i], model.c_over_k,
+                                  loop_filter, band_hz=IDENTIFICATION_BAND_HZ)
+            mode.update(eta=ident.eta, corner_hz=ident.corner_hz, zeta=ident.damping_ratio,
+                        t_rel_error_10hz=float(abs(sampled[at_10, i] / continuous[at_10, i]
+                                                   - 1.0)))
+        modes.append({k: (v if v is None or math.isfinite(v) else None)
+                      for k, v in mode.items()})
+    spread = {name: (None if sampled is None else isotropy_spread([m[name] for m in modes]))
+              for name in ('eta', 'corner_hz', 'zeta')}
+    spread = {k: (v if v is None or math.isfinite(v) else None) for k, v in spread.items()}
+    report = {'rig': model.rig.name, 'design': design, 'sample_rate_hz': sample_rate_hz,
+              'loop_delay_samples': loop_delay_samples,
+              'target': {'eta': eta, 'corner_hz': corner_hz, 'zeta': zeta},
+              'filters': dataclasses.asdict(filters), 'modes': modes, 'spread': spread,
+              'refused': refused}
+    if refused is not None and design == 'discrete':
+        report['best_corner_hz'] = best_corner
+    return report
+
+
+def print_one_design(report: dict) -> None:
+    print(f"rig {report['rig']}: {report['design']} design at {report['sample_rate_hz']:g} Hz "
+          f"with {report['loop_delay_samples']} extra sample(s) of loop delay; target eta "
+          f"{report['target']['eta']:g}, f_c {report['target']['corner_hz']:g} Hz, zeta "
+          f"{report['target']['zeta']:g}")
+    print(f"{'mode':>4} {'f_n Hz':>8} {'eta':>7} {'f_c Hz':>8} {'zeta':>7} {'|T/Tc-1| 10 Hz':>15}")
+
+    def cell(value, width, digits):
+        return f'{"n/a":>{width}}' if value is None else f'{value:>{width}.{digits}f}'
+
+    for i, m in enumerate(report['modes']):
+        print(f"{i + 1:>4} {m['natural_frequency_hz']:>8.2f} {cell(m['eta'], 7, 3)} "
+              f"{cell(m['corner_hz'], 8, 3)} {cell(m['zeta'], 7, 3)} "
+              f"{cell(m['t_rel_error_10hz'], 15, 4)}")
+    print('spread across modes: ' + ', '.join(
+        f"{k} {'n/a' if v is None else f'{100 * v:.2f} %'}" for k, v in report['spread'].items()))
+    if report['refused'] is not None:
+        best = report.get('best_corner_hz')
+        print(f"refused: {report['refused']}"
+              + ('' if 'best_corner_hz' not in report else
+                 f"; lowest corner that passes: {'none' if best is None else f'{best:.3g} Hz'}"))
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog='iso_demo_offline', description=__doc__.split('\n')[0])
     parser.add_argument('--rig', default=None, help='rig YAML (default rig when absent)')
@@ -120,7 +208,37 @@ def main(argv=None) -> int:
     parser.add_argument('--zeta', type=float, default=1.0)
     parser.add_argument('--g-i-decentralized', type=float, default=300.0)
     parser.add_argument('--out', default='out', help='output directory (created)')
+    parser.add_argument('--design', choices=('continuous', 'discrete'), default=None,
+                        help='run this one design at --sample-rate-hz and '
+                             '--loop-delay-samples instead of the four demo cases')
+    parser.add_argument('--sample-rate-hz', type=float, default=10_000.0,
+                        help='loop sample rate for --design, Hz')
+    parser.add_argument('--loop-delay-samples', type=int, default=0,
+                        help='extra samples of loop delay beyond the hold, for --design')
+    parser.add_argument('--json', action='store_true',
+                        help='with --design: print one JSON object')
     args = parser.parse_args(argv)
+    if args.design is not None:
+        try:
+            if not (math.isfinite(args.sample_rate_hz) and args.sample_rate_hz > 0):
+                raise DesignError(f'--sample-rate-hz must be positive, got '
+                                  f'{args.sample_rate_hz}')
+            if args.loop_delay_samples < 0:
+                raise DesignError(f'--loop-delay-samples must be >= 0, got '
+                                  f'{args.loop_delay_samples}')
+            model = mechanism_model(load_rig(args.rig or default_rig_path()))
+            report = one_design(model, args.design, args.eta, args.corner_hz, args.zeta,
+                                args.sample_rate_hz, args.loop_delay_samples)
+        except (RigError, DesignError) as err:
+            print(f'iso_demo_offline: error: {err}', file=sys.stderr)
+            return 2
+        if args.json:
+            print(json.dumps(report))
+        else:
+            print_one_design(report)
+        return 0
+    if args.json:
+        parser.error('--json needs --design')
 
     try:
         rig = load_rig(args.rig or default_rig_path())

@@ -53,8 +53,8 @@ from .simulate import ClosedLoop
 
 __all__ = ['BAND_HZ', 'FIT_BAND_HZ', 'IDENTIFICATION_BAND_HZ', 'PREDICTOR_TAPS',
            'STABILITY_DECAY_RATE', 'TOLERANCE', 'SPREAD_TOLERANCE', 'DesignRefused',
-           'DiscreteDesign', 'ModeDesign', 'design_discrete', 'best_corner_hz',
-           'mode_loop_coefficients', 'reference_loop_delay']
+           'DiscreteDesign', 'ModeDesign', 'best_corner_hz', 'default_filters',
+           'design_discrete', 'mode_loop_coefficients', 'reference_loop_delay']
 
 #: Every mode within TOLERANCE of the continuous loop from BAND_HZ[0] to BAND_HZ[1], Hz.
 BAND_HZ = (0.5, 10.0)
@@ -81,9 +81,11 @@ _TIE_WEIGHTS = (0.01, 0.0)
 
 class DesignRefused(DesignError):
     """The rate and delay cannot meet this design; best_corner_hz is the lowest corner
-    frequency (same eta and zeta) that passes, or None when none does."""
+    frequency (same eta and zeta) that passes, or None when none does; attempt is the
+    DiscreteDesign that failed (for a report of what it would do)."""
 
-    def __init__(self, reason: str, best_corner_hz: float | None):
+    def __init__(self, reason: str, best_corner_hz: float | None, attempt=None):
+        self.attempt = attempt
         hint = (f'; the lowest corner that passes at this rate and delay is '
                 f'{best_corner_hz:.3g} Hz' if best_corner_hz is not None
                 else '; no corner below the mechanism\'s limit passes at this rate and delay')
@@ -459,4 +461,11 @@ def design_discrete(model: MechanismModel, law: ControlLaw, sample_rate_hz: floa
                               int(loop_delay_samples), corner_hz)
     raise DesignRefused(f'discrete design at {sample_rate_hz:g} Hz with '
                         f'{int(loop_delay_samples)} extra sample(s) of delay refused: {reason}',
-                        best)
+                        best, result)
+
+
+def default_filters(sample_rate_hz: float) -> FilterSpec:
+    """The paper's filters (1 Hz high-pass, 600 Hz low-pass), the low-pass moved down to
+    0.3 fs where 600 Hz would be too near Nyquist (300 Hz at 1 kHz, as iso_demo_offline
+    has always run 1 kHz)."""
+    return FilterSpec(lowpass_hz=min(600.0, 0.3 * float(sample_rate_hz)))
