@@ -187,3 +187,77 @@ def test_bad_delay_is_refused_with_the_field_named():
     model = mechanism_model(default_rig())
     with pytest.raises(ValueError, match='loop_delay_samples'):
         design_discrete(model, paper_law(model, 2000.0), 2000.0, -1)
+
+
+def test_the_design_setting_builds_the_discrete_law_and_turns_extrapolation_off():
+    from iso_controller.core.settings import (SettingsError, build_controller, build_law,
+                                              compensates)
+    model = mechanism_model(default_rig())
+    settings = ControllerSettings(sample_rate_hz=2000.0, loop_delay_samples=1,
+                                  design='discrete')
+    controller = build_controller(model, settings)
+    assert not controller.delay_compensation and compensates(settings.replace(
+        design='continuous'))
+    expected = design_discrete(model, paper_law(model, 2000.0), 2000.0, 1).discrete_law()
+    np.testing.assert_allclose(controller.law.d, expected.d, rtol=1e-12, atol=1e-12)
+    # Decentralized and off have no discrete design: their law and extrapolation as before.
+    for mode in ('decentralized', 'off'):
+        other = settings.replace(mode=mode)
+        assert compensates(other)
+        np.testing.assert_array_equal(build_law(model, other).d,
+                                      build_law(model, other.replace(design='continuous')).d)
+    with pytest.raises(SettingsError, match="design must be one of"):
+        build_law(model, settings.replace(design='turbo'))
+    # Refused where the rate and delay cannot meet it, in every mode (a later switch to
+    # isotropic cannot fail), naming the reason and the corner that passes.
+    for mode in ('isotropic', 'off'):
+        with pytest.raises(SettingsError, match=r'refused: .*lowest corner that passes .* '
+                                                r'6\.55 Hz'):
+            build_law(model, ControllerSettings(mode=mode, sample_rate_hz=1000.0,
+                                                lowpass_hz=300.0, loop_delay_samples=1,
+                                                design='discrete'))
+
+
+def test_switching_the_design_live_is_bumpless():
+    """continuous -> discrete on a running 2 kHz loop with one sample of delay, by the
+    controller's swap (as the node does it): the command does not jump."""
+    from iso_controller.core.settings import build_controller, build_law, compensates
+    from iso_controller.core.simulate import simulate
+    model = mechanism_model(default_rig())
+    before = ControllerSettings(sample_rate_hz=2000.0, loop_delay_samples=1)
+    after = before.replace(design='discrete')
+    base = 0.05 * np.random.default_rng(4).standard_normal((4000, 6))
+
+    def run(swap):
+        plant = DiscretePlant(model, 2000.0)
+        controller = build_controller(model, before)
+        first = simulate(plant, controller, base[:2000], plant_delay_samples=1, lifted=False)
+        swap(controller)
+        second = simulate(plant, controller, base[2000:], plant_delay_samples=1, lifted=False)
+        return np.abs(np.diff(np.vstack([first.command, second.command]), axis=0)).max(axis=1)
+
+    law = build_law(model, after)
+
+    def bumpless(controller):
+        controller.swap_law(law, delay_compensation=compensates(after))
+        assert not controller.delay_compensation
+
+    def naive(controller):
+        controller.delay_compensation = compensates(after)
+        controller.switch_law(law)
+
+    steps = run(bumpless)
+    typical = np.percentile(steps[1000:1999], 99)
+    assert steps[1999] < 1.5 * typical
+    assert run(naive)[1999] > 10.0 * typical
+
+
+def test_reextrapolation_recovers_the_input_a_law_without_extrapolation_sees():
+    from iso_controller.core.controller import reextrapolate
+    r = np.random.default_rng(8).standard_normal((300, 6))
+    r_prev = np.vstack([r[:1], r[:-1]])
+    r_hat = r + 1.5 * (r - r_prev)
+    np.testing.assert_allclose(reextrapolate(r_hat, 1.5, 0.0)[64:], r[64:], atol=1e-12)
+    np.testing.assert_allclose(reextrapolate(r_hat, 1.5, 0.5)[64:],
+                               (r + 0.5 * (r - r_prev))[64:], atol=1e-12)
+    assert reextrapolate(r_hat, 1.5, 1.5) is r_hat

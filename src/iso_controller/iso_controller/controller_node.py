@@ -34,8 +34,8 @@ from . import topics
 from .topics import set_stamp, stamp_to_ns
 from .core.mechanism import mechanism_model
 from .core.rig import RigError, default_rig_path, load_rig, validate_payload
-from .core.settings import (MODES, ControllerSettings, SettingsError, build_gains, build_law,
-                            controller_for)
+from .core.settings import (DESIGNS, MODES, ControllerSettings, SettingsError, build_gains,
+                            build_law, compensates, controller_for)
 from .sample_join import DUPLICATE, JoinedSample, SampleJoiner
 from .core.supervisor import HOLD, RESUME, RUN, Supervisor, SupervisorConfig
 from .loop_publisher import LoopPublisher
@@ -68,6 +68,10 @@ SETTING_PARAMETERS = {
                            False),
     'force_limit_n': (_DOUBLE, 'symmetric actuator force limit, N (0: none)', (0.0, 1.0e5),
                       False),
+    'design': (_STRING, f'how the isotropic law is realised sampled: one of '
+               f'{", ".join(DESIGNS)} (discrete: designed for sample_rate_hz and '
+               'loop_delay_samples, its own predictor instead of delay_compensation)', None,
+               False),
 }
 
 
@@ -430,9 +434,8 @@ class ControllerNode(Node):
             self._controller = controller_for(law, settings)
             self._controller.restart()
         else:
-            self._controller.delay_compensation = bool(settings.delay_compensation)
             self._controller.force_limit = float(settings.force_limit_n) or None
-            self._controller.swap_law(law)
+            self._controller.swap_law(law, delay_compensation=compensates(settings))
         self._settings, self._rig, self._model = settings, rig, model
 
     def _hand_to_loop(self, settings, law, restart: bool) -> None:
@@ -442,18 +445,17 @@ class ControllerNode(Node):
             fresh.restart()
             runtime.submit(lambda rt: rt.replace_controller(fresh))
             return
-        compensation = bool(settings.delay_compensation)
+        compensation = compensates(settings)
         limit = float(settings.force_limit_n) or None
-        prepared = runtime.controller.prepare_swap(law)
+        prepared = runtime.controller.prepare_swap(law, delay_compensation=compensation)
 
         def change(rt):
             controller = rt.controller
-            controller.delay_compensation = compensation
             controller.force_limit = limit
             try:
                 controller.commit_swap(prepared)
             except ValueError:           # the controller was replaced meanwhile: in full
-                controller.swap_law(law)
+                controller.swap_law(law, delay_compensation=compensation)
 
         runtime.submit(change)
 

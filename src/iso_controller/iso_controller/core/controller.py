@@ -19,11 +19,12 @@ import dataclasses
 import math
 
 import numpy as np
+import scipy.signal
 
 from .control_law import DiscreteLaw
 from .lti import final_state
 
-__all__ = ['ControllerState', 'DiscreteController', 'PreparedSwap']
+__all__ = ['ControllerState', 'DiscreteController', 'PreparedSwap', 'reextrapolate']
 
 
 class DiscreteController:
@@ -222,31 +223,54 @@ class DiscreteController:
         self._x = np.zeros(law.states) if law_state is None else np.array(law_state, float)
         self._offset = None
 
-    def prepare_swap(self, law: DiscreteLaw, concurrent: bool = True) -> 'PreparedSwap':
+    def _extrapolation_for(self, delay_compensation: bool | None) -> float:
+        if delay_compensation is None:
+            return self.extrapolation
+        return 0.5 + self.loop_delay_samples if delay_compensation else 0.0
+
+    def prepare_swap(self, law: DiscreteLaw, concurrent: bool = True,
+                     delay_compensation: bool | None = None) -> 'PreparedSwap':
         """The expensive half of a bumpless law change, safe to run in another thread while
         this controller keeps stepping: the new law's state after replaying the recorded
         input up to the sample count read at the start (the last of those samples is left
         for commit_swap, which needs the new law's output for it). commit_swap() finishes
-        at a sample boundary, replaying only the few samples run since."""
+        at a sample boundary, replaying only the few samples run since.
+
+        delay_compensation: the new law's (None: unchanged). A law with its own predictor
+        (the discrete design) runs on r, not on the extrapolated r: the recorded input is
+        then replayed as the new law will see it."""
         if law.sample_rate_hz != self._law.sample_rate_hz:
             raise ValueError('a new law must keep the sample rate; rebuild the controller')
         end = self._samples
         # A stepping thread may overwrite the oldest rows while we copy: leave a margin.
         margin = min(1000, self._history.shape[0] // 2) if concurrent else 0
-        history = self._ordered_history(end, margin=margin)
+        new = self._extrapolation_for(delay_compensation)
+        history = reextrapolate(self._ordered_history(end, margin=margin),
+                                self.extrapolation, new)
         state = final_state(law.a, law.b, history[:-1], np.zeros(law.states))
-        return PreparedSwap(law, state, max(0, end - 1))
+        return PreparedSwap(law, state, max(0, end - 1), delay_compensation)
 
     def commit_swap(self, prepared: 'PreparedSwap') -> None:
         """Install a prepared law without a bump: replay the samples run since it was
         prepared, then add the difference between the old and new outputs at the last
-        sample and fade it out with time constant blend_time_s."""
+        sample and fade it out with time constant blend_time_s. The delay compensation
+        changes here too when the prepared swap says so (the recorded rows before this
+        sample keep the old extrapolation; only a law change within history_s replays
+        them, and its fade covers that)."""
         law = prepared.law
         catch_up = self._samples - prepared.end_sample
         if not 0 <= catch_up < self._history.shape[0]:
             raise ValueError('prepared law change is stale: prepare it again')
+        new = self._extrapolation_for(prepared.delay_compensation)
+        rows = self._ordered_history(last=catch_up)
+        if new != self.extrapolation:
+            # The conversion recovers r recursively: start it some rows earlier.
+            rows = reextrapolate(self._ordered_history(last=catch_up + _REEXTRAPOLATION_LEAD),
+                                 self.extrapolation, new)[-catch_up:] if catch_up else rows
+        if prepared.delay_compensation is not None:
+            self.delay_compensation = bool(prepared.delay_compensation)
         state, new_output = prepared.state, np.zeros(6)
-        for r_hat in self._ordered_history(last=catch_up):
+        for r_hat in rows:
             new_output = law.c @ state + law.d @ r_hat
             state = law.a @ state + law.b @ r_hat
         old_output = self._last_output + (0.0 if self._offset is None else self._offset
@@ -259,23 +283,47 @@ class DiscreteController:
             if self.blend_time_s > 0 else 0.0
         self._offset = offset * self._fade if np.max(np.abs(offset)) > 0 else None
 
-    def swap_law(self, law: DiscreteLaw) -> None:
+    def swap_law(self, law: DiscreteLaw, delay_compensation: bool | None = None) -> None:
         """Change the law without a bump in the commanded force.
 
         The new law's state is what it would be had it run on the last history_s of input;
         the difference between the old and new outputs at the last sample is then added to
-        the output and faded out with time constant blend_time_s.
+        the output and faded out with time constant blend_time_s. delay_compensation: the
+        new law's, None to keep it (see prepare_swap).
         """
-        self.commit_swap(self.prepare_swap(law, concurrent=False))
+        self.commit_swap(self.prepare_swap(law, concurrent=False,
+                                           delay_compensation=delay_compensation))
+
+
+#: Rows a re-extrapolation starts early: the recovery of r from r_hat forgets its unknown
+#: start as (a / (1 + a))^n, below 1e-14 after 64 rows for a loop delay up to 2 samples.
+_REEXTRAPOLATION_LEAD = 64
+
+
+def reextrapolate(r_hat: np.ndarray, old: float, new: float) -> np.ndarray:
+    """Inputs r_hat = r + old (r - r_prev) (rows oldest first) as r + new (r - r_prev).
+
+    r is recovered by r[n] = (r_hat[n] + old r[n-1]) / (1 + old), a stable first-order
+    recursion (its start, unknown, taken as r_hat[0], is forgotten geometrically)."""
+    r_hat = np.asarray(r_hat, dtype=float)
+    if old == new or r_hat.shape[0] == 0:
+        return r_hat
+    r = scipy.signal.lfilter([1.0 / (1.0 + old)], [1.0, -old / (1.0 + old)], r_hat, axis=0,
+                             zi=np.full((1, r_hat.shape[1]), old / (1.0 + old))
+                             * r_hat[:1])[0]
+    r_prev = np.vstack([r[:1], r[:-1]])
+    return r + new * (r - r_prev)
 
 
 @dataclasses.dataclass(frozen=True)
 class PreparedSwap:
-    """A law with its state replayed up to (not including) sample end_sample."""
+    """A law with its state replayed up to (not including) sample end_sample, and the
+    delay compensation it runs with (None: the controller's)."""
 
     law: DiscreteLaw
     state: np.ndarray
     end_sample: int
+    delay_compensation: bool | None = None
 
 
 @dataclasses.dataclass(frozen=True)

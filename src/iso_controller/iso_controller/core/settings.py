@@ -12,13 +12,18 @@ import math
 from .control_law import ControlLaw, DiscreteLaw, FilterSpec
 from .controller import DiscreteController
 from .design import DesignError, ModalGains, decentralized_gains, isotropic_gains
+from .discrete_design import design_discrete
 from .mechanism import MechanismModel
 
-__all__ = ['MODES', 'ControllerSettings', 'SettingsError', 'build_gains', 'build_law',
-           'build_controller', 'controller_for', 'start_controller']
+__all__ = ['DESIGNS', 'MODES', 'ControllerSettings', 'SettingsError', 'build_gains',
+           'build_law', 'build_controller', 'compensates', 'controller_for',
+           'start_controller', 'uses_discrete_design']
 
 #: Operating modes of the controller.
 MODES = ('isotropic', 'decentralized', 'off')
+#: How the isotropic law is realised sampled (docs/control_law.md): the continuous design
+#: discretised with extrapolation of r, or the discrete design for the rate and delay.
+DESIGNS = ('continuous', 'discrete')
 
 
 class SettingsError(ValueError):
@@ -44,6 +49,10 @@ class ControllerSettings:
             is applied, beyond the zero-order hold: 0 in lockstep, 1 when the command is
             applied at the next sample (a free-running rig).
         force_limit_n: symmetric actuator force limit, N; 0 for none.
+        design: 'continuous' (eq. 26 discretised, r extrapolated when delay_compensation)
+            or 'discrete' (core.discrete_design: each mode's controller designed for the
+            sampled plant at sample_rate_hz with loop_delay_samples, its own predictor in
+            place of delay_compensation). Only the isotropic mode has a discrete design.
     """
 
     mode: str = 'isotropic'
@@ -59,6 +68,7 @@ class ControllerSettings:
     delay_compensation: bool = True
     loop_delay_samples: int = 0
     force_limit_n: float = 0.0
+    design: str = 'continuous'
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
@@ -92,6 +102,8 @@ class ControllerSettings:
         """Range checks that need no model. Raises SettingsError naming the value."""
         if self.mode not in MODES:
             raise SettingsError(f'mode must be one of {list(MODES)}, got {self.mode!r}')
+        if self.design not in DESIGNS:
+            raise SettingsError(f'design must be one of {list(DESIGNS)}, got {self.design!r}')
         if not (math.isfinite(self.sample_rate_hz) and self.sample_rate_hz > 0):
             raise SettingsError(f'sample_rate_hz must be positive, got {self.sample_rate_hz}')
         nyquist = self.sample_rate_hz / 2
@@ -137,22 +149,41 @@ def build_law(model: MechanismModel, settings: ControllerSettings) -> DiscreteLa
     settings.check()
     gains = build_gains(model, settings.replace(mode='isotropic'))
     filters = settings.filters()
-    if settings.mode == 'off':
-        law = ControlLaw.off()
-    elif settings.mode == 'decentralized':
-        law = ControlLaw.decentralized(build_gains(model, settings), filters)
-    else:
-        law = ControlLaw.isotropic(model, gains, filters)
+    fs = float(settings.sample_rate_hz)
+    isotropic = ControlLaw.isotropic(model, gains, filters)
     try:
-        return law.discretize(float(settings.sample_rate_hz))
+        # The discrete design is checked in every mode too: a refused one names the
+        # lowest corner that passes, and a later switch to 'isotropic' cannot fail.
+        discrete = design_discrete(model, isotropic, fs, int(settings.loop_delay_samples),
+                                   float(settings.corner_frequency_hz),
+                                   float(settings.eta), float(settings.damping_ratio)) \
+            if settings.design == 'discrete' else None
+        if settings.mode == 'off':
+            return ControlLaw.off().discretize(fs)
+        if settings.mode == 'decentralized':
+            return ControlLaw.decentralized(build_gains(model, settings),
+                                            filters).discretize(fs)
+        return discrete.discrete_law() if discrete is not None else isotropic.discretize(fs)
     except (DesignError, ValueError) as error:
         raise SettingsError(str(error)) from None
+
+
+def uses_discrete_design(settings: ControllerSettings) -> bool:
+    """True when the law build_law makes is the discrete design (isotropic mode only)."""
+    return settings.design == 'discrete' and settings.mode == 'isotropic'
+
+
+def compensates(settings: ControllerSettings) -> bool:
+    """Whether the controller extrapolates r (DiscreteController.delay_compensation): as
+    delay_compensation says, except under the discrete design, whose law predicts r itself
+    (extrapolating as well would predict twice)."""
+    return bool(settings.delay_compensation) and not uses_discrete_design(settings)
 
 
 def controller_for(law: DiscreteLaw, settings: ControllerSettings) -> DiscreteController:
     """A fresh DiscreteController running `law` (built from these settings)."""
     return DiscreteController(law, loop_delay_samples=int(settings.loop_delay_samples),
-                              delay_compensation=bool(settings.delay_compensation),
+                              delay_compensation=compensates(settings),
                               force_limit=float(settings.force_limit_n) or None)
 
 
