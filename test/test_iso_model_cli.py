@@ -98,3 +98,43 @@ def test_offline_discrete_design_refusal_names_the_reason_and_the_corner():
     bad = run('iso_demo_offline', '--design', 'discrete', '--loop-delay-samples', '-1',
               '--json', check=False)
     assert bad.returncode == 2 and '--loop-delay-samples' in bad.stderr
+
+
+def test_iso_model_discrete_design_and_its_refusal():
+    out = json.loads(run('iso_model', '--eta', '0.5', '--corner-hz', '5', '--zeta', '1',
+                         '--design', 'discrete', '--sample-rate-hz', '2000',
+                         '--loop-delay-samples', '1', '--json').stdout)
+    section = out['discrete_design']
+    assert section['refused'] is None and section['band_error'] < 0.05
+    assert section['spectral_radius'] < 1.0
+    np.testing.assert_allclose(section['identified']['corner_hz'], 5.0, rtol=0.05)
+    table = run('iso_model', '--eta', '0.5', '--corner-hz', '5', '--zeta', '1', '--design',
+                'discrete', '--sample-rate-hz', '1000', '--loop-delay-samples', '1').stdout
+    assert 'REFUSED' in table and 'lowest corner that passes: 6.55 Hz' in table
+
+
+def test_iso_model_limits_report_and_plot(tmp_path):
+    plot = tmp_path / 'limits.png'
+    out = json.loads(run('iso_model', '--limits', '--sample-rate-hz', '2000',
+                         '--loop-delay-samples', '1', '--plot', str(plot), '--json').stdout)
+    assert plot.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+    points = out['table']
+    assert {(p['eta'], p['zeta']) for p in points} == {(e, z) for e in (0.3, 0.5, 0.7)
+                                                      for z in (0.7, 1.0)}
+    for p in points:
+        # Passing means within 5 % up to 10 Hz and isotropic; failing says why.
+        if p['passed']:
+            assert p['band_error'] <= 0.05 and p['spread'] <= 0.05 and p['reason'] is None
+        else:
+            assert p['reason']
+    paper = [p for p in points if p['eta'] == 0.5 and p['zeta'] == 1.0 and p['passed']]
+    assert paper and min(p['corner_hz'] for p in paper) < 5.0     # 5 Hz passes at 2 kHz
+    # The plot's grid over rate: a faster loop never needs a higher corner.
+    lowest = out['plot']['lowest_passing_corner_hz']
+    assert lowest['500'] is None or lowest['500'] >= lowest['1000']
+    assert lowest['1000'] >= lowest['2000'] >= lowest['10000']
+    text = run('iso_model', '--limits', '--sample-rate-hz', '2000', '--loop-delay-samples',
+               '1', '--plot', str(plot)).stdout
+    assert 'lowest passing corner for eta 0.5, zeta 1' in text and '+' in text
+    bad = run('iso_model', '--limits', '--corner-hz', '5', check=False)
+    assert bad.returncode == 2 and '--corner-hz' in bad.stderr

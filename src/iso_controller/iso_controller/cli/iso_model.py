@@ -1,6 +1,14 @@
 """iso_model: natural frequencies, Psi and the isotropic gains of a rig, from the command line.
 
     iso_model [--rig FILE] --eta 0.5 --corner-hz 5 --zeta 1 [--g-i-decentralized 300] [--json]
+              [--design discrete --sample-rate-hz 2000 --loop-delay-samples 1]
+    iso_model [--rig FILE] --limits --sample-rate-hz 2000 --loop-delay-samples 1
+              [--eta 0.5 --zeta 1] [--plot FILE] [--json]
+
+--design discrete adds the discrete design at that rate and delay (or why it is refused and
+the lowest corner that passes); --limits is the design-limits report: which (eta, f_c, zeta)
+the discrete design meets at this rate and delay (every mode within 5 % of the continuous
+loop up to 10 Hz, identified parameters spread <= 5 %), and a plot over f_c and rate.
 """
 
 from __future__ import annotations
@@ -9,9 +17,15 @@ import argparse
 import json
 import math
 import sys
+from pathlib import Path
 
 
+import numpy as np
+
+from ..core.control_law import ControlLaw
 from ..core.design import DesignError, decentralized_damping, isotropic_gains
+from ..core.discrete_design import (SPREAD_TOLERANCE, TOLERANCE, DesignRefused,
+                                    default_filters, design_discrete, limit_point)
 from ..core.mechanism import mechanism_model
 from ..core.rig import RigError, default_rig_path, load_rig
 
@@ -22,14 +36,153 @@ def build_parser() -> argparse.ArgumentParser:
         description='Modes, Psi = J Phi and the eq. 26 gains of a 6-UPS isolator.')
     parser.add_argument('--rig', default=None,
                         help='rig description YAML (default: the package\'s default rig)')
-    parser.add_argument('--eta', type=float, required=True,
-                        help='rate of low-frequency transmissibility, in (0, 1)')
-    parser.add_argument('--corner-hz', type=float, required=True, help='corner frequency, Hz')
-    parser.add_argument('--zeta', type=float, required=True, help='active damping ratio')
+    parser.add_argument('--eta', type=float, default=None,
+                        help='rate of low-frequency transmissibility, in (0, 1) (--limits: '
+                             'the plot\'s; default 0.5)')
+    parser.add_argument('--corner-hz', type=float, default=None,
+                        help='corner frequency, Hz (not with --limits)')
+    parser.add_argument('--zeta', type=float, default=None,
+                        help='active damping ratio (--limits: the plot\'s; default 1)')
     parser.add_argument('--g-i-decentralized', type=float, default=300.0,
                         help='integral gain of the decentralized baseline, 1/s (eq. 13)')
+    parser.add_argument('--design', choices=('continuous', 'discrete'), default='continuous',
+                        help='discrete: also the discrete design at --sample-rate-hz and '
+                             '--loop-delay-samples')
+    parser.add_argument('--sample-rate-hz', type=float, default=10_000.0,
+                        help='loop sample rate, Hz (--design discrete, --limits)')
+    parser.add_argument('--loop-delay-samples', type=int, default=0,
+                        help='extra samples of loop delay beyond the hold (--design '
+                             'discrete, --limits)')
+    parser.add_argument('--limits', action='store_true',
+                        help='the design-limits report for this rig, rate and delay')
+    parser.add_argument('--plot', default='out/design_limits.png',
+                        help='--limits: where to write the plot over f_c and rate (PNG)')
     parser.add_argument('--json', action='store_true', help='print one JSON object')
     return parser
+
+
+#: The --limits grid: eta and zeta values of the table, corners per eta up to 95 % of the
+#: mechanism's limit omega_1 / sqrt(eta), and the rates of the plot.
+LIMIT_ETAS = (0.3, 0.5, 0.7)
+LIMIT_ZETAS = (0.7, 1.0)
+LIMIT_CORNERS = 10
+LIMIT_RATES_HZ = (500.0, 1000.0, 2000.0, 5000.0, 10_000.0)
+
+
+def _limit_corners(model, eta: float) -> np.ndarray:
+    top = 0.95 * model.natural_frequencies_hz.min() / math.sqrt(eta)
+    return np.geomspace(1.0, top, LIMIT_CORNERS)
+
+
+def discrete_section(model, eta, corner_hz, zeta, sample_rate_hz, loop_delay_samples) -> dict:
+    """The discrete design of this design at this rate and delay, or its refusal."""
+    law = ControlLaw.isotropic(model, isotropic_gains(model.omega, model.c_over_k, eta,
+                                                      2 * math.pi * corner_hz, zeta),
+                               default_filters(sample_rate_hz))
+    out = {'sample_rate_hz': sample_rate_hz, 'loop_delay_samples': loop_delay_samples,
+           'refused': None}
+    try:
+        design = design_discrete(model, law, sample_rate_hz, loop_delay_samples, corner_hz,
+                                 eta, zeta)
+    except DesignRefused as refused:
+        out.update(refused=refused.reason, best_corner_hz=refused.best_corner_hz)
+        design = refused.attempt
+    out.update(band_error=design.band_error, spectral_radius=design.spectral_radius,
+               identified={k: v.tolist() for k, v in design.identified.items()},
+               spread=design.spread)
+    return out
+
+
+def compute_limits(rig_path, eta, zeta, sample_rate_hz, loop_delay_samples) -> dict:
+    """The --limits report: the table's grid at this rate and delay, the plot's grid over
+    corner and rate for (eta, zeta)."""
+    rig = load_rig(rig_path or default_rig_path())
+    model = mechanism_model(rig)
+    table = [limit_point(model, e, float(c), z, sample_rate_hz, loop_delay_samples)
+             for e in LIMIT_ETAS for z in LIMIT_ZETAS for c in _limit_corners(model, e)]
+    plot = [limit_point(model, eta, float(c), zeta, r, loop_delay_samples)
+            for r in LIMIT_RATES_HZ for c in _limit_corners(model, eta)]
+
+    def row(point):
+        return {'eta': point.eta, 'corner_hz': point.corner_hz, 'zeta': point.zeta,
+                'sample_rate_hz': point.sample_rate_hz, 'passed': point.passed,
+                'band_error': _finite(point.band_error), 'spread': _finite(point.spread),
+                'reason': point.reason}
+    best = {}
+    for point in plot:
+        if point.passed and point.sample_rate_hz not in best:
+            best[point.sample_rate_hz] = point.corner_hz
+    return {'rig': rig.name, 'natural_frequencies_hz': model.natural_frequencies_hz.tolist(),
+            'sample_rate_hz': sample_rate_hz, 'loop_delay_samples': loop_delay_samples,
+            'criteria': {'band_hz': [0.5, 10.0], 'tolerance': TOLERANCE,
+                         'spread_tolerance': SPREAD_TOLERANCE},
+            'table': [row(p) for p in table],
+            'plot': {'eta': eta, 'zeta': zeta, 'points': [row(p) for p in plot],
+                     'lowest_passing_corner_hz': {f'{r:g}': best.get(r)
+                                                  for r in LIMIT_RATES_HZ}}}
+
+
+def _finite(value):
+    return value if math.isfinite(value) else None
+
+
+def format_limits(result: dict) -> str:
+    lines = [f"rig: {result['rig']}    modes "
+             + ', '.join(f'{f:.2f}' for f in result['natural_frequencies_hz']) + ' Hz',
+             f"discrete design at {result['sample_rate_hz']:g} Hz with "
+             f"{result['loop_delay_samples']} extra sample(s) of loop delay: every mode within "
+             f"{100 * result['criteria']['tolerance']:g} % of the continuous loop up to 10 Hz, "
+             f"spread <= {100 * result['criteria']['spread_tolerance']:g} %",
+             '', f"{'eta':>5} {'zeta':>5}  corners f_c [Hz]: + passes, . fails"]
+    groups = {}
+    for point in result['table']:
+        groups.setdefault((point['eta'], point['zeta']), []).append(point)
+    for (eta, zeta), points in groups.items():
+        cells = ' '.join(f"{p['corner_hz']:5.1f}{'+' if p['passed'] else '.'}" for p in points)
+        passing = [p['corner_hz'] for p in points if p['passed']]
+        lowest = f'lowest {min(passing):.3g} Hz' if passing else 'none passes'
+        lines.append(f'{eta:>5g} {zeta:>5g}  {cells}   {lowest}')
+    plot = result['plot']
+    lines += ['', f"lowest passing corner for eta {plot['eta']:g}, zeta {plot['zeta']:g} by "
+              f"rate (same delay):"]
+    for rate, corner in plot['lowest_passing_corner_hz'].items():
+        lines.append(f'  {float(rate):>7g} Hz: ' + ('none' if corner is None
+                                                   else f'{corner:.3g} Hz'))
+    return '\n'.join(lines)
+
+
+def plot_limits(result: dict, path: Path) -> None:
+    """Band error over corner (x) and rate (y) for the plot's (eta, zeta); passing points
+    marked. Written as PNG."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    points = result['plot']['points']
+    rates = sorted({p['sample_rate_hz'] for p in points})
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for p in points:
+        error = p['band_error']
+        colour = 'tab:green' if p['passed'] else ('tab:red' if error is None or error > 0.05
+                                                  else 'tab:orange')
+        ax.scatter(p['corner_hz'], rates.index(p['sample_rate_hz']), s=140, c=colour,
+                   marker='o' if p['passed'] else 'x')
+        if error is not None:
+            ax.annotate(f'{100 * error:.2g}', (p['corner_hz'], rates.index(p['sample_rate_hz'])),
+                        textcoords='offset points', xytext=(0, 9), ha='center', fontsize=7)
+    ax.set_xscale('log')
+    ax.set_yticks(range(len(rates)), [f'{r:g}' for r in rates])
+    ax.set_xlabel('corner frequency f_c [Hz]')
+    ax.set_ylabel('sample rate [Hz]')
+    ax.set_title(f"{result['rig']}: discrete design, eta {result['plot']['eta']:g}, zeta "
+                 f"{result['plot']['zeta']:g}, {result['loop_delay_samples']} extra sample(s) "
+                 f"of delay\n(o passes; x fails; numbers: worst error up to 10 Hz, %)",
+                 fontsize=9)
+    ax.grid(True, which='both', alpha=0.3)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def compute(rig_path, eta, corner_hz, zeta, g_i_decentralized) -> dict:
@@ -71,14 +224,67 @@ def format_table(result: dict) -> str:
 
 
 def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not (math.isfinite(args.sample_rate_hz) and args.sample_rate_hz > 0):
+        parser.error(f'--sample-rate-hz must be positive, got {args.sample_rate_hz}')
+    if args.loop_delay_samples < 0:
+        parser.error(f'--loop-delay-samples must be >= 0, got {args.loop_delay_samples}')
+    if args.limits:
+        if args.corner_hz is not None:
+            parser.error('--limits searches the corner: leave --corner-hz out')
+        try:
+            result = compute_limits(args.rig, 0.5 if args.eta is None else args.eta,
+                                    1.0 if args.zeta is None else args.zeta,
+                                    args.sample_rate_hz, args.loop_delay_samples)
+        except (RigError, DesignError) as err:
+            print(f'iso_model: error: {err}', file=sys.stderr)
+            return 2
+        plot_limits(result, Path(args.plot))
+        result['plot']['file'] = args.plot
+        print(json.dumps(result) if args.json else
+              format_limits(result) + f'\n\nplot: {args.plot}')
+        return 0
+    missing = [name for name in ('eta', 'corner_hz', 'zeta') if getattr(args, name) is None]
+    if missing:
+        parser.error('the following arguments are required: '
+                     + ', '.join('--' + m.replace('_', '-') for m in missing))
     try:
         result = compute(args.rig, args.eta, args.corner_hz, args.zeta, args.g_i_decentralized)
+        if args.design == 'discrete':
+            model = mechanism_model(load_rig(args.rig or default_rig_path()))
+            result['discrete_design'] = discrete_section(
+                model, args.eta, args.corner_hz, args.zeta, args.sample_rate_hz,
+                args.loop_delay_samples)
     except (RigError, DesignError) as err:
         print(f'iso_model: error: {err}', file=sys.stderr)
         return 2
-    print(json.dumps(result) if args.json else format_table(result))
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(format_table(result))
+        if 'discrete_design' in result:
+            print(format_discrete(result['discrete_design']))
     return 0
+
+
+def format_discrete(section: dict) -> str:
+    lines = ['', f"discrete design at {section['sample_rate_hz']:g} Hz with "
+             f"{section['loop_delay_samples']} extra sample(s) of loop delay:"]
+    if section['refused'] is not None:
+        best = section.get('best_corner_hz')
+        lines.append(f"  REFUSED: {section['refused']}")
+        lines.append('  lowest corner that passes: '
+                     + ('none' if best is None else f'{best:.3g} Hz'))
+    lines.append(f"  worst mode {100 * section['band_error']:.3g} % off the continuous loop "
+                 f"up to 10 Hz; largest pole |z| = {section['spectral_radius']:.6f}")
+    ident = section['identified']
+    lines.append('  identified eta ' + ' '.join(f'{v:.3f}' for v in ident['eta']))
+    lines.append('  identified f_c ' + ' '.join(f'{v:.3f}' for v in ident['corner_hz']) + ' Hz')
+    lines.append('  identified zeta ' + ' '.join(f'{v:.3f}' for v in ident['zeta']))
+    lines.append('  spread ' + ', '.join(f'{k} {100 * v:.2f} %'
+                                         for k, v in section['spread'].items()))
+    return '\n'.join(lines)
 
 
 if __name__ == '__main__':

@@ -54,7 +54,8 @@ from .simulate import ClosedLoop
 __all__ = ['BAND_HZ', 'FIT_BAND_HZ', 'IDENTIFICATION_BAND_HZ', 'PREDICTOR_TAPS',
            'STABILITY_DECAY_RATE', 'TOLERANCE', 'SPREAD_TOLERANCE', 'DesignRefused',
            'DiscreteDesign', 'ModeDesign', 'best_corner_hz', 'default_filters',
-           'design_discrete', 'mode_loop_coefficients', 'reference_loop_delay']
+           'LimitPoint', 'design_discrete', 'limit_point', 'mode_loop_coefficients',
+           'reference_loop_delay']
 
 #: Every mode within TOLERANCE of the continuous loop from BAND_HZ[0] to BAND_HZ[1], Hz.
 BAND_HZ = (0.5, 10.0)
@@ -462,6 +463,38 @@ def design_discrete(model: MechanismModel, law: ControlLaw, sample_rate_hz: floa
     raise DesignRefused(f'discrete design at {sample_rate_hz:g} Hz with '
                         f'{int(loop_delay_samples)} extra sample(s) of delay refused: {reason}',
                         best, result)
+
+
+@dataclasses.dataclass(frozen=True)
+class LimitPoint:
+    """One (eta, corner, zeta) at one rate and delay: does its discrete design pass?"""
+
+    eta: float
+    corner_hz: float
+    zeta: float
+    sample_rate_hz: float
+    loop_delay_samples: int
+    passed: bool
+    band_error: float        # max |T / T_continuous - 1| up to BAND_HZ[1], any mode (nan: none)
+    spread: float            # largest spread of the identified eta, f_c, zeta (nan: none)
+    reason: str | None       # why it fails
+
+
+def limit_point(model: MechanismModel, eta: float, corner_hz: float, zeta: float,
+                sample_rate_hz: float, loop_delay_samples: int,
+                filters: FilterSpec | None = None) -> LimitPoint:
+    """Whether the discrete design of (eta, corner_hz, zeta) passes at this rate and delay
+    (the checks of design_discrete, no corner search). filters: default_filters(rate)."""
+    filters = default_filters(sample_rate_hz) if filters is None else filters
+    try:
+        law = _isotropic_law(model, eta, corner_hz, zeta, filters)
+        result, reason = _check(model, law, float(sample_rate_hz), int(loop_delay_samples))
+    except DesignError as error:        # the continuous design itself is impossible
+        return LimitPoint(eta, corner_hz, zeta, sample_rate_hz, loop_delay_samples, False,
+                          math.nan, math.nan, str(error))
+    spread = max((v if math.isfinite(v) else math.inf) for v in result.spread.values())
+    return LimitPoint(eta, corner_hz, zeta, sample_rate_hz, loop_delay_samples,
+                      reason is None, result.band_error, spread, reason)
 
 
 def default_filters(sample_rate_hz: float) -> FilterSpec:
