@@ -149,18 +149,6 @@ def _block_response(block, z):
     return (c @ np.linalg.solve(m, np.broadcast_to(b, (z.size, n, 1)))).ravel() + d[0, 0]
 
 
-def reference_loop_delay(model: MechanismModel, law: ControlLaw, sample_rate_hz: float,
-                         loop_delay_samples: int) -> int:
-    """The loop delay of the reference above the band: the continuous design sampled with
-    extrapolation at this delay, or at none when that loop is unstable (there is no steady
-    state to compare with, and no delay is the best today's law does at this rate)."""
-    loop = ClosedLoop(DiscretePlant(model, sample_rate_hz),
-                      DiscreteController(law.discretize(sample_rate_hz),
-                                         loop_delay_samples=loop_delay_samples),
-                      loop_delay_samples)
-    return loop_delay_samples if loop.is_stable() else 0
-
-
 @dataclasses.dataclass(frozen=True)
 class ModeDesign:
     """One mode's K(z) = E(z) - H_i(z) F(z) and how well it meets the continuous loop."""
@@ -189,6 +177,7 @@ class DiscreteDesign:
         identified: {'eta', 'corner_hz', 'zeta'}: (6,) arrays identified per mode from the
             sampled loop (eqs. 23-25, the loop filter divided out).
         spread: isotropy_spread of each of them, a fraction.
+        realised: the DiscreteLaw (discrete_law()).
     """
 
     law: ControlLaw
@@ -198,6 +187,7 @@ class DiscreteDesign:
     spectral_radius: float
     identified: dict
     spread: dict
+    realised: DiscreteLaw
 
     @property
     def band_error(self) -> float:
@@ -206,8 +196,7 @@ class DiscreteDesign:
     def discrete_law(self) -> DiscreteLaw:
         """The law as the loop runs it, on r without extrapolation (E is the prediction, so
         the controller's delay compensation must be off); f = Psi K Psi^-1 r."""
-        blocks = [self.law.mode_block(i, self.sample_rate_hz) for i in range(6)]
-        return _realise(self.law, blocks, self.modes, self.sample_rate_hz)
+        return self.realised
 
 
 def _realise(law: ControlLaw, h_blocks, modes, sample_rate_hz: float) -> DiscreteLaw:
@@ -257,6 +246,28 @@ def _mode_radius(h_block, mode: ModeDesign, omega, c_over_k, fs, delay) -> float
         a[2 + n_k] = command_row
         a[3 + n_k:, 2 + n_k:n - 1] = np.eye(delay - 1)
     return float(np.max(np.abs(np.linalg.eigvals(a))))
+
+
+def _today(delay: int) -> ModeDesign:
+    """Today's law as a ModeDesign: K = (1 + a (1 - z^-1)) (1 - H_i), a = 0.5 + delay."""
+    a = 0.5 + delay
+    taps = np.r_[1.0 + a, -a, np.zeros(PREDICTOR_TAPS - 2)]
+    return ModeDesign(e_taps=taps, f_taps=taps, band_error=math.nan,
+                      reference_weight=math.nan, tie_weight=math.nan)
+
+
+def reference_loop_delay(model: MechanismModel, h_blocks, sample_rate_hz: float,
+                         loop_delay_samples: int) -> int:
+    """The loop delay of the reference above the band: the continuous design sampled with
+    extrapolation (h_blocks: its digital H_i, ControlLaw.mode_block) at this delay, or at
+    none when that loop is unstable (there is no steady state to compare with, and no
+    delay is the best today's law does at this rate). Checked mode by mode (the modal
+    loops are decoupled)."""
+    today = _today(loop_delay_samples)
+    stable = all(_mode_radius(h, today, omega, model.c_over_k, sample_rate_hz,
+                              loop_delay_samples) < 1.0
+                 for h, omega in zip(h_blocks, model.omega))
+    return loop_delay_samples if stable else 0
 
 
 def _fit_frequencies(sample_rate_hz: float) -> np.ndarray:
@@ -364,8 +375,8 @@ def _check(model, law, fs, delay):
     if not (math.isfinite(fs) and fs > 0):
         raise DesignError(f'sample rate must be positive, got {fs}')
     f = _fit_frequencies(fs)
-    reference_delay = reference_loop_delay(model, law, fs, delay)
-    h_blocks = [law.mode_block(i, fs) for i in range(6)]
+    h_blocks = tuple(law.mode_block(i, fs) for i in range(6))
+    reference_delay = reference_loop_delay(model, h_blocks, fs, delay)
     shared = {}
     modes = []
     for i, omega in enumerate(model.omega):
@@ -376,16 +387,16 @@ def _check(model, law, fs, delay):
                                        fs, delay, reference_delay, f)
         modes.append(shared[key])
     modes = tuple(modes)
+    realised = _realise(law, h_blocks, modes, fs)
     loop = ClosedLoop(DiscretePlant(model, fs),
-                      DiscreteController(_realise(law, h_blocks, modes, fs),
-                                         loop_delay_samples=delay, delay_compensation=False),
-                      delay)
+                      DiscreteController(realised, loop_delay_samples=delay,
+                                         delay_compensation=False), delay)
     radius = float(np.max(np.abs(loop.eigenvalues())))
     identified = _identify(law, h_blocks, modes, model, fs, delay)
     spread = {name: isotropy_spread(values) for name, values in identified.items()}
     result = DiscreteDesign(law=law, modes=modes, sample_rate_hz=float(fs),
                             loop_delay_samples=int(delay), spectral_radius=radius,
-                            identified=identified, spread=spread)
+                            identified=identified, spread=spread, realised=realised)
     limit = math.exp(-STABILITY_DECAY_RATE / fs)
     worst = int(np.argmax([m.band_error for m in modes]))
     if radius >= 1.0:

@@ -1,0 +1,92 @@
+"""Benchmark of the design: the time to build one law from settings (core.settings.build_law),
+as the controller node does on every live parameter change and payload update.
+
+    python bench/bench_design.py [--repeats 15]
+
+Prints the median over repeats of each case (this machine is shared and noisy; compare
+ratios, not single runs). Target (issue 12): <= 50 ms per law for the discrete design. A
+refused discrete design also searches the lowest corner that passes (up to ten more
+designs); that case is printed too. Also the per-sample cost of the controller that runs
+each law (the discrete law has 48 states against the continuous law's 24).
+"""
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+
+from iso_controller.core.mechanism import mechanism_model
+from iso_controller.core.rig import default_rig
+from iso_controller.core.settings import (ControllerSettings, SettingsError, build_controller,
+                                          build_law)
+
+
+def median_ms(build, repeats: int) -> str:
+    """'wall / cpu' medians, ms: the CPU time of this process is what a busy machine's
+    other work does not add to."""
+    build()                                  # first call: imports and caches out of the way
+    wall, cpu = [], []
+    for _ in range(repeats):
+        start, start_cpu = time.perf_counter(), time.process_time()
+        build()
+        wall.append(time.perf_counter() - start)
+        cpu.append(time.process_time() - start_cpu)
+    return f'{1e3 * statistics.median(wall):8.1f} {1e3 * statistics.median(cpu):8.1f}'
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    parser.add_argument('--repeats', type=int, default=15)
+    args = parser.parse_args()
+    rig = default_rig()
+    model = mechanism_model(rig)
+    heavier = rig.with_payload(rig.mass * 1.2, rig.center_of_mass, np.asarray(rig.inertia) * 1.2)
+    cases = [
+        ('continuous, 10 kHz', ControllerSettings()),
+        ('discrete, 10 kHz, 1 extra sample', ControllerSettings(design='discrete',
+                                                                loop_delay_samples=1)),
+        ('discrete, 2 kHz, 1 extra sample', ControllerSettings(
+            design='discrete', sample_rate_hz=2000.0, loop_delay_samples=1)),
+        ('discrete, 1 kHz, no extra sample', ControllerSettings(
+            design='discrete', sample_rate_hz=1000.0, lowpass_hz=300.0)),
+    ]
+    print(f'median of {args.repeats} (ms per law, build_law on the default rig): wall, cpu')
+    for label, settings in cases:
+        print(f'  {label:<40} {median_ms(lambda: build_law(model, settings), args.repeats)}')
+    settings = cases[2][1]
+    payload_ms = median_ms(lambda: build_law(mechanism_model(heavier), settings), args.repeats)
+    print(f"  {'payload update (model + law), 2 kHz':<40} {payload_ms}")
+    refused = ControllerSettings(design='discrete', sample_rate_hz=1000.0, lowpass_hz=300.0,
+                                 loop_delay_samples=1)
+
+    def refuse():
+        try:
+            build_law(model, refused)
+        except SettingsError:
+            return
+        raise AssertionError('expected a refusal')
+    print(f"  {'refused (1 kHz, 1 sample) + corner search':<40} "
+          f'{median_ms(refuse, max(3, args.repeats // 5))}')
+    print('controller step (us per sample, median of 5 runs of 20000 samples)')
+    for label, settings in cases[:2]:
+        print(f'  {label:<40} {step_us(build_controller(model, settings)):8.2f}')
+
+
+def step_us(controller, samples: int = 20_000) -> float:
+    # The applied force given (as a rig that reports it does): without a plant, the
+    # controller's own delayed command in r would be a loop of the law with itself.
+    forces = 1e-3 * np.random.default_rng(0).standard_normal((samples, 6))
+    applied = np.zeros(6)
+    runs = []
+    for _ in range(5):
+        step = controller.step
+        start = time.perf_counter()
+        for row in forces:
+            step(row, applied)
+        runs.append((time.perf_counter() - start) / samples * 1e6)
+    return statistics.median(runs)
+
+
+if __name__ == '__main__':
+    main()
