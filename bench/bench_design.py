@@ -53,7 +53,7 @@ def main() -> None:
     ]
     print(f'median of {args.repeats} (ms per law, build_law on the default rig): wall, cpu')
     for label, settings in cases:
-        print(f'  {label:<40} {median_ms(lambda: build_law(model, settings), args.repeats)}')
+        print(f'  {label:<40} {median_ms(lambda s=settings: build_law(model, s), args.repeats)}')
     settings = cases[2][1]
     payload_ms = median_ms(lambda: build_law(mechanism_model(heavier), settings), args.repeats)
     print(f"  {'payload update (model + law), 2 kHz':<40} {payload_ms}")
