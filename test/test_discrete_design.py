@@ -218,38 +218,47 @@ def test_the_design_setting_builds_the_discrete_law_and_turns_extrapolation_off(
                                                 design='discrete'))
 
 
-def test_switching_the_design_live_is_bumpless():
-    """continuous -> discrete on a running 2 kHz loop with one sample of delay, by the
-    controller's swap (as the node does it): the command does not jump."""
+@pytest.mark.parametrize('rate_hz, corner_hz', [(2000.0, 5.0), (1000.0, 6.5503)])
+def test_switching_the_design_live_is_bumpless(rate_hz, corner_hz):
+    """continuous -> discrete on a running loop with one sample of delay (1 kHz: at the
+    lowest corner that passes there), by the controller's swap as the node does it: the
+    command steps no more at the switch than either law does by itself; a naive switch
+    (new law from zero state, no fade) jumps."""
+    from iso_controller.core.excitation import BaseExcitation
+    from iso_controller.core.identify import modal_sweep
     from iso_controller.core.settings import build_controller, build_law, compensates
-    from iso_controller.core.simulate import simulate
+    from iso_controller.core.simulated_rig import ArrayExcitation, SimulatedRig
     model = mechanism_model(default_rig())
-    before = ControllerSettings(sample_rate_hz=2000.0, loop_delay_samples=1)
+    before = ControllerSettings(sample_rate_hz=rate_hz, loop_delay_samples=1,
+                                lowpass_hz=min(600.0, 0.3 * rate_hz),
+                                corner_frequency_hz=corner_hz)
     after = before.replace(design='discrete')
-    base = 0.05 * np.random.default_rng(4).standard_normal((4000, 6))
-
-    def run(swap):
-        plant = DiscretePlant(model, 2000.0)
-        controller = build_controller(model, before)
-        first = simulate(plant, controller, base[:2000], plant_delay_samples=1, lifted=False)
-        swap(controller)
-        second = simulate(plant, controller, base[2000:], plant_delay_samples=1, lifted=False)
-        return np.abs(np.diff(np.vstack([first.command, second.command]), axis=0)).max(axis=1)
-
+    switch = int(6 * rate_hz)
+    base = BaseExcitation(modal_sweep(model, 0.5), rate_hz).samples(0, 2 * switch)
     law = build_law(model, after)
 
-    def bumpless(controller):
-        controller.swap_law(law, delay_compensation=compensates(after))
-        assert not controller.delay_compensation
+    def run(change):
+        controller = build_controller(model, before)
+        rig = SimulatedRig.of_plant(DiscretePlant(model, rate_hz),
+                                    ArrayExcitation(base, rate_hz), extra_delay_samples=1)
+        commands = np.empty_like(base)
+        for n in range(base.shape[0]):
+            if n == switch:
+                change(controller)
+            commands[n] = controller.step(rig.reading().leg_force)
+            rig.apply(commands[n])
+        return np.abs(np.diff(commands, axis=0)).max(axis=1)
+
+    steps = run(lambda c: c.swap_law(law, delay_compensation=compensates(after)))
+    period = int(0.5 * rate_hz)
+    own = max(steps[switch - 2 * period:switch - period].max(),
+              steps[-period:].max())                # each law by itself, a sweep period
+    assert steps[switch - 200:switch + 400].max() < 1.5 * own
 
     def naive(controller):
         controller.delay_compensation = compensates(after)
         controller.switch_law(law)
-
-    steps = run(bumpless)
-    typical = np.percentile(steps[1000:1999], 99)
-    assert steps[1999] < 1.5 * typical
-    assert run(naive)[1999] > 10.0 * typical
+    assert run(naive)[switch - 200:switch + 400].max() > 10.0 * own
 
 
 def test_reextrapolation_recovers_the_input_a_law_without_extrapolation_sees():

@@ -37,12 +37,16 @@ class DiscreteController:
         delay_compensation: extrapolate r over the hold and the loop delay.
         force_limit: symmetric actuator force limit, N; None for none.
         blend_time_s: time constant of the fade after a law change, s.
-        history_s: input history kept to initialise a new law, s.
+        history_s: input history kept to initialise a new law, s. A new law's state is
+            replayed from zero this long ago: its slowest poles (the 1 Hz high-pass with the
+            design, decaying at about 1.9/s) forget that start as e^(-1.9 history_s), 15 %
+            after 1 s, which the discrete design's predictor turns into a visible bump at
+            1 kHz; after 5 s it is 1e-4.
     """
 
     def __init__(self, law: DiscreteLaw, loop_delay_samples: int = 0,
                  delay_compensation: bool = True, force_limit: float | None = None,
-                 blend_time_s: float = 0.02, history_s: float = 1.0):
+                 blend_time_s: float = 0.02, history_s: float = 5.0):
         if int(loop_delay_samples) != loop_delay_samples or loop_delay_samples < 0:
             raise ValueError(f'loop_delay_samples must be a whole number >= 0, '
                              f'got {loop_delay_samples}')
