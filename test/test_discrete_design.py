@@ -270,3 +270,53 @@ def test_reextrapolation_recovers_the_input_a_law_without_extrapolation_sees():
     np.testing.assert_allclose(reextrapolate(r_hat, 1.5, 0.5)[64:],
                                (r + 0.5 * (r - r_prev))[64:], atol=1e-12)
     assert reextrapolate(r_hat, 1.5, 1.5) is r_hat
+
+
+def continuous_motion_identification(model, settings, oversample=10, seconds=5.0):
+    """Identified eta, corner, zeta of the payload's motion between the samples too: the
+    plant stepped `oversample` times per controller sample (the command held), the
+    payload's displacement relative to the base taken on that fine grid, and T at each
+    sweep harmonic from its fundamental (the ripple of the held force lies at the
+    controller's rate and above, in other bins)."""
+    from iso_controller.core.excitation import BaseExcitation
+    from iso_controller.core.identify import modal_projection, modal_sweep
+    from iso_controller.core.settings import build_controller
+    fine_hz = settings.sample_rate_hz * oversample
+    period = int(0.5 * fine_hz)
+    count = int(seconds * fine_hz) // period * period + 2 * period
+    base = BaseExcitation(modal_sweep(model, 0.5), fine_hz).samples(0, count + 1)
+    plant = DiscretePlant(model, fine_hz)
+    controller = build_controller(model, settings)
+    delay = settings.loop_delay_samples
+    pipeline = [np.zeros(6)] * (delay + 1)       # newest first; the applied one is [delay]
+    relative = np.empty((count, 6))
+    for n in range(count):
+        if n % oversample == 0:
+            # f_s = the force held over the interval that ends now, minus r (eq. 1)
+            sensor = pipeline[delay] - plant.passive_force()
+            pipeline = [controller.step(sensor)] + pipeline[:-1]
+        relative[n] = plant.state[:6]
+        plant.advance(pipeline[delay], base[n], base[n + 1])
+    window = slice(count - 2 * period, count)
+    modal_e = np.fft.rfft(relative[window] @ np.linalg.inv(model.Phi).T, axis=0)[2::2]
+    modal_a = np.fft.rfft(base[window] @ modal_projection(model).base.T, axis=0)[2::2]
+    f = np.arange(1, modal_e.shape[0] + 1) * fine_hz / period
+    keep = f <= 30.0
+    modal_d = modal_a[keep] / -(2 * np.pi * f[keep, None]) ** 2
+    return identify_modes(model, f[keep], 1.0 + modal_e[keep] / modal_d, settings,
+                          band_hz=(1.0, 20.0))
+
+
+@pytest.mark.parametrize('delay, corner_hz', [(0, 5.0), (1, 6.5465)])
+def test_1khz_design_holds_the_payload_motion_between_the_samples(delay, corner_hz):
+    """The design matches the loop at the sample instants; the payload moves between them
+    under the held force. Its motion's fundamental, on a 10x finer grid, identifies as the
+    design too (1 kHz: no extra sample at 5 Hz, one extra sample at the corner that passes)."""
+    model = mechanism_model(default_rig())
+    settings = ControllerSettings(sample_rate_hz=1000.0, lowpass_hz=300.0,
+                                  loop_delay_samples=delay, corner_frequency_hz=corner_hz,
+                                  design='discrete')
+    found = continuous_motion_identification(model, settings)
+    np.testing.assert_allclose(found.corner_hz, corner_hz, rtol=0.02)
+    np.testing.assert_allclose(found.damping_ratio, ZETA, rtol=0.02)
+    np.testing.assert_allclose(found.eta, ETA, rtol=0.02)
