@@ -9,9 +9,9 @@ and test_core_loop.py use) against the same loop in continuous time with the sam
 Figures these tests state (default rig; the asymmetric rig within a few tenths):
 * 10 kHz, 1 extra sample: within 1.0 % up to 10 Hz (today's extrapolation: 9.6 %);
 * 2 kHz, 1 extra sample: within 1.0 %, identified eta, f_c, zeta spread <= 0.6 %;
-* 1 kHz, no extra sample: within 0.8 %; 1 kHz, 1 extra sample: refused (the 115 Hz modes
-  cannot be held within 5 %), best corner 6.55 Hz on the default rig, none below the
-  mechanism's limit on the asymmetric rig.
+* 1 kHz, no extra sample: within 0.8 %; 1 kHz, 1 extra sample: refused on both rigs, and
+  no corner below the mechanism's limit passes (the 115 Hz modes are unstable, off the
+  band, or amplify base motion near Nyquist where the continuous design sampled does not).
 """
 
 import math
@@ -143,26 +143,48 @@ def test_1khz_without_delay_passes_on_the_default_rig_and_one_sample_is_refused(
     law = paper_law(model, 1000.0)
     design = design_discrete(model, law, 1000.0, 0)
     assert design.band_error < 0.05
-    with pytest.raises(DesignRefused, match='off the continuous loop') as refused:
+    # With one extra sample the 115 Hz modes cannot be held (unstable, or amplifying base
+    # motion near Nyquist where today's law does not) at any corner below the mechanism's
+    # limit: refused, and no corner is named.
+    with pytest.raises(DesignRefused, match='no corner below') as refused:
         design_discrete(model, law, 1000.0, 1, CORNER_HZ, ETA, ZETA)
-    assert refused.value.best_corner_hz == pytest.approx(6.55, abs=0.01)
+    assert refused.value.best_corner_hz is None
+    assert refused.value.attempt is not None
 
 
-def test_above_the_band_it_isolates_no_worse_than_the_continuous_design_sampled():
-    """10 to 200 Hz (the modes' band, below the 300/600 Hz low-pass): never more than the
-    larger of the continuous design and today's sampled design, at every frequency."""
+def test_a_fit_that_would_amplify_base_motion_above_the_band_is_not_taken():
+    """At 1 kHz with one extra sample and a 6.55 Hz corner a fit meets the band, but it
+    amplifies the base motion near Nyquist (18x at 423 Hz) where the continuous design
+    sampled does not (0.76). Such fits are not candidates: the 115 Hz modes keep one that
+    does not amplify, which misses the band, and the design is refused for that."""
     model = mechanism_model(default_rig())
-    f = np.geomspace(10.0, 200.0, 40)
-    for fs in (10_000.0, 2000.0):
-        law = paper_law(model, fs)
-        design = design_discrete(model, law, fs, 1)
-        sampled, continuous = measured(model, law, design, f)
-        today = np.einsum('kii->ki', sampled_transmissibility(
-            DiscretePlant(model, fs), DiscreteController(law.discretize(fs),
-                                                         loop_delay_samples=1),
-            f, plant_delay_samples=1))
-        bound = np.maximum(np.abs(continuous), np.abs(today))
-        assert np.all(np.abs(sampled) <= 1.05 * bound), np.max(np.abs(sampled) / bound)
+    law = paper_law(model, 1000.0, 6.5465)
+    with pytest.raises(DesignRefused, match='off the continuous loop') as refused:
+        design_discrete(model, law, 1000.0, 1)
+    attempt = refused.value.attempt
+    assert all(m.amplification <= 1.0 for m in attempt.modes)
+    assert attempt.band_error > 0.05
+
+
+@pytest.mark.parametrize('rate_hz, delay', [(10_000.0, 1), (2000.0, 1), (1000.0, 0)])
+def test_above_the_band_it_never_amplifies_where_the_continuous_design_sampled_does_not(
+        model, rate_hz, delay):
+    """From 10 Hz to Nyquist, every mode's |T| <= max(1, |T| of today's law at this rate
+    and delay); and from 10 to 200 Hz (the modes' band, below the low-pass) at 10 and
+    2 kHz no more than the larger of the continuous design and today's law."""
+    law = paper_law(model, rate_hz)
+    design = design_discrete(model, law, rate_hz, delay)
+    f = np.geomspace(10.0, 0.49 * rate_hz, 120)
+    sampled, continuous = measured(model, law, design, f)
+    today = np.einsum('kii->ki', sampled_transmissibility(
+        DiscretePlant(model, rate_hz), DiscreteController(law.discretize(rate_hz),
+                                                         loop_delay_samples=delay),
+        f, plant_delay_samples=delay))
+    assert np.all(np.abs(sampled) <= 1.02 * np.maximum(1.0, np.abs(today)))
+    if rate_hz >= 2000.0:
+        modes_band = f <= 200.0
+        bound = np.maximum(np.abs(continuous), np.abs(today))[modes_band]
+        assert np.all(np.abs(sampled[modes_band]) <= 1.05 * bound)
 
 
 def test_the_realised_law_is_the_designed_controller_per_mode():
@@ -209,29 +231,26 @@ def test_the_design_setting_builds_the_discrete_law_and_turns_extrapolation_off(
     with pytest.raises(SettingsError, match="design must be one of"):
         build_law(model, settings.replace(design='turbo'))
     # Refused where the rate and delay cannot meet it, in every mode (a later switch to
-    # isotropic cannot fail), naming the reason and the corner that passes.
+    # isotropic cannot fail), naming the reason and that no corner passes.
     for mode in ('isotropic', 'off'):
-        with pytest.raises(SettingsError, match=r'refused: .*lowest corner that passes .* '
-                                                r'6\.55 Hz'):
+        with pytest.raises(SettingsError, match=r'refused: .*no corner below'):
             build_law(model, ControllerSettings(mode=mode, sample_rate_hz=1000.0,
                                                 lowpass_hz=300.0, loop_delay_samples=1,
                                                 design='discrete'))
 
 
-@pytest.mark.parametrize('rate_hz, corner_hz', [(2000.0, 5.0), (1000.0, 6.5503)])
-def test_switching_the_design_live_is_bumpless(rate_hz, corner_hz):
-    """continuous -> discrete on a running loop with one sample of delay (1 kHz: at the
-    lowest corner that passes there), by the controller's swap as the node does it: the
-    command steps no more at the switch than either law does by itself; a naive switch
-    (new law from zero state, no fade) jumps."""
+@pytest.mark.parametrize('rate_hz, delay', [(2000.0, 1), (1000.0, 0)])
+def test_switching_the_design_live_is_bumpless(rate_hz, delay):
+    """continuous -> discrete on a running loop, by the controller's swap as the node does
+    it: the command steps no more at the switch than either law does by itself; a naive
+    switch (new law from zero state, no fade) jumps."""
     from iso_controller.core.excitation import BaseExcitation
     from iso_controller.core.identify import modal_sweep
     from iso_controller.core.settings import build_controller, build_law, compensates
     from iso_controller.core.simulated_rig import ArrayExcitation, SimulatedRig
     model = mechanism_model(default_rig())
-    before = ControllerSettings(sample_rate_hz=rate_hz, loop_delay_samples=1,
-                                lowpass_hz=min(600.0, 0.3 * rate_hz),
-                                corner_frequency_hz=corner_hz)
+    before = ControllerSettings(sample_rate_hz=rate_hz, loop_delay_samples=delay,
+                                lowpass_hz=min(600.0, 0.3 * rate_hz))
     after = before.replace(design='discrete')
     switch = int(6 * rate_hz)
     base = BaseExcitation(modal_sweep(model, 0.5), rate_hz).samples(0, 2 * switch)
@@ -240,7 +259,7 @@ def test_switching_the_design_live_is_bumpless(rate_hz, corner_hz):
     def run(change):
         controller = build_controller(model, before)
         rig = SimulatedRig.of_plant(DiscretePlant(model, rate_hz),
-                                    ArrayExcitation(base, rate_hz), extra_delay_samples=1)
+                                    ArrayExcitation(base, rate_hz), extra_delay_samples=delay)
         commands = np.empty_like(base)
         for n in range(base.shape[0]):
             if n == switch:
@@ -307,16 +326,15 @@ def continuous_motion_identification(model, settings, oversample=10, seconds=5.0
                           band_hz=(1.0, 20.0))
 
 
-@pytest.mark.parametrize('delay, corner_hz', [(0, 5.0), (1, 6.5465)])
-def test_1khz_design_holds_the_payload_motion_between_the_samples(delay, corner_hz):
+@pytest.mark.parametrize('rate_hz, delay', [(1000.0, 0), (2000.0, 1)])
+def test_the_design_holds_the_payload_motion_between_the_samples(rate_hz, delay):
     """The design matches the loop at the sample instants; the payload moves between them
     under the held force. Its motion's fundamental, on a 10x finer grid, identifies as the
-    design too (1 kHz: no extra sample at 5 Hz, one extra sample at the corner that passes)."""
+    design too."""
     model = mechanism_model(default_rig())
-    settings = ControllerSettings(sample_rate_hz=1000.0, lowpass_hz=300.0,
-                                  loop_delay_samples=delay, corner_frequency_hz=corner_hz,
-                                  design='discrete')
+    settings = ControllerSettings(sample_rate_hz=rate_hz, lowpass_hz=min(600.0, 0.3 * rate_hz),
+                                  loop_delay_samples=delay, design='discrete')
     found = continuous_motion_identification(model, settings)
-    np.testing.assert_allclose(found.corner_hz, corner_hz, rtol=0.02)
+    np.testing.assert_allclose(found.corner_hz, CORNER_HZ, rtol=0.02)
     np.testing.assert_allclose(found.damping_ratio, ZETA, rtol=0.02)
     np.testing.assert_allclose(found.eta, ETA, rtol=0.02)

@@ -82,12 +82,20 @@ def test_offline_discrete_design_json_is_the_documented_object():
 
 
 def test_offline_discrete_design_refusal_names_the_reason_and_the_corner():
+    # 1 kHz with one extra sample: refused, and no corner passes on the default rig.
     out = offline_design('--sample-rate-hz', '1000', '--loop-delay-samples', '1')
-    assert 'off the continuous loop' in out['refused']
-    assert out['best_corner_hz'] == pytest.approx(6.55, abs=0.01)
-    # The corner it names passes.
-    again = offline_design('--sample-rate-hz', '1000', '--loop-delay-samples', '1',
-                           '--corner-hz', str(out['best_corner_hz']))
+    assert 'refused' in out['refused'] and 'best_corner_hz' in out
+    assert out['best_corner_hz'] is None
+    # 1 kHz without: the paper's design passes.
+    assert offline_design('--sample-rate-hz', '1000', '--loop-delay-samples', '0')['refused'] \
+        is None
+    # A corner near the 1 Hz high-pass is refused at 2 kHz, and the lowest that passes
+    # (3.84 Hz on iso_model --limits' grid) is named and passes.
+    low = offline_design('--sample-rate-hz', '2000', '--loop-delay-samples', '1',
+                         '--corner-hz', '2.5')
+    assert low['refused'] and low['best_corner_hz'] > 2.5
+    again = offline_design('--sample-rate-hz', '2000', '--loop-delay-samples', '1',
+                           '--corner-hz', str(low['best_corner_hz']))
     assert again['refused'] is None
     # Another rig: the asymmetric test rig's modes (39.5 to 134.8 Hz) from --rig.
     other = offline_design('--sample-rate-hz', '10000', '--loop-delay-samples', '1',
@@ -110,7 +118,7 @@ def test_iso_model_discrete_design_and_its_refusal():
     np.testing.assert_allclose(section['identified']['corner_hz'], 5.0, rtol=0.05)
     table = run('iso_model', '--eta', '0.5', '--corner-hz', '5', '--zeta', '1', '--design',
                 'discrete', '--sample-rate-hz', '1000', '--loop-delay-samples', '1').stdout
-    assert 'REFUSED' in table and 'lowest corner that passes: 6.55 Hz' in table
+    assert 'REFUSED' in table and 'lowest corner that passes: none' in table
 
 
 def test_iso_model_limits_report_and_plot(tmp_path):
@@ -130,9 +138,10 @@ def test_iso_model_limits_report_and_plot(tmp_path):
     paper = [p for p in points if p['eta'] == 0.5 and p['zeta'] == 1.0 and p['passed']]
     assert paper and min(p['corner_hz'] for p in paper) < 5.0     # 5 Hz passes at 2 kHz
     # The plot's grid over rate: a faster loop never needs a higher corner.
-    lowest = out['plot']['lowest_passing_corner_hz']
-    assert lowest['500'] is None or lowest['500'] >= lowest['1000']
-    assert lowest['1000'] >= lowest['2000'] >= lowest['10000']
+    lowest = {rate: math.inf if corner is None else corner
+              for rate, corner in out['plot']['lowest_passing_corner_hz'].items()}
+    assert lowest['500'] >= lowest['1000'] >= lowest['2000'] >= lowest['10000']
+    assert lowest['2000'] < 5.0
     text = run('iso_model', '--limits', '--sample-rate-hz', '2000', '--loop-delay-samples',
                '1', '--plot', str(plot)).stdout
     assert 'lowest passing corner for eta 0.5, zeta 1' in text and '+' in text

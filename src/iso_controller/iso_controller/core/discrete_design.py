@@ -158,6 +158,10 @@ class ModeDesign:
     band_error: float            # max |T / T_continuous - 1| in BAND_HZ (this mode alone)
     reference_weight: float      # weight towards the reference above the band
     tie_weight: float            # weight of F - E (0: F free)
+    #: max over the fit's frequencies above the band of |T| / max(1, |T_reference|): above
+    #: 1 the mode amplifies base motion where the continuous design sampled does not.
+    amplification: float = math.nan
+    amplification_hz: float = math.nan   # where that maximum is, Hz
 
     def response(self, h, z) -> np.ndarray:
         """K(z) given H_i(z) = h at z."""
@@ -322,6 +326,7 @@ def _design_mode(law, i, h_block, omega, c_over_k, fs, delay, reference_delay,
     t_open, beta, plant = loop
     sensitivity = z ** -delay * beta / ((1.0 - z ** -delay * wanted * plant) ** 2 * wanted_t)
     in_band = f <= BAND_HZ[1]
+    above = ~in_band
     limit = math.exp(-STABILITY_DECAY_RATE / fs)
     band_scale = np.median(np.abs(basis[band] * sensitivity[band, None]))
     best = last = None
@@ -339,11 +344,17 @@ def _design_mode(law, i, h_block, omega, c_over_k, fs, delay, reference_delay,
             t = _closed(loop, z ** -delay * (static + basis @ fit))
             error = float(np.max(np.abs(t[in_band] / target[in_band] - 1.0)))
             e_fit, f_fit = fit[:taps - 1], fit[taps - 1:]
+            excess = np.abs(t[above]) / np.maximum(1.0, np.abs(t_ref[above]))
+            worst = int(np.argmax(excess))
             last = ModeDesign(e_taps=np.r_[1.0 - e_fit.sum(), e_fit],
                               f_taps=np.r_[1.0 - f_fit.sum(), f_fit], band_error=error,
-                              reference_weight=float(weight), tie_weight=float(tie))
-            # A fit that makes this mode's loop ring or creep is no candidate.
-            if _mode_radius(h_block, last, omega, c_over_k, fs, delay) > limit:
+                              reference_weight=float(weight), tie_weight=float(tie),
+                              amplification=float(excess[worst]),
+                              amplification_hz=float(f[above][worst]))
+            # A fit that makes this mode's loop ring or creep, or amplify base motion where
+            # today's law does not, is no candidate.
+            if last.amplification > 1.0 or \
+                    _mode_radius(h_block, last, omega, c_over_k, fs, delay) > limit:
                 continue
             if best is None or error < best.band_error:
                 best = last
@@ -404,6 +415,12 @@ def _check(model, law, fs, delay):
     elif radius > limit:
         reason = (f'the sampled loop has too little stability margin (a pole at |z| = '
                   f'{radius:.6g}, decaying slower than {STABILITY_DECAY_RATE:g}/s)')
+    elif max(m.amplification for m in modes) > 1.0:
+        loud = int(np.argmax([m.amplification for m in modes]))
+        reason = (f'mode {loud + 1} ({model.natural_frequencies_hz[loud]:.4g} Hz) would '
+                  f'amplify base motion at {modes[loud].amplification_hz:.4g} Hz '
+                  f'({modes[loud].amplification:.3g} times more than max(1, |T|) of the '
+                  f'continuous design sampled)')
     elif result.band_error > TOLERANCE:
         reason = (f'mode {worst + 1} ({model.natural_frequencies_hz[worst]:.4g} Hz) is '
                   f'{100 * result.band_error:.3g} % off the continuous loop below '
