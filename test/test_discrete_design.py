@@ -338,3 +338,26 @@ def test_the_design_holds_the_payload_motion_between_the_samples(rate_hz, delay)
     np.testing.assert_allclose(found.corner_hz, CORNER_HZ, rtol=0.02)
     np.testing.assert_allclose(found.damping_ratio, ZETA, rtol=0.02)
     np.testing.assert_allclose(found.eta, ETA, rtol=0.02)
+
+
+def test_the_per_mode_loop_is_the_6dof_loop_mode_by_mode():
+    """mode_loop_coefficients (the Moebius form the design inverts) with today's controller
+    K = (1 + a (1 - z^-1)) (1 - H_i) gives each mode's T of the whole sampled 6-DOF loop."""
+    from iso_controller.core.discrete_design import mode_loop_coefficients
+    model = mechanism_model(load_rig(ASYMMETRIC_RIG))
+    law = paper_law(model, 2000.0)
+    f = np.geomspace(0.5, 400.0, 30)
+    z = np.exp(2j * np.pi * f / 2000.0)
+    full = np.einsum('kii->ki', sampled_transmissibility(
+        DiscretePlant(model, 2000.0),
+        DiscreteController(law.discretize(2000.0), loop_delay_samples=1), f,
+        plant_delay_samples=1))
+    for i in range(6):
+        a, b, c, d = law.mode_block(i, 2000.0)
+        h = np.array([(c @ np.linalg.solve(zk * np.eye(a.shape[0]) - a, b))[0, 0] + d[0, 0]
+                      for zk in z])
+        kappa = z ** -1 * (1.0 + 1.5 * (1.0 - 1.0 / z)) * (1.0 - h)
+        t_open, beta, plant = mode_loop_coefficients(model.omega[i], model.c_over_k,
+                                                     2000.0, 1, f)
+        np.testing.assert_allclose(t_open + beta * kappa / (1.0 - kappa * plant), full[:, i],
+                                   rtol=1e-7)
