@@ -358,6 +358,6 @@ def test_the_per_mode_loop_is_the_6dof_loop_mode_by_mode():
                       for zk in z])
         kappa = z ** -1 * (1.0 + 1.5 * (1.0 - 1.0 / z)) * (1.0 - h)
         t_open, beta, plant = mode_loop_coefficients(model.omega[i], model.c_over_k,
-                                                     2000.0, 1, f)
+                                                     2000.0, f)
         np.testing.assert_allclose(t_open + beta * kappa / (1.0 - kappa * plant), full[:, i],
                                    rtol=1e-7)

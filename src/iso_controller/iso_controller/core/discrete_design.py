@@ -30,7 +30,8 @@ band and what the loop transmits above it, chosen as the least departure from to
 
 The result is checked exactly on the whole sampled 6-DOF loop (simulate.ClosedLoop) and
 refused, with the reason and the lowest corner frequency that passes, when it is unstable,
-has less than the stated stability margin, misses the band, or is not isotropic.
+has less than the stated stability margin, amplifies base motion above the band where the
+continuous design sampled does not, misses the band, or is not isotropic.
 SI units; frequencies in Hz where a name ends in _hz.
 """
 
@@ -118,14 +119,15 @@ def _solve2(m, v):
 
 
 def mode_loop_coefficients(omega: float, c_over_k: float, sample_rate_hz: float,
-                           loop_delay_samples: int, frequencies_hz):
+                           frequencies_hz):
     """(T_open, beta, P) of one mode's sampled loop at frequencies_hz, such that
 
         T = T_open + beta kappa / (1 - kappa P),  kappa = z^-D K(z),  z = e^{j w / fs}
 
     is q_Phi / d_Phi at the sample instants for a controller u[n] = K(z) r[n] whose command
-    acts D samples later and is held (the loop of simulate.ClosedLoop, one mode). P is the
-    sampled plant from held force to r; exact, the base motion is not sampled."""
+    acts D samples later and is held (the loop of simulate.ClosedLoop, one mode; the delay
+    is all in kappa). P is the sampled plant from held force to r; exact, the base motion is
+    not sampled."""
     a, b_a, phi, gamma_u = _mode_plant(omega, c_over_k, sample_rate_hz)
     w = 2.0 * np.pi * np.asarray(frequencies_hz, dtype=float)
     z = np.exp(1j * w / sample_rate_hz)
@@ -304,7 +306,7 @@ def _design_mode(law, i, h_block, omega, c_over_k, fs, delay, reference_delay,
                  f) -> ModeDesign:
     z = np.exp(2j * np.pi * f / fs)
     target = _continuous_mode(law, i, omega, c_over_k, f)
-    loop = mode_loop_coefficients(omega, c_over_k, fs, delay, f)
+    loop = mode_loop_coefficients(omega, c_over_k, fs, f)
     h = _block_response(h_block, z)
     taps = PREDICTOR_TAPS
     # E(1) = F(1) = 1, as for today's extrapolation: K keeps the design's static gain
@@ -317,8 +319,7 @@ def _design_mode(law, i, h_block, omega, c_over_k, fs, delay, reference_delay,
     # at reference_delay; as a K for this loop's delay, the one that gives the same T.
     extrapolation = 0.5 + reference_delay
     kappa_ref = z ** -reference_delay * (1.0 + extrapolation * (1.0 - 1.0 / z)) * (1.0 - h)
-    t_ref = _closed(mode_loop_coefficients(omega, c_over_k, fs, reference_delay, f)
-                    if reference_delay != delay else loop, kappa_ref)
+    t_ref = _closed(loop, kappa_ref)
     band = f <= FIT_BAND_HZ[1]
     wanted_t = np.where(band, target, t_ref)
     wanted = _required(loop, wanted_t) * z ** delay
@@ -371,7 +372,7 @@ def _identify(law, h_blocks, modes, model, fs, delay) -> dict:
     found = {'eta': [], 'corner_hz': [], 'zeta': []}
     for i, mode in enumerate(modes):
         k = mode.response(_block_response(h_blocks[i], z), z)
-        t = _closed(mode_loop_coefficients(model.omega[i], model.c_over_k, fs, delay, f),
+        t = _closed(mode_loop_coefficients(model.omega[i], model.c_over_k, fs, f),
                     z ** -delay * k)
         ident = identify_mode(f, t, model.omega[i], model.c_over_k, loop_filter,
                               band_hz=IDENTIFICATION_BAND_HZ)
