@@ -176,7 +176,8 @@ def plot_limits(result: dict, path: Path) -> None:
     ax.set_ylabel('sample rate [Hz]')
     ax.set_title(f"{result['rig']}: discrete design, eta {result['plot']['eta']:g}, zeta "
                  f"{result['plot']['zeta']:g}, {result['loop_delay_samples']} extra sample(s) "
-                 f"of delay\n(o passes; x fails; numbers: worst error up to 10 Hz, %)",
+                 f"of delay\n(o passes; x fails: red more than 5 % off up to 10 Hz, orange "
+                 f"on stability, amplification or spread; numbers: worst error, %)",
                  fontsize=9)
     ax.grid(True, which='both', alpha=0.3)
     fig.tight_layout()
