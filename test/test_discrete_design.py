@@ -246,7 +246,8 @@ def test_switching_the_design_live_is_bumpless(rate_hz, delay):
     switch (new law from zero state, no fade) jumps."""
     from iso_controller.core.excitation import BaseExcitation
     from iso_controller.core.identify import modal_sweep
-    from iso_controller.core.settings import build_controller, build_law, compensates
+    from iso_controller.core.settings import (build_controller, build_law, compensates,
+                                              replay_seconds)
     from iso_controller.core.simulated_rig import ArrayExcitation, SimulatedRig
     model = mechanism_model(default_rig())
     before = ControllerSettings(sample_rate_hz=rate_hz, loop_delay_samples=delay,
@@ -268,7 +269,8 @@ def test_switching_the_design_live_is_bumpless(rate_hz, delay):
             rig.apply(commands[n])
         return np.abs(np.diff(commands, axis=0)).max(axis=1)
 
-    steps = run(lambda c: c.swap_law(law, delay_compensation=compensates(after)))
+    steps = run(lambda c: c.swap_law(law, delay_compensation=compensates(after),
+                                     replay_s=replay_seconds(after)))
     period = int(0.5 * rate_hz)
     own = max(steps[switch - 2 * period:switch - period].max(),
               steps[-period:].max())                # each law by itself, a sweep period

@@ -34,7 +34,7 @@ from .topics import set_stamp, stamp_to_ns
 from .core.mechanism import mechanism_model
 from .core.rig import RigError, default_rig_path, load_rig, validate_payload
 from .core.settings import (DESIGNS, MODES, ControllerSettings, SettingsError, build_gains,
-                            build_law, compensates, controller_for)
+                            build_law, compensates, controller_for, replay_seconds)
 from .sample_join import DUPLICATE, JoinedSample, SampleJoiner
 from .core.supervisor import HOLD, RESUME, RUN, Supervisor, SupervisorConfig
 from .loop_publisher import LoopPublisher
@@ -466,7 +466,8 @@ class ControllerNode(Node):
             self._controller.restart()
         else:
             self._controller.force_limit = float(settings.force_limit_n) or None
-            self._controller.swap_law(law, delay_compensation=compensates(settings))
+            self._controller.swap_law(law, delay_compensation=compensates(settings),
+                                      replay_s=replay_seconds(settings))
         self._settings, self._rig, self._model = settings, rig, model
         if self._runtime is None:
             self._check_rig()
@@ -480,7 +481,9 @@ class ControllerNode(Node):
             return
         compensation = compensates(settings)
         limit = float(settings.force_limit_n) or None
-        prepared = runtime.controller.prepare_swap(law, delay_compensation=compensation)
+        replay = replay_seconds(settings)
+        prepared = runtime.controller.prepare_swap(law, delay_compensation=compensation,
+                                                   replay_s=replay)
 
         def change(rt):
             controller = rt.controller
@@ -488,7 +491,7 @@ class ControllerNode(Node):
             try:
                 controller.commit_swap(prepared)
             except ValueError:           # the controller was replaced meanwhile: in full
-                controller.swap_law(law, delay_compensation=compensation)
+                controller.swap_law(law, delay_compensation=compensation, replay_s=replay)
 
         runtime.submit(change)
 

@@ -24,7 +24,11 @@ import scipy.signal
 from .control_law import DiscreteLaw
 from .lti import final_state
 
-__all__ = ['ControllerState', 'DiscreteController', 'PreparedSwap', 'reextrapolate']
+__all__ = ['ControllerState', 'DEFAULT_REPLAY_S', 'DiscreteController', 'PreparedSwap',
+           'reextrapolate']
+
+#: The input a new law's state is replayed over by default, s (prepare_swap).
+DEFAULT_REPLAY_S = 1.0
 
 
 class DiscreteController:
@@ -37,11 +41,8 @@ class DiscreteController:
         delay_compensation: extrapolate r over the hold and the loop delay.
         force_limit: symmetric actuator force limit, N; None for none.
         blend_time_s: time constant of the fade after a law change, s.
-        history_s: input history kept to initialise a new law, s. A new law's state is
-            replayed from zero this long ago: its slowest poles (the 1 Hz high-pass with the
-            design, decaying at about 1.9/s) forget that start as e^(-1.9 history_s), 15 %
-            after 1 s, which the discrete design's predictor turns into a visible bump at
-            1 kHz; after 5 s it is 1e-4.
+        history_s: input history kept to initialise a new law, s: the longest replay a law
+            change can ask for (see prepare_swap's replay_s).
     """
 
     def __init__(self, law: DiscreteLaw, loop_delay_samples: int = 0,
@@ -233,7 +234,8 @@ class DiscreteController:
         return 0.5 + self.loop_delay_samples if delay_compensation else 0.0
 
     def prepare_swap(self, law: DiscreteLaw, concurrent: bool = True,
-                     delay_compensation: bool | None = None) -> 'PreparedSwap':
+                     delay_compensation: bool | None = None,
+                     replay_s: float = DEFAULT_REPLAY_S) -> 'PreparedSwap':
         """The expensive half of a bumpless law change, safe to run in another thread while
         this controller keeps stepping: the new law's state after replaying the recorded
         input up to the sample count read at the start (the last of those samples is left
@@ -242,14 +244,23 @@ class DiscreteController:
 
         delay_compensation: the new law's (None: unchanged). A law with its own predictor
         (the discrete design) runs on r, not on the extrapolated r: the recorded input is
-        then replayed as the new law will see it."""
+        then replayed as the new law will see it.
+
+        replay_s: how much of the recorded input the new law's state is replayed over, s
+        (at most history_s). The new law starts from zero that long ago; its slowest poles
+        forget that start as e^(-t/tau). 1 s suits the continuous design and the baseline
+        (measured bumpless in test_nodes_closed_loop; a 5 s replay made the switch to the
+        decentralized baseline step twice as much as the law itself does); the discrete
+        design's predictor turns the 15 % its 1 Hz high-pass keeps after 1 s into a visible
+        bump at 1 kHz, and needs 5 s (settings.replay_seconds)."""
         if law.sample_rate_hz != self._law.sample_rate_hz:
             raise ValueError('a new law must keep the sample rate; rebuild the controller')
         end = self._samples
         # A stepping thread may overwrite the oldest rows while we copy: leave a margin.
         margin = min(1000, self._history.shape[0] // 2) if concurrent else 0
         new = self._extrapolation_for(delay_compensation)
-        history = reextrapolate(self._ordered_history(end, margin=margin),
+        rows = max(1, int(round(replay_s * self._law.sample_rate_hz)))
+        history = reextrapolate(self._ordered_history(end, margin=margin, last=rows),
                                 self.extrapolation, new)
         state = final_state(law.a, law.b, history[:-1], np.zeros(law.states))
         return PreparedSwap(law, state, max(0, end - 1), delay_compensation)
@@ -287,7 +298,8 @@ class DiscreteController:
             if self.blend_time_s > 0 else 0.0
         self._offset = offset * self._fade if np.max(np.abs(offset)) > 0 else None
 
-    def swap_law(self, law: DiscreteLaw, delay_compensation: bool | None = None) -> None:
+    def swap_law(self, law: DiscreteLaw, delay_compensation: bool | None = None,
+                 replay_s: float = DEFAULT_REPLAY_S) -> None:
         """Change the law without a bump in the commanded force.
 
         The new law's state is what it would be had it run on the last history_s of input;
@@ -296,7 +308,8 @@ class DiscreteController:
         new law's, None to keep it (see prepare_swap).
         """
         self.commit_swap(self.prepare_swap(law, concurrent=False,
-                                           delay_compensation=delay_compensation))
+                                           delay_compensation=delay_compensation,
+                                           replay_s=replay_s))
 
 
 #: Rows a re-extrapolation starts early: the recovery of r from r_hat forgets its unknown

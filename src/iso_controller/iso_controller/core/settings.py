@@ -10,13 +10,13 @@ import dataclasses
 import math
 
 from .control_law import ControlLaw, DiscreteLaw, FilterSpec
-from .controller import DiscreteController
+from .controller import DEFAULT_REPLAY_S, DiscreteController
 from .design import DesignError, ModalGains, decentralized_gains, isotropic_gains
 from .discrete_design import design_discrete
 from .mechanism import MechanismModel
 
 __all__ = ['DESIGNS', 'MODES', 'ControllerSettings', 'SettingsError', 'build_gains',
-           'build_law', 'build_controller', 'compensates', 'controller_for',
+           'build_law', 'build_controller', 'compensates', 'controller_for', 'replay_seconds',
            'start_controller', 'uses_discrete_design']
 
 #: Operating modes of the controller.
@@ -178,6 +178,13 @@ def compensates(settings: ControllerSettings) -> bool:
     delay_compensation says, except under the discrete design, whose law predicts r itself
     (extrapolating as well would predict twice)."""
     return bool(settings.delay_compensation) and not uses_discrete_design(settings)
+
+
+def replay_seconds(settings: ControllerSettings) -> float:
+    """How much recorded input a law change to these settings replays (prepare_swap's
+    replay_s): 5 s under the discrete design (its predictor shows what a shorter replay's
+    start leaves), the default 1 s otherwise."""
+    return 5.0 if uses_discrete_design(settings) else DEFAULT_REPLAY_S
 
 
 def controller_for(law: DiscreteLaw, settings: ControllerSettings) -> DiscreteController:
