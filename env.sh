@@ -126,6 +126,12 @@ export ISO_WS_ROOT="$_iso_root"
 # inherited.
 export ROS_DISTRO=jazzy ROS_VERSION=2 ROS_PYTHON_VERSION=3
 
+# numpy's BLAS single-threaded unless the caller says otherwise: the suite's matrices are
+# 6x6 to 80x80, too small to share, and BLAS threads spinning on a busy 2-core machine
+# take the cores the control loop and the law's design need (docs/performance.md: a
+# discrete design takes 15 ms single-threaded, 60 ms with two threads beside other work).
+export OPENBLAS_NUM_THREADS="${OPENBLAS_NUM_THREADS:-1}" OMP_NUM_THREADS="${OMP_NUM_THREADS:-1}"
+
 unset -f _iso_prepend
 [ -n "$_iso_nounset" ] && set -u
 unset _iso_root _iso_nounset _iso_profile
