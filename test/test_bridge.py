@@ -66,11 +66,15 @@ class Harness:
         raw = np.zeros(CHANNELS) if raw is None else raw
         return protocol.encode_sensor(seq, seq * 1_000_000, raw, session)
 
-    def commands(self, wait=0.3):
-        """Command frames received within `wait` s (spinning ROS meanwhile)."""
+    def commands(self, wait=0.3, expect=0):
+        """Command frames received within `wait` s (spinning ROS meanwhile); with `expect`,
+        first until that many came (TIMEOUT at most: a loaded machine may take long), then
+        `wait` s more for any that should not come."""
         got = []
-        deadline = time.monotonic() + wait
+        deadline = time.monotonic() + (TIMEOUT if expect else wait)
         while time.monotonic() < deadline:
+            if expect and len(got) >= expect:
+                deadline, expect = time.monotonic() + wait, 0
             try:
                 got.append(protocol.decode_command(self.sock.recv(65535), 6))
                 continue
@@ -187,27 +191,27 @@ def test_command_path_volts_refusals_and_clipping(bridge):
     h.command(12_345, [1.0] * 6)                             # no such sample
     assert h.commands(0.3) == []
     h.command(stamp, [240.0, -120.0, 0.0, 24.0, 480.0, -2400.0])
-    got = h.commands(0.5)
+    got = h.commands(0.3, expect=1)
     assert len(got) == 1 and got[0].answered_sequence == w + 1 and got[0].session == 1
     np.testing.assert_allclose(got[0].values, [1.0, -0.5, 0.0, 0.1, 2.0, -10.0], rtol=1e-6)
     assert got[0].flags == 0
     h.send(h.frame(w + 2))
     assert h.spin_until(lambda: len(h.frames) >= 2)
     h.command((w + 2) * 1_000_000, [5000.0, -5000.0, 0, 0, 0, 0])
-    got = h.commands(0.5)
+    got = h.commands(0.3, expect=1)
     assert len(got) == 1
     np.testing.assert_allclose(got[0].values, [10.0, -10.0, 0, 0, 0, 0])   # clipped
     assert got[0].flags == 0
     # a duplicate of an answered frame: the same answer again, nothing published
     h.send(h.frame(w + 2))
-    again = h.commands(0.5)
+    again = h.commands(0.3, expect=1)
     assert len(again) == 1 and again[0].answered_sequence == w + 2
     assert len(h.frames) == 2
     # SAFE means zero at the outputs, whatever forces come with the controller's safe_state
     h.send(h.frame(w + 3))
     assert h.spin_until(lambda: len(h.frames) >= 3)
     h.command((w + 3) * 1_000_000, [240.0, -120.0, 0, 0, 0, 0], safe=True)
-    got = h.commands(0.5)
+    got = h.commands(0.3, expect=1)
     assert len(got) == 1 and got[0].flags == protocol.FLAG_SAFE
     np.testing.assert_array_equal(got[0].values, np.zeros(6))
     s = latest_status(h, lambda s: s.commands_received >= 5)
@@ -244,12 +248,12 @@ def test_unanswered_lockstep_frame_resent_is_published_again(bridge):
         np.testing.assert_allclose(f.leg_force, [10, 0, 0, 0, 0, 0], atol=1e-5)
     assert h.commands(0.3) == []                              # the bridge made no answer
     h.command((w + 1) * 1_000_000, [24.0] * 6)
-    got = h.commands(0.5)
+    got = h.commands(0.3, expect=1)
     assert [c.answered_sequence for c in got] == [w + 1]
     # once answered, a resend gets the same answer again and is not published
     h.frames.clear()
     h.send(data)
-    again = h.commands(0.5)
+    again = h.commands(0.3, expect=1)
     assert [c.answered_sequence for c in again] == [w + 1]
     np.testing.assert_allclose(again[0].values, got[0].values)
     assert h.frames == []
