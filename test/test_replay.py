@@ -54,7 +54,8 @@ def _wrench(store):
     return store.serialize_cdr(msg, 'geometry_msgs/msg/WrenchStamped')
 
 
-def _replay_and_receive(ros_process, context, bag, expected, *options, timeout=30.0):
+def _replay_and_receive(ros_process, context, bag, expected, *options, timeout=30.0,
+                        expected_wrench=0):
     node = rclpy.create_node('replay_test_sink', context=context)
     received = {'frames': [], 'wrench': 0}
 
@@ -72,7 +73,8 @@ def _replay_and_receive(ros_process, context, bag, expected, *options, timeout=3
     proc = ros_process([installed_executable('iso_bags', 'iso_replay'), str(bag),
                         '--wait-s', '0.5', '--wait-for-subscribers', *options])
     deadline = time.monotonic() + timeout
-    while len(received['frames']) < expected and time.monotonic() < deadline:
+    while (len(received['frames']) < expected or received['wrench'] < expected_wrench) \
+            and time.monotonic() < deadline:
         executor.spin_once(timeout_sec=0.05)
     end = time.monotonic() + 0.3
     while time.monotonic() < end:
@@ -114,7 +116,8 @@ def test_replay_keeps_the_original_timing(ros_process, rclpy_context, bag, rate)
 
 def test_replay_start_offset_and_all_topics(ros_process, rclpy_context, bag):
     received, out = _replay_and_receive(ros_process, rclpy_context, bag, COUNT // 2,
-                                        '--rate', '4', '--start-offset', '1.0')
+                                        '--rate', '4', '--start-offset', '1.0',
+                                        expected_wrench=COUNT // 2 // 10)
     indices = [i for _, i in received['frames']]
     assert indices == list(range(COUNT // 2, COUNT))
     assert received['wrench'] == COUNT // 2 // 10

@@ -86,7 +86,10 @@ def main(argv=None) -> int:
         while not stop and time.monotonic() < give_up and any(
                 p.get_subscription_count() < 1 for p in publishers.values()):
             time.sleep(0.05)
-        time.sleep(0.2)     # the count can come before the last of the matching
+        # The count comes when our side has matched; the subscriber's side may match a
+        # little later, and drops what comes before (0.2 s lost a topic's first 200 ms on a
+        # loaded machine): the simulators' settle, 1 s.
+        time.sleep(1.0)
     spin_wait_ns = int(args.spin_wait_s * 1e9)
     published = 0
     lateness_max = 0
