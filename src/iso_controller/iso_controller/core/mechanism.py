@@ -104,6 +104,8 @@ class MechanismModel:
         omega: natural frequencies, rad/s, ascending (6,).
         Phi: mass-normalised mode shapes, one per column (eq. 5).
         Psi: J Phi, leg forces x modes (eq. 20).
+        leg_scale: (6,) factors on each leg's k and c (a mechanism whose legs differ from
+            the rig file's one k and c, for simulating that), or None for all 1.
     """
 
     rig: Rig
@@ -116,6 +118,7 @@ class MechanismModel:
     omega: np.ndarray
     Phi: np.ndarray
     Psi: np.ndarray
+    leg_scale: np.ndarray | None = None
 
     @property
     def natural_frequencies_hz(self) -> np.ndarray:
@@ -135,13 +138,24 @@ class MechanismModel:
         return self.rig.stiffness * (self.Psi.T / self.omega[:, None] ** 2)
 
 
-def mechanism_model(rig: Rig) -> MechanismModel:
-    """Compute J, M, K, D, the modes and Psi of a rig (eqs. 2, 4, 5, 20)."""
+def mechanism_model(rig: Rig, leg_scale=None) -> MechanismModel:
+    """Compute J, M, K, D, the modes and Psi of a rig (eqs. 2, 4, 5, 20).
+
+    leg_scale: (6,) factors on leg i's stiffness and damping, K = J^T diag(k s_i) J, for a
+    simulated mechanism whose legs are not all alike (None: the rig file's k and c).
+    """
     jac = leg_jacobian(rig)
-    jtj = jac.T @ jac
+    if leg_scale is None:
+        jtj = jac.T @ jac
+    else:
+        leg_scale = np.asarray(leg_scale, dtype=float)
+        if leg_scale.shape != (6,) or not np.all(leg_scale > 0):
+            raise ValueError(f'leg_scale must be six positive factors, got {leg_scale}')
+        jtj = jac.T @ (leg_scale[:, None] * jac)
     stiffness = rig.stiffness * jtj
     mass = mass_matrix(rig)
     omega, phi = modal_decomposition(mass, stiffness)
     return MechanismModel(rig=rig, J=jac, Jb=base_jacobian(rig),
                           T=base_to_payload_transform(rig), M=mass, K=stiffness,
-                          D=rig.damping * jtj, omega=omega, Phi=phi, Psi=jac @ phi)
+                          D=rig.damping * jtj, omega=omega, Phi=phi, Psi=jac @ phi,
+                          leg_scale=leg_scale)

@@ -42,7 +42,8 @@ def continuous_plant(model: MechanismModel):
     b_f = np.vstack([np.zeros((6, 6)), m_inv @ model.J.T])
     b_a = np.vstack([np.zeros((6, 6)), -model.T])
     rig = model.rig
-    r = np.hstack([rig.stiffness * model.J, rig.damping * model.J])
+    legs = model.J if model.leg_scale is None else model.leg_scale[:, None] * model.J
+    r = np.hstack([rig.stiffness * legs, rig.damping * legs])
     return a, b_f, b_a, r, m_inv @ model.J.T
 
 
