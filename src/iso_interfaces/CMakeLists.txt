@@ -14,6 +14,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/SensorFrameBatch.msg"
   "msg/ActuatorCommandBatch.msg"
   "srv/SetPayload.srv"
+  "srv/LoadIdentification.srv"
   DEPENDENCIES std_msgs geometry_msgs
 )
 

@@ -8,7 +8,8 @@ per-sample callback, status and diagnostics.
 Subscribes  legs/leg_<i>/force (WrenchStamped) x6, or sensor_frame (input: frame)
 Publishes   actuator_command (ActuatorCommand, stamped with the sample it answers),
             controller/status (ControllerStatus), /diagnostics (DiagnosticArray)
-Services    ~/set_payload (iso_interfaces/SetPayload), ~/reload_rig (std_srvs/Trigger)
+Services    ~/set_payload (iso_interfaces/SetPayload), ~/reload_rig (std_srvs/Trigger),
+            ~/load_identification (iso_interfaces/LoadIdentification)
 """
 
 from __future__ import annotations
@@ -23,15 +24,18 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
 from iso_interfaces.msg import ActuatorCommand, ControllerStatus, SensorFrame
-from iso_interfaces.srv import SetPayload
+from iso_interfaces.srv import LoadIdentification, SetPayload
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
 
 from . import topics
 from .topics import set_stamp, stamp_to_ns
+from .core.identified_model import (IdentificationFileError, identified_mechanism_model,
+                                    load_identification)
 from .core.mechanism import mechanism_model
 from .core.rig import RigError, default_rig_path, load_rig, validate_payload
 from .core.settings import (MODES, ControllerSettings, SettingsError, build_gains, build_law,
@@ -128,6 +132,10 @@ class ControllerNode(Node):
         self.declare_parameter('rig_file', '', ParameterDescriptor(
             type=_STRING, description='rig YAML (empty: the default rig shipped with '
             'iso_controller); changing it reloads the model'))
+        self.declare_parameter('identification_file', '', ParameterDescriptor(
+            type=_STRING, description='identification JSON whose Psi and natural '
+            'frequencies the law is built on instead of the rig file\'s (empty: the rig '
+            'file\'s); changing it rebuilds the law without a bump'))
         self.declare_parameter('input', 'in_process' if runtime_factory else 'legs',
                                ParameterDescriptor(
             type=_STRING, read_only=True, description='legs: join the six WrenchStamped '
@@ -145,10 +153,11 @@ class ControllerNode(Node):
 
         self._settings = self._settings_from_parameters()
         self._rig = self._load_rig(self.get_parameter('rig_file').value)
-        self._model = mechanism_model(self._rig)
+        self._model, self._model_source = self._modes_for(
+            self._rig, self.get_parameter('identification_file').value)
         law = build_law(self._model, self._settings)         # SettingsError: refuse to start
         self._controller = controller_for(law, self._settings)
-        self._pending = None        # (settings, rig, model, law) validated, not yet applied
+        self._pending = None        # (settings, rig, model, law, source) validated, not applied
 
         self._period_ns = period_ns = 1e9 / self._settings.sample_rate_hz
         self._joiner = SampleJoiner(topics.LEG_COUNT, period_ns)
@@ -202,13 +211,16 @@ class ControllerNode(Node):
         self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS_TOPIC, 10)
         self.create_service(SetPayload, '~/set_payload', self._on_set_payload)
         self.create_service(Trigger, '~/reload_rig', self._on_reload_rig)
+        self.create_service(LoadIdentification, '~/load_identification',
+                            self._on_load_identification)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         self.create_timer(1.0 / self.get_parameter('status_rate_hz').value, self._publish_status)
         self.get_logger().info(
             f'{self._settings.mode} control of rig {self._rig.name!r} at '
             f'{self._settings.sample_rate_hz:g} Hz, input {self._input}; modes '
-            + ', '.join(f'{f:.2f}' for f in self._model.natural_frequencies_hz) + ' Hz')
+            + ', '.join(f'{f:.2f}' for f in self._model.natural_frequencies_hz) + ' Hz from '
+            + self._model_source)
 
     # -- setup helpers ------------------------------------------------------------------
     def _settings_from_parameters(self, overrides: dict | None = None) -> ControllerSettings:
@@ -224,6 +236,18 @@ class ControllerNode(Node):
     @staticmethod
     def _load_rig(path: str):
         return load_rig(path or default_rig_path())
+
+    @staticmethod
+    def _modes_for(rig, identification_file: str):
+        """(model, source): the rig file's model, with its modes replaced by an
+        identification file's when one is named (IdentificationFileError if unusable)."""
+        model = mechanism_model(rig)
+        if not identification_file:
+            return model, f'rig file ({rig.name})'
+        document = load_identification(identification_file, model)
+        source = f'identification file {identification_file}'
+        return identified_mechanism_model(model, document['natural_frequencies_hz'],
+                                          document['psi'], source=source), source
 
     # -- the per-sample path --------------------------------------------------------------
     def _leg_callback(self, leg: int):
@@ -364,7 +388,8 @@ class ControllerNode(Node):
             diag.level = DiagnosticStatus.WARN if problems else DiagnosticStatus.OK
         diag.message = '; '.join(problems) or f'{s.mode} control running in-process'
         diag.values = [KeyValue(key=k, value=str(v)) for k, v in (
-            ('mode', s.mode), ('state', rt.supervisor.state), ('fault', rt.supervisor.reason),
+            ('mode', s.mode), ('model_source', self._model_source),
+            ('state', rt.supervisor.state), ('fault', rt.supervisor.reason),
             ('faults', rt.supervisor.faults), *values.items())]
         array = DiagnosticArray()
         array.header.stamp = status.header.stamp
@@ -380,7 +405,8 @@ class ControllerNode(Node):
         """Accept a change only if the law it gives can be built; keep the old one otherwise."""
         changes = {p.name: p.value for p in parameters}
         setting_changes = {k: v for k, v in changes.items() if k in SETTING_PARAMETERS}
-        if not setting_changes and 'rig_file' not in changes:
+        model_changes = {'rig_file', 'identification_file'} & set(changes)
+        if not setting_changes and not model_changes:
             self._pending = None
             return SetParametersResult(successful=True)      # ranges checked by ROS
         try:
@@ -388,15 +414,18 @@ class ControllerNode(Node):
                 if isinstance(value, float) and not math.isfinite(value):
                     raise SettingsError(f'{name} must be a finite number, got {value}')
             settings = self._settings_from_parameters(setting_changes)
-            rig = self._rig
+            rig, model, source = self._rig, self._model, self._model_source
             if 'rig_file' in changes:
                 rig = self._load_rig(changes['rig_file'])
-            model = self._model if rig is self._rig else mechanism_model(rig)
+            if model_changes:
+                model, source = self._modes_for(rig, changes.get(
+                    'identification_file', self.get_parameter('identification_file').value))
             law = build_law(model, settings)
-        except (SettingsError, RigError, OSError, ValueError) as error:
+        except (SettingsError, RigError, IdentificationFileError, OSError,
+                ValueError) as error:
             self.get_logger().warning(f'rejected {changes}: {error}')
             return SetParametersResult(successful=False, reason=str(error))
-        self._pending = (settings, rig, model, law)
+        self._pending = (settings, rig, model, law, source)
         return SetParametersResult(successful=True)
 
     def _apply_parameters(self, parameters) -> None:
@@ -411,16 +440,17 @@ class ControllerNode(Node):
                 self._supervisor.config = config
         if self._pending is None:
             return
-        settings, rig, model, law = self._pending
+        settings, rig, model, law, source = self._pending
         self._pending = None
         old = self._settings
-        self._install(settings, rig, model, law,
+        self._install(settings, rig, model, law, source,
                       restart=settings.loop_delay_samples != old.loop_delay_samples)
         changed = {f.name: getattr(settings, f.name) for f in dataclasses.fields(settings)
                    if getattr(settings, f.name) != getattr(old, f.name)}
-        self.get_logger().info(f'applied {changed or "rig file"}')
+        self.get_logger().info(f'applied {changed or "model"}; modes from {source}')
 
-    def _install(self, settings, rig, model, law, restart: bool = False) -> None:
+    def _install(self, settings, rig, model, law, source: str,
+                 restart: bool = False) -> None:
         """Switch to a new law without a bump (the core's swap_law), or restart if the
         command pipeline itself changes length (loop_delay_samples). In-process, the
         expensive half is done here and the loop commits it at a sample boundary."""
@@ -434,6 +464,7 @@ class ControllerNode(Node):
             self._controller.force_limit = float(settings.force_limit_n) or None
             self._controller.swap_law(law)
         self._settings, self._rig, self._model = settings, rig, model
+        self._model_source = source
 
     def _hand_to_loop(self, settings, law, restart: bool) -> None:
         runtime = self._runtime
@@ -472,7 +503,7 @@ class ControllerNode(Node):
             response.message = f'payload rejected, old payload kept: {error}'
             self.get_logger().warning(response.message)
             return response
-        self._install(self._settings, rig, model, law)
+        self._install(self._settings, rig, model, law, 'set_payload on the rig file')
         self._fill_model_fields(response)
         response.success = True
         response.message = (f'payload {request.mass:g} kg applied; modes '
@@ -491,11 +522,30 @@ class ControllerNode(Node):
             response.success = False
             response.message = f'rig not reloaded, old model kept: {error}'
             return response
-        self._install(self._settings, rig, model, law)
+        self._install(self._settings, rig, model, law, f'rig file ({rig.name})')
         response.success = True
         response.message = (f'rig {rig.name!r} reloaded from {path or "the default rig"}; '
                             'modes ' + ', '.join(f'{f:.2f}' for f in model.natural_frequencies_hz)
                             + ' Hz')
+        return response
+
+    def _on_load_identification(self, request, response):
+        """Set identification_file: the same validation and bumpless swap as the parameter;
+        a refused file keeps the old modes and says why."""
+        path = str(request.path)
+        results = self.set_parameters([Parameter('identification_file',
+                                                 Parameter.Type.STRING, path)])
+        result = results[0]
+        response.success = bool(result.successful)
+        response.model_source = self._model_source
+        response.natural_frequencies_hz = np.asarray(self._model.natural_frequencies_hz, float)
+        response.psi_condition_number = float(self._model.psi_condition_number)
+        if result.successful:
+            response.message = ('modes from ' + self._model_source + ': '
+                                + ', '.join(f'{f:.2f}' for f in
+                                            self._model.natural_frequencies_hz) + ' Hz')
+        else:
+            response.message = f'identification not loaded, modes kept: {result.reason}'
         return response
 
     def _design_status(self) -> ControllerStatus:
@@ -556,7 +606,8 @@ class ControllerNode(Node):
             diag.level = DiagnosticStatus.WARN if problems else DiagnosticStatus.OK
         diag.message = '; '.join(problems) or f'{s.mode} control running'
         diag.values = [KeyValue(key=k, value=str(v)) for k, v in (
-            ('mode', s.mode), ('state', self._supervisor.state),
+            ('mode', s.mode), ('model_source', self._model_source),
+            ('state', self._supervisor.state),
             ('fault', self._supervisor.reason), ('faults', self._supervisor.faults),
             *now.items(), ('compute_time_median_us', f'{status.compute_time_median_us:.1f}'))]
         array = DiagnosticArray()
@@ -566,7 +617,7 @@ class ControllerNode(Node):
 
 
 #: What a bad start-up raises: reported in one line (node_main), never a traceback.
-START_ERRORS = (SettingsError, RigError, OSError,
+START_ERRORS = (SettingsError, RigError, IdentificationFileError, OSError,
                 rclpy.exceptions.InvalidParameterValueException,
                 rclpy.exceptions.InvalidParameterTypeException)
 
