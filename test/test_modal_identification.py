@@ -30,7 +30,8 @@ from iso_controller.core.modal_identification import (IdentificationError, Refus
                                                       identification_excitation,
                                                       identify_leg_modes,
                                                       mode_subspace_agreement)
-from iso_controller.core.payload_estimate import PayloadEstimateError, estimate_payload
+from iso_controller.core.payload_estimate import (PayloadEstimateError, estimate_payload,
+                                                  identify_payload)
 from iso_controller.core.plant import DiscretePlant
 from iso_controller.core.rig import Rig, default_rig
 from iso_controller.core.settings import ControllerSettings, build_controller
@@ -249,3 +250,44 @@ def test_identification_file_round_trip_and_its_errors(model, noiseless, tmp_pat
     with pytest.raises(IdentificationFileError, match='not mass-normalised'):
         load_identification(tmp_path / 'scaled.json', model)
     assert math.isfinite(loaded['band_coherence'])
+
+
+def test_payload_change_closed_by_data(model, capsys):
+    """test_nodes_closed_loop's payload case offline: +50 % mass, centre of mass 10 mm off
+    in x and z, the controller not told; an open-loop injection (the law off, as
+    identify_payload runs it), the payload from the data, the law rebuilt on it."""
+    rig = model.rig
+    heavier = rig.with_payload(rig.mass * 1.5, rig.center_of_mass + [0.01, 0.0, 0.01],
+                               rig.inertia * 1.5)
+    true_model = mechanism_model(heavier)
+    settings = ControllerSettings(force_limit_n=FORCE_LIMIT_N)
+    controller = build_controller(model, settings.replace(mode='off'))
+    force = identification_excitation(RATE, DURATION_S, FORCE_LIMIT_N, peak_fraction=0.4,
+                                      seed=4)
+    count = force.shape[0] + 1
+    sim = SimulatedRig(heavier, RATE, ArrayExcitation(np.zeros((count, 6)), RATE),
+                       force_limit_n=FORCE_LIMIT_N,
+                       sensor_errors=SensorErrors(force_noise_std_n=0.02, seed=2))
+    controller.inject(force)
+    for _ in range(count):
+        sim.apply(controller.step(sim.reading().leg_force))
+    applied, sensed = controller.injection_record()
+    identified, payload = identify_payload(applied, sensed, RATE, model)
+    assert payload.mass == pytest.approx(heavier.mass, rel=0.005)
+    assert np.linalg.norm(payload.center_of_mass - heavier.center_of_mass) < 1e-3
+    told = mechanism_model(rig.with_payload(payload.mass, payload.center_of_mass,
+                                            payload.inertia))
+    before = _closed_loop_spread(true_model, model, settings.replace(force_limit_n=0.0))
+    after = _closed_loop_spread(true_model, told, settings.replace(force_limit_n=0.0))
+    with capsys.disabled():
+        print('\n  payload +50 %, CoM +10 mm x/z: per-mode values (spread)')
+        for name in after:
+            print(f'  {name:<10} not told {np.round(before[name][0], 3)} '
+                  f'({before[name][1]:.1%})  from data {np.round(after[name][0], 3)} '
+                  f'({after[name][1]:.1%})')
+    np.testing.assert_allclose(after['corner_hz'][0], 5.0, rtol=0.02)
+    np.testing.assert_allclose(after['damping'][0], 1.0, rtol=0.02)
+    np.testing.assert_allclose(after['eta'][0], 0.5, rtol=0.02)
+    for name in after:
+        assert after[name][1] <= 0.02, (name, after[name])
+    assert max(before[name][1] for name in before) > 0.05

@@ -53,6 +53,8 @@ class DiscreteController:
         self.blend_time_s = float(blend_time_s)
         self._history = np.zeros((max(1, int(math.ceil(history_s * law.sample_rate_hz))), 6))
         self._set_law(law)
+        self._injection = None
+        self.injection_interrupted = False
         self.reset()
 
     # -- configuration ------------------------------------------------------------------
@@ -75,7 +77,11 @@ class DiscreteController:
         self._step_matrix = law.step_matrix()
 
     def reset(self) -> None:
-        """Forget all state: zero filter states, no command history, no fade in progress."""
+        """Forget all state: zero filter states, no command history, no fade in progress.
+        An injection in progress is abandoned (injection_interrupted is set)."""
+        if self._injection is not None:
+            self._injection = None
+            self.injection_interrupted = True
         self._x = np.zeros(self._n)
         self._commands = collections.deque([np.zeros(6)] * (self.loop_delay_samples + 1),
                                            maxlen=self.loop_delay_samples + 1)
@@ -108,6 +114,31 @@ class DiscreteController:
         """The force the actuators apply at the next sensor sample (the delayed command)."""
         return self._commands[-1]
 
+    # -- identification injection -----------------------------------------------------------
+    def inject(self, force) -> None:
+        """Add force[k] (N, (K, 6)) to the law's command at the next K samples, before the
+        force limit, and record what the identification needs: per sample the force the
+        actuators held over the interval ending at it and the sensor forces (injection_record).
+        A reset or restart (a fault, the supervisor) abandons it."""
+        force = np.array(force, dtype=float)
+        if force.ndim != 2 or force.shape[1] != 6 or not np.all(np.isfinite(force)):
+            raise ValueError(f'an injection must be finite, shape (K, 6), got {force.shape}')
+        count = force.shape[0]
+        # one row more than injected: the last injected force shows as applied one later
+        self._injection = _Injection(force, np.zeros((count + 1, 6)), np.zeros((count + 1, 6)))
+        self.injection_interrupted = False
+
+    @property
+    def injecting(self) -> bool:
+        return self._injection is not None and not self._injection.done
+
+    def injection_record(self):
+        """(applied_force, sensor_force) (N, 6) of a finished injection, else None."""
+        record = self._injection
+        if record is None or not record.done:
+            return None
+        return record.applied, record.sensed
+
     # -- the loop -------------------------------------------------------------------------
     def step(self, sensor_force, applied_force=None) -> np.ndarray:
         """One sample: the six leg sensor forces (N) in, the six commanded forces (N) out.
@@ -134,6 +165,10 @@ class DiscreteController:
             if not math.isfinite(applied_force.sum()):
                 raise ValueError('applied force is NaN or infinite')
         r = applied_force - sensor_force
+        injection, slot = self._injection, -1
+        if injection is not None and not injection.done:
+            slot = injection.index
+            injection.record(applied_force, sensor_force)
         r_prev = r if self._r_prev is None else self._r_prev
         self._r_prev = r
         r_hat = r + self.extrapolation * (r - r_prev)
@@ -155,6 +190,8 @@ class DiscreteController:
             self._ramp = 1.0 - (1.0 - self._ramp) * self._ramp_decay
             if self._ramp > 1.0 - 1e-9:
                 self._ramp = None
+        if 0 <= slot < injection.force.shape[0]:
+            command = command + injection.force[slot]
         if self.force_limit is not None:
             command = np.clip(command, -self.force_limit, self.force_limit)
         self._commands.appendleft(command)
@@ -164,7 +201,8 @@ class DiscreteController:
     @property
     def is_linear(self) -> bool:
         """True while the controller is one LTI system: no force limit, no fade, no ramp."""
-        return self.force_limit is None and self._offset is None and self._ramp is None
+        return (self.force_limit is None and self._offset is None and self._ramp is None
+                and not self.injecting)
 
     def state(self) -> 'ControllerState':
         """The loop-relevant state as plain arrays (copies)."""
@@ -267,6 +305,25 @@ class DiscreteController:
         the output and faded out with time constant blend_time_s.
         """
         self.commit_swap(self.prepare_swap(law, concurrent=False))
+
+
+@dataclasses.dataclass
+class _Injection:
+    """An injection in progress: the force to add, and the record, one row per sample."""
+
+    force: np.ndarray
+    applied: np.ndarray
+    sensed: np.ndarray
+    index: int = 0            # rows recorded so far
+
+    @property
+    def done(self) -> bool:
+        return self.index >= self.applied.shape[0]
+
+    def record(self, applied_force, sensor_force) -> None:
+        self.applied[self.index] = applied_force
+        self.sensed[self.index] = sensor_force
+        self.index += 1
 
 
 @dataclasses.dataclass(frozen=True)

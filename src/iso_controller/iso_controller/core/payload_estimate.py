@@ -25,7 +25,8 @@ import numpy as np
 from .mechanism import leg_unit_vectors
 from .rig import Rig, RigError, validate_payload
 
-__all__ = ['PayloadEstimate', 'PayloadEstimateError', 'estimate_payload', 'mass_matrix_at',
+__all__ = ['PayloadEstimate', 'PayloadEstimateError', 'estimate_payload', 'identify_payload',
+           'mass_matrix_at',
            'payload_from_mass_matrix', 'reference_leg_jacobian']
 
 #: The translational block of M_P must be m I: off-diagonal or unequal terms above this
@@ -149,3 +150,19 @@ def estimate_payload(psi, rig: Rig, psi_samples=None,
         mass_std=float(np.std([s.mass for s in samples], ddof=1) / root),
         center_of_mass_std=np.std([s.center_of_mass for s in samples], axis=0, ddof=1) / root,
         inertia_std=np.std([s.inertia for s in samples], axis=0, ddof=1) / root)
+
+
+def identify_payload(applied_force, leg_force, sample_rate_hz: float, model,
+                     band_hz=(10.0, 300.0), limits=None):
+    """(LegModalModel, PayloadEstimate) from one injection record on the rig of `model`
+    (its geometry and leg stiffness; its payload is what is being replaced).
+
+    Raises:
+        IdentificationError, PayloadEstimateError: the data or the modes cannot give a
+            payload; the message says why.
+    """
+    from .modal_identification import RefusalLimits, identify_leg_modes
+
+    identified = identify_leg_modes(applied_force, leg_force, sample_rate_hz, model, band_hz,
+                                    limits or RefusalLimits())
+    return identified, estimate_payload(identified.psi, model.rig, identified.psi_segments)
