@@ -6,13 +6,15 @@ refuse an unusable file keeping the old modes.
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 
 from conftest import installed_executable
 from loop_probe import LoopProbe
 
 from iso_controller import topics
-from iso_controller.core.identified_model import FORMAT, save_identification
+from iso_controller.core.identified_model import (FORMAT, load_identification,
+                                                  save_identification)
 from iso_controller.core.mechanism import mechanism_model
 from iso_controller.core.rig import default_rig
 from iso_interfaces.srv import LoadIdentification
@@ -121,4 +123,107 @@ def test_controller_starts_on_an_identification_file_and_refuses_a_bad_one(
     probe.spin_until(lambda: probe.status is not None, 20.0, 'status')
     np.testing.assert_allclose(probe.status.natural_frequencies_hz,
                                0.97 * model.natural_frequencies_hz, rtol=1e-9)
+    probe.close()
+
+
+def test_identify_payload_closes_the_payload_case_by_data(ros_process, rclpy_context,
+                                                          tmp_path):
+    """test_nodes_closed_loop's payload case (+50 % mass, centre of mass 10 mm off in x and
+    z, the controller not told), closed by ~/identify_payload instead of set_payload; a run
+    that cannot see every mode is refused and keeps the old payload."""
+    from geometry_msgs.msg import Point
+    from loop_support import (SWEEP_PERIOD_S, excitation_parameters, identify_window,
+                              write_params)
+
+    from iso_controller.core.identify import isotropy_spread, modal_sweep
+    from iso_controller.core.settings import ControllerSettings
+    from iso_interfaces.srv import IdentifyPayload, SetPayload
+
+    rig = default_rig()
+    model = mechanism_model(rig)
+    probe = LoopProbe(rclpy_context, 300_000)
+    ros_process([installed_executable('iso_controller', 'iso_controller_node'), '--ros-args',
+                 '-p', 'input:=frame', '-p', 'status_rate_hz:=20.0'])
+    probe.wait_for_publisher(topics.ACTUATOR_COMMAND_TOPIC)
+    params = write_params(tmp_path / 'sim.yaml', 'iso_plant_sim', {
+        'wait_for_subscribers': 2, 'publish_legs': False, 'publish_imu': False,
+        'clock_every': 0})
+    sim = ros_process([installed_executable('iso_plant_sim', 'iso_plant_sim'),
+                       '--ros-args', '--params-file', str(params)])
+    heavier = rig.with_payload(rig.mass * 1.5, rig.center_of_mass + np.array([0.01, 0.0, 0.01]),
+                               np.asarray(rig.inertia) * 1.5)
+    true_model = mechanism_model(heavier)
+    request = SetPayload.Request(mass=float(heavier.mass), inertia=[
+        float(v) for v in heavier.inertia.ravel()], center_of_mass=Point(
+            x=float(heavier.center_of_mass[0]), y=float(heavier.center_of_mass[1]),
+            z=float(heavier.center_of_mass[2])))
+    sim_payload = probe.node.create_client(SetPayload, '/iso_plant_sim/set_true_payload')
+    assert probe.call(sim_payload, request).success
+    probe.wait_for_sample(2000)
+    client = probe.node.create_client(IdentifyPayload, '/iso_controller/identify_payload')
+
+    def finished(timeout=400.0):
+        outcome = {}
+
+        def done():
+            reply = probe.call(client, IdentifyPayload.Request(result_only=True))
+            outcome['reply'] = reply
+            return reply.state in ('applied', 'estimated', 'refused')
+        probe.spin_until(done, timeout, 'identify_payload to finish')
+        return outcome['reply']
+
+    # refused before it starts: too short for this rig
+    reply = probe.call(client, IdentifyPayload.Request(duration_s=1.0))
+    assert not reply.success and 'too short' in reply.message, reply.message
+    # refused after the run: a band that misses the 95 Hz modes of the heavier payload
+    reply = probe.call(client, IdentifyPayload.Request(duration_s=5.0, band_low_hz=20.0,
+                                                       band_high_hz=60.0))
+    assert reply.success and reply.state == 'injecting', reply.message
+    reply = finished()
+    assert reply.state == 'refused' and 'a mode missing' in reply.message, reply.message
+    assert 'old payload kept' in reply.message
+    probe.spin_for(0.3)
+    np.testing.assert_allclose(probe.status.natural_frequencies_hz,
+                               model.natural_frequencies_hz, rtol=1e-9)
+
+    # the real run: applied
+    output = tmp_path / 'identified.json'
+    reply = probe.call(client, IdentifyPayload.Request(duration_s=8.0, band_low_hz=20.0,
+                                                       output_file=str(output)))
+    assert reply.success, reply.message
+    reply = finished()
+    assert reply.success and reply.state == 'applied', reply.message
+    assert reply.mass == pytest.approx(heavier.mass, rel=0.01)
+    com = np.array([reply.center_of_mass.x, reply.center_of_mass.y, reply.center_of_mass.z])
+    assert np.linalg.norm(com - heavier.center_of_mass) < 1e-3
+    assert 0 < reply.mass_std < 0.01 * heavier.mass
+    inertia = np.asarray(reply.inertia).reshape(3, 3)
+    np.testing.assert_allclose(inertia, heavier.inertia, atol=0.01 * heavier.inertia.max(),
+                               err_msg=output.read_text())
+    np.testing.assert_allclose(reply.natural_frequencies_hz, true_model.natural_frequencies_hz,
+                               rtol=0.005)
+    assert load_identification(output, model)['mass'] == pytest.approx(reply.mass)
+
+    # isotropy back, measured like test_nodes_closed_loop
+    results = probe.set_parameters('iso_plant_sim', **excitation_parameters(
+        modal_sweep(model, SWEEP_PERIOD_S)))
+    assert all(r.successful for r in results), [r.reason for r in results]
+    # 5 s: the law restarted from rest on a plant still ringing from the injection; its
+    # 1 Hz high-pass and integrators settle before the 1-20 Hz band is measured
+    start = probe.last_index + 50_000
+    probe.wait_for_sample(start + 5_000, timeout=180.0)
+    sl = slice(start, start + 5_000)
+    assert not np.isnan(probe.payload_accel[sl]).any(), 'samples lost in the window'
+    corner, damping, eta = identify_window(true_model, ControllerSettings(),
+                                           probe.base_accel[sl], probe.payload_accel[sl])
+    for name, values, design in (('corner', corner, 5.0), ('damping', damping, 1.0),
+                                 ('eta', eta, 0.5)):
+        assert np.all(np.abs(values / design - 1.0) <= 0.02), (name, values)
+        assert isotropy_spread(values) <= 0.02, (name, values)
+    print(f'\n  identify_payload: mass error {reply.mass / heavier.mass - 1:.2e}, centre of mass '
+          f'error {np.linalg.norm(com - heavier.center_of_mass) * 1e3:.3f} mm, inertia error '
+          f'{np.abs(inertia - heavier.inertia).max():.2e} kg m^2')
+    print(f'  closed by data: corner {np.round(corner, 3)}, damping {np.round(damping, 3)},'
+          f' eta {np.round(eta, 3)}')
+    assert sim.poll() is None
     probe.close()

@@ -15,6 +15,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/ActuatorCommandBatch.msg"
   "srv/SetPayload.srv"
   "srv/LoadIdentification.srv"
+  "srv/IdentifyPayload.srv"
   DEPENDENCIES std_msgs geometry_msgs
 )
 

@@ -9,7 +9,8 @@ Subscribes  legs/leg_<i>/force (WrenchStamped) x6, or sensor_frame (input: frame
 Publishes   actuator_command (ActuatorCommand, stamped with the sample it answers),
             controller/status (ControllerStatus), /diagnostics (DiagnosticArray)
 Services    ~/set_payload (iso_interfaces/SetPayload), ~/reload_rig (std_srvs/Trigger),
-            ~/load_identification (iso_interfaces/LoadIdentification)
+            ~/load_identification (iso_interfaces/LoadIdentification),
+            ~/identify_payload (iso_interfaces/IdentifyPayload; identification_run.py)
 """
 
 from __future__ import annotations
@@ -22,9 +23,9 @@ import time
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import WrenchStamped
+from geometry_msgs.msg import Point, WrenchStamped
 from iso_interfaces.msg import ActuatorCommand, ControllerStatus, SensorFrame
-from iso_interfaces.srv import LoadIdentification, SetPayload
+from iso_interfaces.srv import IdentifyPayload, LoadIdentification, SetPayload
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
 from rclpy.node import Node
@@ -34,8 +35,12 @@ from std_srvs.srv import Trigger
 
 from . import topics
 from .topics import set_stamp, stamp_to_ns
-from .core.identified_model import (IdentificationFileError, identified_mechanism_model,
-                                    load_identification)
+from .core.identified_model import (IdentificationFileError, identification_document,
+                                    identified_mechanism_model, load_identification,
+                                    save_identification)
+from .core.modal_identification import (IdentificationError, identification_excitation,
+                                        required_duration_s)
+from .identification_run import IdentificationRun
 from .core.mechanism import mechanism_model
 from .core.rig import RigError, default_rig_path, load_rig, validate_payload
 from .core.settings import (MODES, ControllerSettings, SettingsError, build_gains, build_law,
@@ -213,6 +218,9 @@ class ControllerNode(Node):
         self.create_service(Trigger, '~/reload_rig', self._on_reload_rig)
         self.create_service(LoadIdentification, '~/load_identification',
                             self._on_load_identification)
+        self._identification = None         # the last IdentificationRun
+        self.create_service(IdentifyPayload, '~/identify_payload', self._on_identify_payload)
+        self.create_timer(0.05, self._poll_identification)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         self.create_timer(1.0 / self.get_parameter('status_rate_hz').value, self._publish_status)
@@ -389,6 +397,7 @@ class ControllerNode(Node):
         diag.message = '; '.join(problems) or f'{s.mode} control running in-process'
         diag.values = [KeyValue(key=k, value=str(v)) for k, v in (
             ('mode', s.mode), ('model_source', self._model_source),
+            ('identification', self._identification_state()),
             ('state', rt.supervisor.state), ('fault', rt.supervisor.reason),
             ('faults', rt.supervisor.faults), *values.items())]
         array = DiagnosticArray()
@@ -548,6 +557,141 @@ class ControllerNode(Node):
             response.message = f'identification not loaded, modes kept: {result.reason}'
         return response
 
+    # -- identify_payload -------------------------------------------------------------------
+    def _loop_controller(self):
+        return self._controller if self._runtime is None else self._runtime.controller
+
+    def _held_samples(self) -> int:
+        supervisor = self._supervisor if self._runtime is None else self._runtime.supervisor
+        return int(supervisor.held_samples)
+
+    def _swap_in(self, law) -> None:
+        """The law the loop runs, changed bumplessly, the node's settings and model kept."""
+        if self._runtime is not None:
+            self._hand_to_loop(self._settings, law, restart=False)
+        else:
+            self._controller.swap_law(law)
+
+    def _on_identify_payload(self, request, response):
+        run = self._identification
+        if request.result_only:
+            return self._fill_identification(response, run)
+        if run is not None and not run.finished:
+            response.success, response.state = False, run.state
+            response.message = 'an identification is already running'
+            return response
+        s = self._settings
+        duration = float(request.duration_s) or 20.0
+        band = (float(request.band_low_hz) or 10.0, float(request.band_high_hz) or 300.0)
+        limit = float(s.force_limit_n)
+        peak = float(request.peak_force_n) or (0.4 * limit if limit else 20.0)
+        try:
+            if limit and peak > limit:
+                raise IdentificationError(f'peak_force_n {peak:g} N is above force_limit_n '
+                                          f'{limit:g} N; ask for at most the limit')
+            needed = required_duration_s(self._model, band)[0]
+            if duration < needed:
+                raise IdentificationError(f'duration_s {duration:g} s is too short: this rig '
+                                          f'needs {needed:.2f} s for band {band} Hz')
+            force = identification_excitation(s.sample_rate_hz, duration, peak, band,
+                                              peak_fraction=1.0, seed=self._sample_index)
+            off = build_law(self._model, s.replace(mode='off'))
+        except (IdentificationError, SettingsError) as error:
+            response.success, response.state = False, 'refused'
+            response.message = f'identification not started: {error}'
+            return response
+        run = IdentificationRun(self._model, s.sample_rate_hz, band, force.shape[0],
+                                self._held_samples(), timeout_s=60.0 + 20.0 * duration,
+                                estimate_only=request.estimate_only,
+                                output_file=request.output_file)
+        # Open loop: the law fades out first (the isotropic law makes f follow r in band
+        # and would feed the sensors' noise into the measured input; docs/identification.md).
+        self._swap_in(off)
+        if self._runtime is not None:
+            self._runtime.submit(lambda rt: rt.controller.inject(force))
+        else:
+            self._controller.inject(force)
+        self._identification = run
+        response.success, response.state = True, run.state
+        response.message = (f'started: {duration:g} s of random force, peak {peak:g} N per '
+                            f'leg, {band[0]:g}-{band[1]:g} Hz, the law faded out; then the '
+                            'fit; call with result_only: true for the outcome')
+        self.get_logger().info(f'identify_payload {response.message}')
+        return response
+
+    def _poll_identification(self) -> None:
+        run = self._identification
+        if run is None or run.finished:
+            return
+        run.poll(self._loop_controller(), self._held_samples())
+        if run.state == 'fitted':
+            self._apply_identified_payload(run)
+        if run.finished:
+            if run.state != 'applied':               # back to the law the node had
+                self._install(self._settings, self._rig, self._model,
+                              build_law(self._model, self._settings), self._model_source,
+                              restart=True)
+            # (rclpy refuses one call site logging at two severities: two calls)
+            if run.state == 'refused':
+                self.get_logger().warning(f'identify_payload refused: {run.message}')
+            else:
+                self.get_logger().info(f'identify_payload {run.state}: {run.message}')
+
+    def _apply_identified_payload(self, run) -> None:
+        payload = run.payload
+        if run.output_file:
+            try:
+                save_identification(run.output_file, identification_document(
+                    run.identified, payload, self._rig.name))
+            except OSError as error:
+                run.message += f' (not written to {run.output_file}: {error})'
+        if run.estimate_only:
+            run.state = 'estimated'
+            return
+        try:
+            validate_payload(payload.mass, payload.center_of_mass, payload.inertia, self._rig)
+            rig = self._rig.with_payload(payload.mass, payload.center_of_mass, payload.inertia)
+            model = mechanism_model(rig)
+            law = build_law(model, self._settings)
+        except (RigError, SettingsError, ValueError, np.linalg.LinAlgError) as error:
+            run.refuse(f'payload rejected, old payload kept: {error}')
+            return
+        # A restart, not a replaying swap: the law off, the command is zero, so rising from
+        # zero is bumpless, and a law replayed on the injection's history would start with
+        # integrator states that take seconds to settle.
+        self._install(self._settings, rig, model, law, 'identify_payload on the rig file',
+                      restart=True)
+        run.state = 'applied'
+        run.message = 'applied: ' + run.message + '; modes ' + ', '.join(
+            f'{f:.2f}' for f in model.natural_frequencies_hz) + ' Hz'
+
+    @staticmethod
+    def _fill_identification(response, run):
+        if run is None:
+            response.success, response.state = False, 'idle'
+            response.message = 'no identification has run'
+            return response
+        response.success = run.state in ('applied', 'estimated')
+        response.state, response.message = run.state, run.message
+        if run.payload is not None:
+            p = run.payload
+            response.mass, response.mass_std = float(p.mass), float(p.mass_std)
+            response.center_of_mass = Point(x=float(p.center_of_mass[0]),
+                                            y=float(p.center_of_mass[1]),
+                                            z=float(p.center_of_mass[2]))
+            response.center_of_mass_std = np.asarray(p.center_of_mass_std, float)
+            response.inertia = np.asarray(p.inertia, float).ravel()
+            response.inertia_std = np.asarray(p.inertia_std, float).ravel()
+        if run.identified is not None:
+            response.natural_frequencies_hz = np.asarray(
+                run.identified.natural_frequencies_hz, float)
+            response.damping_ratios = np.asarray(run.identified.damping_ratios, float)
+        return response
+
+    def _identification_state(self) -> str:
+        run = self._identification
+        return 'idle' if run is None else f'{run.state}: {run.message}'
+
     def _design_status(self) -> ControllerStatus:
         """A ControllerStatus with the design and model fields filled (both loop kinds)."""
         status = ControllerStatus()
@@ -607,6 +751,7 @@ class ControllerNode(Node):
         diag.message = '; '.join(problems) or f'{s.mode} control running'
         diag.values = [KeyValue(key=k, value=str(v)) for k, v in (
             ('mode', s.mode), ('model_source', self._model_source),
+            ('identification', self._identification_state()),
             ('state', self._supervisor.state),
             ('fault', self._supervisor.reason), ('faults', self._supervisor.faults),
             *now.items(), ('compute_time_median_us', f'{status.compute_time_median_us:.1f}'))]

@@ -59,6 +59,7 @@ __all__ = [
     'leg_frf_h1',
     'mode_subspace_agreement',
     'plant_input_output',
+    'required_duration_s',
 ]
 
 #: Modes of a 6-UPS mechanism.
@@ -393,11 +394,13 @@ def _fit_poles(data: _BandData, stiffness: float, c_over_k: float, modes: int = 
 def _split_merged(data: _BandData, parameters, counts, stiffness: float, c_over_k: float):
     """Try two poles where one carries several modes: two modes closer than their
     bandwidth first fit as one pole of rank 2. Kept split only if that halves the misfit
-    and each new pole carries a mode; an exactly repeated pair stays one pole."""
+    and each new pole carries a mode; an exactly repeated pair stays one pole. The misfit
+    compared is the one near the pole: other poles' misfit must not hide the gain."""
     pairs = np.asarray(parameters, dtype=float).reshape(-1, 2)
     for i in np.flatnonzero(np.asarray(counts) >= 2):
-        before = _misfit(data, pairs.ravel())
         f, zeta = pairs[i]
+        near = np.abs(data.frequencies_hz - f) <= max(NEAR_POLE_FRACTION, 20 * zeta) * f
+        before = _misfit(data, pairs.ravel(), near)
         spread = max(zeta, 0.002)
         trial = np.vstack([np.delete(pairs, i, axis=0),
                            [[f * (1 - spread), zeta], [f * (1 + spread), zeta]]])
@@ -405,13 +408,17 @@ def _split_merged(data: _BandData, parameters, counts, stiffness: float, c_over_
         trial_counts = _mode_counts(data, trial.ravel(), stiffness, c_over_k)
         separated = abs(trial[-1, 0] - trial[-2, 0]) > 1e-4 * f
         if separated and min(trial_counts[-2:]) >= 1 \
-                and _misfit(data, trial.ravel()) < 0.5 * before:
+                and _misfit(data, trial.ravel(), near) < 0.5 * before:
             return _split_merged(data, trial.ravel(), trial_counts, stiffness, c_over_k)
     return pairs.ravel()
 
 
-def _misfit(data: _BandData, parameters) -> float:
-    return float(np.sqrt(np.mean(data.residual_vector(parameters) ** 2)))
+def _misfit(data: _BandData, parameters, bins=None) -> float:
+    """rms of the misfit over all bins, or over the bins selected by `bins`."""
+    residual = data.residual_matrix(parameters)
+    if bins is not None:
+        residual = residual[np.concatenate([bins, bins])]
+    return float(np.sqrt(np.mean(residual ** 2)) / data.scale)
 
 
 def _shapes_from_modal(shape: np.ndarray, count: int):
@@ -544,15 +551,25 @@ def _explained_share(data: _BandData, fit: _Fit) -> np.ndarray:
     return np.array(out)
 
 
-def _check_length(count: int, sample_rate_hz: float, model, limits: RefusalLimits,
-                  band_hz) -> None:
-    """Refuse a record too short for the segments the uncertainty needs."""
-    # zeta w = (c/k) w^2 / 2 for the rig's proportional damping: the ring-down 1/(zeta w).
+def required_duration_s(model, band_hz=(10.0, 300.0),
+                        limits: RefusalLimits = RefusalLimits()):
+    """(record s, segment s, ring-down s): how long an identification record must be.
+
+    Each of limits.segments segments must hold decay_times_per_segment ring-down times
+    1 / (zeta w) of the least damped mode the model predicts (zeta w = (c/k) w^2 / 2 for
+    the rig's proportional damping), 20 periods of the band's low edge, and min_segment_s.
+    """
     decay = float(np.max(2.0 / (model.c_over_k * model.omega ** 2))) if model.c_over_k > 0 \
         else math.inf
     segment = max(limits.min_segment_s, limits.decay_times_per_segment * decay,
-                  20.0 / max(band_hz[0], 1e-3))
-    needed = limits.segments * segment
+                  20.0 / max(float(band_hz[0]), 1e-3))
+    return limits.segments * segment, segment, decay
+
+
+def _check_length(count: int, sample_rate_hz: float, model, limits: RefusalLimits,
+                  band_hz) -> None:
+    """Refuse a record too short for the segments the uncertainty needs."""
+    needed, segment, decay = required_duration_s(model, band_hz, limits)
     have = count / sample_rate_hz
     if have < needed:
         raise IdentificationError(
