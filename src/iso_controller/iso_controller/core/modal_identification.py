@@ -220,18 +220,24 @@ def _poles(parameters: np.ndarray, sample_rate_hz: float):
 class _BandData:
     """The DFT of one record over the band, and the projection onto a set of poles."""
 
-    def __init__(self, u, y, sample_rate_hz: float, band_hz):
-        count = u.shape[0]
-        frequencies = np.fft.rfftfreq(count, 1.0 / sample_rate_hz)
-        keep = (frequencies >= band_hz[0]) & (frequencies <= band_hz[1])
+    def __init__(self, frequencies_hz, U, Y, sample_rate_hz: float, scale: float | None = None):
+        """Bins frequencies_hz (K,) of the input and output DFTs U, Y (K, 6); `scale` the
+        rms the misfit is measured against (default: of Y)."""
         self.sample_rate_hz = float(sample_rate_hz)
-        self.frequencies_hz = frequencies[keep]
-        self.z = np.exp(2j * np.pi * self.frequencies_hz / sample_rate_hz)
-        self.U = np.fft.rfft(u, axis=0)[keep]
-        self.Y = np.fft.rfft(y, axis=0)[keep]
-        self.Y_real = np.vstack([self.Y.real, self.Y.imag])
-        self.scale = float(np.sqrt(np.mean(np.abs(self.Y) ** 2))) or 1.0
+        self.frequencies_hz = frequencies_hz
+        self.z = np.exp(2j * np.pi * frequencies_hz / sample_rate_hz)
+        self.U, self.Y = U, Y
+        self.Y_real = np.vstack([Y.real, Y.imag])
+        self.scale = scale or float(np.sqrt(np.mean(np.abs(Y) ** 2))) or 1.0
         self._cache = None
+
+    @classmethod
+    def of_record(cls, u, y, sample_rate_hz: float, band_hz) -> '_BandData':
+        """One DFT of the whole record (no window), kept over band_hz."""
+        frequencies = np.fft.rfftfreq(u.shape[0], 1.0 / sample_rate_hz)
+        keep = (frequencies >= band_hz[0]) & (frequencies <= band_hz[1])
+        return cls(frequencies[keep], np.fft.rfft(u, axis=0)[keep],
+                   np.fft.rfft(y, axis=0)[keep], sample_rate_hz)
 
     def _columns(self, plus: np.ndarray, minus: np.ndarray) -> np.ndarray:
         """Complex regressor (K, 14 P) from per-pole g + g* and j (g - g*) columns (K, P)."""
@@ -277,13 +283,8 @@ class _BandData:
 
     def subset(self, keep: np.ndarray) -> '_BandData':
         """The same record on the bins `keep` (the DFT relation holds bin by bin)."""
-        part = object.__new__(_BandData)
-        part.sample_rate_hz = self.sample_rate_hz
-        part.frequencies_hz, part.z = self.frequencies_hz[keep], self.z[keep]
-        part.U, part.Y = self.U[keep], self.Y[keep]
-        part.Y_real = np.vstack([part.Y.real, part.Y.imag])
-        part.scale, part._cache = self.scale, None
-        return part
+        return _BandData(self.frequencies_hz[keep], self.U[keep], self.Y[keep],
+                         self.sample_rate_hz, self.scale)
 
     def residual_vector(self, parameters: np.ndarray) -> np.ndarray:
         return (self._evaluate(parameters)[1] / self.scale).ravel()
@@ -610,7 +611,7 @@ def identify_leg_modes(applied_force, leg_force, sample_rate_hz: float, model,
             f'{band_coherence:.2f} (need {limits.min_coherence:g}): sensor noise or an '
             'unmeasured force (base motion) dominates; inject more force, keep the base still')
     stiffness, c_over_k = float(model.rig.stiffness), float(model.c_over_k)
-    full_data = _BandData(u, y, sample_rate_hz, band)
+    full_data = _BandData.of_record(u, y, sample_rate_hz, band)
     full = _fit(full_data, stiffness, c_over_k)
     # A pole outside the band is an extrapolation from the band's edge, not a measurement.
     inside = (full.frequencies_hz >= band[0]) & (full.frequencies_hz <= band[1])
@@ -636,7 +637,7 @@ def identify_leg_modes(applied_force, leg_force, sample_rate_hz: float, model,
     segments = []
     for k in range(limits.segments):
         rows = slice(k * segment_count, (k + 1) * segment_count)
-        data = _BandData(u[rows], y[rows], sample_rate_hz, band)
+        data = _BandData.of_record(u[rows], y[rows], sample_rate_hz, band)
         segments.append(_fit(data, stiffness, c_over_k, full.parameters))
     usable = [s for s in segments if s.groups == full.groups]
     if len(usable) < 2:
