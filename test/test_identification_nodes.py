@@ -227,3 +227,43 @@ def test_identify_payload_closes_the_payload_case_by_data(ros_process, rclpy_con
           f' eta {np.round(eta, 3)}')
     assert sim.poll() is None
     probe.close()
+
+
+def test_identify_payload_on_the_in_process_loop(ros_process, rclpy_context, tmp_path):
+    """iso_sim_rig (law and plant on the in-process loop, lockstep): the injection goes in
+    through the loop's change queue, the estimate comes back (estimate_only: the payload is
+    reported, not applied)."""
+    import yaml
+
+    from iso_interfaces.srv import IdentifyPayload
+
+    rig = default_rig()
+    file = tmp_path / 'sim_rig.yaml'
+    file.write_text(yaml.safe_dump({
+        'iso_plant_sim': {'ros__parameters': {'clock_mode': 'lockstep',
+                                              'wait_for_subscribers': 0}},
+        'iso_controller': {'ros__parameters': {'force_limit_n': 50.0}}}))
+    sim = ros_process([installed_executable('iso_plant_sim', 'iso_sim_rig'), '--ros-args',
+                       '--params-file', str(file)])
+    probe = LoopProbe(rclpy_context, 1000)
+    client = probe.node.create_client(IdentifyPayload, '/iso_controller/identify_payload')
+    reply = probe.call(client, IdentifyPayload.Request(peak_force_n=60.0))
+    assert not reply.success and 'above force_limit_n' in reply.message, reply.message
+    reply = probe.call(client, IdentifyPayload.Request(duration_s=12.0, estimate_only=True))
+    assert reply.success, reply.message
+    outcome = {}
+
+    def done():
+        outcome['reply'] = probe.call(client, IdentifyPayload.Request(result_only=True))
+        return outcome['reply'].state in ('estimated', 'refused', 'applied')
+    probe.spin_until(done, 300.0, 'identify_payload to finish')
+    reply = outcome['reply']
+    assert reply.state == 'estimated', reply.message
+    assert reply.mass == pytest.approx(rig.mass, rel=0.01)
+    com = np.array([reply.center_of_mass.x, reply.center_of_mass.y, reply.center_of_mass.z])
+    assert np.linalg.norm(com - rig.center_of_mass) < 1e-3
+    probe.spin_until(lambda: probe.status is not None, 10.0, 'status')
+    np.testing.assert_allclose(probe.status.natural_frequencies_hz,
+                               mechanism_model(rig).natural_frequencies_hz, rtol=1e-9)
+    assert sim.poll() is None, sim.tail()
+    probe.close()

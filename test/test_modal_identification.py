@@ -27,6 +27,7 @@ from iso_controller.core.identify import (identify_modes, isotropy_spread, modal
                                           periodic_modal_transmissibility)
 from iso_controller.core.mechanism import mechanism_model
 from iso_controller.core.modal_identification import (IdentificationError, RefusalLimits,
+                                                      fitted_leg_frf,
                                                       identification_excitation,
                                                       identify_leg_modes,
                                                       mode_subspace_agreement)
@@ -107,8 +108,17 @@ def test_noiseless_identification_is_exact(model, noiseless):
     # the two repeated pairs come out as pairs, the 82/83 Hz modes (closer than their
     # half-power bandwidths) as two
     assert noiseless.mode_groups == (2, 1, 1, 2)
-    payload = estimate_payload(noiseless.psi, model.rig, noiseless.psi_segments)
+    # the fitted model is the plant's FRF r / f: (k + c s) J (M s^2 + D s + K)^-1 J^T
+    f = np.array([5.0, 42.0, 83.0, 200.0])
+    s = 2j * np.pi * f
     rig = model.rig
+    exact = np.array([(rig.stiffness + rig.damping * sk) * model.J @ np.linalg.solve(
+        model.M * sk ** 2 + model.D * sk + model.K, model.J.T) for sk in s])
+    fitted = fitted_leg_frf(noiseless, f, rig.stiffness, model.c_over_k)
+    assert np.max(np.abs(fitted - exact)) < 1e-6 * np.max(np.abs(exact))
+    np.testing.assert_allclose(fitted_leg_frf(noiseless, [1e-3], rig.stiffness,
+                                              model.c_over_k)[0], np.eye(6), atol=1e-6)
+    payload = estimate_payload(noiseless.psi, model.rig, noiseless.psi_segments)
     assert payload.mass == pytest.approx(rig.mass, rel=0.01)
     assert np.linalg.norm(payload.center_of_mass - rig.center_of_mass) \
         < 0.01 * np.linalg.norm(rig.center_of_mass)
