@@ -267,3 +267,39 @@ def test_identify_payload_on_the_in_process_loop(ros_process, rclpy_context, tmp
                                mechanism_model(rig).natural_frequencies_hz, rtol=1e-9)
     assert sim.poll() is None, sim.tail()
     probe.close()
+
+
+def test_iso_demo_identification_writes_the_file_and_the_plot(ros_env, tmp_path):
+    """iso_demo --rig FILE --runs identification: the simulator runs FILE (a heavier payload,
+    its centre of mass 5 mm off), the controller and the estimate the default rig."""
+    import json
+    import subprocess
+
+    import yaml
+
+    rig = default_rig()
+    heavier = rig.with_payload(rig.mass * 1.2, rig.center_of_mass + np.array([0.005, 0, 0]),
+                               rig.inertia * 1.2)
+    rig_file = tmp_path / 'heavier.yaml'
+    rig_file.write_text(yaml.safe_dump(heavier.to_dict()))
+    out = tmp_path / 'demo'
+    result = subprocess.run(
+        [installed_executable('iso_plant_sim', 'iso_demo'), '--rig', str(rig_file),
+         '--runs', 'identification', '--identification-s', '12', '--out', str(out)],
+        env=ros_env, capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
+    document = json.loads((out / 'identification.json').read_text())
+    for key in ('natural_frequencies_hz', 'damping_ratios', 'psi', 'mass', 'center_of_mass',
+                'inertia'):
+        assert key in document and f'{key}_std' in document, key
+    frequencies = np.asarray(document['natural_frequencies_hz'])
+    assert frequencies.shape == (6,) and np.all(np.diff(frequencies) >= 0)
+    assert np.asarray(document['psi']).shape == (6, 6)
+    assert np.asarray(document['inertia']).shape == (3, 3)
+    np.testing.assert_allclose(frequencies, mechanism_model(heavier).natural_frequencies_hz,
+                               rtol=0.005)
+    assert document['mass'] == pytest.approx(heavier.mass, rel=0.01)
+    assert np.linalg.norm(np.asarray(document['center_of_mass'])
+                          - heavier.center_of_mass) < 1e-3
+    assert (out / 'identification_frf.png').stat().st_size > 10_000
+    assert 'identification: ' in result.stdout

@@ -31,7 +31,7 @@ from iso_controller.core.mechanism import mechanism_model
 from iso_controller.core.rig import RigError, default_rig_path, load_rig
 from iso_controller.core.settings import ControllerSettings
 
-from . import demo_report
+from . import demo_identification, demo_report
 from .processes import NodeProcess
 
 #: (name, controller mode, settle time s): the open loop rings for seconds (passive damping
@@ -201,7 +201,14 @@ def main(argv=None) -> int:
     parser.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap',
                         help='bag storage (default mcap)')
     parser.add_argument('--runs', default='open loop,isotropic,decentralized',
-                        help='comma-separated subset of: ' + ', '.join(r[0] for r in RUNS))
+                        help='comma-separated subset of: ' + ', '.join(r[0] for r in RUNS)
+                        + ', identification (docs/identification.md; not a default)')
+    parser.add_argument('--controller-rig', type=Path, default=None,
+                        help='identification: the rig file the controller and the payload '
+                             "estimate's geometry and stiffness use (default rig); --rig is "
+                             'what the simulator runs')
+    parser.add_argument('--identification-s', type=float, default=20.0,
+                        help='identification: injection length, s (default 20)')
     args = parser.parse_args(argv)
 
     try:
@@ -209,9 +216,14 @@ def main(argv=None) -> int:
     except RigError as error:
         print(f'iso_demo: {error}', file=sys.stderr)
         return 2
+    try:
+        controller_rig = load_rig(args.controller_rig or default_rig_path())
+    except RigError as error:
+        print(f'iso_demo: --controller-rig: {error}', file=sys.stderr)
+        return 2
     model = mechanism_model(rig)
     wanted = [w.strip() for w in args.runs.split(',') if w.strip()]
-    unknown = set(wanted) - {r[0] for r in RUNS}
+    unknown = set(wanted) - {r[0] for r in RUNS} - {'identification'}
     if unknown:
         print(f'iso_demo: unknown run(s) {sorted(unknown)}', file=sys.stderr)
         return 2
@@ -233,12 +245,24 @@ def main(argv=None) -> int:
                              'lockstep, recorded)')
                     records.append(run_case(name, mode, settle, args, model, Path(tmp),
                                             bag_dir, progress))
+            if 'identification' in wanted:
+                progress(f'identification: {args.identification_s:g} s of random actuator '
+                         'force on the simulated rig, the law faded out (lockstep, recorded)')
+                demo_identification.run_identification(
+                    args, rig, controller_rig, Path(tmp), bag_dir,
+                    lambda cmd, log: NodeProcess(
+                        [executable('iso_plant_sim', cmd[0]), *cmd[1:]], log),
+                    lambda bag, tag: _recorder(bag, args, Path(tmp), tag), progress)
+                progress(f'wrote {args.out}/identification.json, '
+                         f'{args.out}/identification_frf.png')
     except RuntimeError as error:
         print(f'iso_demo: {error}', file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         return 130
 
+    if not records:
+        return 0
     analyses = [demo_report.analyse_run(model, r) for r in records]
     print()
     print(demo_report.table(model, analyses))
