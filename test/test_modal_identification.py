@@ -4,8 +4,10 @@ Figures these tests state (default rig, 12 s open-loop injection at 10 kHz, peak
 band 10-300 Hz):
 * without noise the fit is exact to rounding: frequencies and damping to < 1e-9, every mode's
   subspace agreement 1 - 1e-9, mass and centre of mass to < 1e-6;
-* with 0.05 N force-sensor noise: frequencies within 1e-6, damping within 0.1 %, mass within
-  0.05 %, centre of mass within 0.05 mm, each error within 4 of its own standard deviations;
+* with 0.05 N force-sensor noise (the bounds asserted; the errors found are 10-100x
+  smaller): frequencies within 1e-5, damping within 0.5 %, mass within 0.1 %, centre of
+  mass within 0.1 mm, inertia within 0.5 %, each error within 4 of its own standard
+  deviations;
 * a rig whose joints are 3 mm off its file and whose legs are 10 % stiffer or softer: the law
   built on the rig file's Psi spreads corner/damping/eta across modes by several percent,
   the law built on the identified Psi by well under 1 % (the test prints both).
