@@ -16,6 +16,8 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/RigInfo.msg"
   "msg/RecorderProgress.msg"
   "srv/SetPayload.srv"
+  "srv/LoadIdentification.srv"
+  "srv/IdentifyPayload.srv"
   DEPENDENCIES std_msgs geometry_msgs
 )
 

@@ -8,7 +8,9 @@ per-sample callback, status and diagnostics.
 Subscribes  legs/leg_<i>/force (WrenchStamped) x6, or sensor_frame (input: frame)
 Publishes   actuator_command (ActuatorCommand, stamped with the sample it answers),
             controller/status (ControllerStatus), /diagnostics (DiagnosticArray)
-Services    ~/set_payload (iso_interfaces/SetPayload), ~/reload_rig (std_srvs/Trigger)
+Services    ~/set_payload (iso_interfaces/SetPayload), ~/reload_rig (std_srvs/Trigger),
+            ~/load_identification (iso_interfaces/LoadIdentification),
+            ~/identify_payload (iso_interfaces/IdentifyPayload; identification_run.py)
 """
 
 from __future__ import annotations
@@ -21,16 +23,23 @@ import time
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import WrenchStamped
+from geometry_msgs.msg import Point, WrenchStamped
 from iso_interfaces.msg import ActuatorCommand, ControllerStatus, RigInfo, SensorFrame
-from iso_interfaces.srv import SetPayload
+from iso_interfaces.srv import IdentifyPayload, LoadIdentification, SetPayload
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
 
 from . import topics
 from .topics import set_stamp, stamp_to_ns
+from .core.identified_model import (IdentificationFileError, identification_document,
+                                    identified_mechanism_model, load_identification,
+                                    save_identification)
+from .core.modal_identification import (IdentificationError, identification_excitation,
+                                        required_duration_s)
+from .identification_run import IdentificationRun
 from .core.mechanism import mechanism_model
 from .core.rig import RigError, default_rig_path, load_rig, validate_payload
 from .core.settings import (DESIGNS, MODES, ControllerSettings, SettingsError, build_gains,
@@ -103,6 +112,10 @@ SUPERVISOR_PARAMETERS = {
 NODE_PARAMETERS = {
     'rig_file': ParameterSpec('', 'rig YAML (empty: the default rig shipped with '
                               'iso_controller); changing it reloads the model'),
+    'identification_file': ParameterSpec('', "identification JSON whose Psi and natural "
+                                         "frequencies the law is built on instead of the rig "
+                                         "file's (empty: the rig file's); changing it "
+                                         'rebuilds the law without a bump'),
     'input': ParameterSpec('legs', 'legs: join the six WrenchStamped topics by stamp; frame: '
                            'the compact sensor_frame topic; in_process: the law runs in the '
                            "rig process's own loop (iso_rig, iso_sim_rig; set by them)",
@@ -153,10 +166,11 @@ class ControllerNode(Node):
 
         self._settings = self._settings_from_parameters()
         self._rig = self._load_rig(self.get_parameter('rig_file').value)
-        self._model = mechanism_model(self._rig)
+        self._model, self._model_source = self._modes_for(
+            self._rig, self.get_parameter('identification_file').value)
         law = build_law(self._model, self._settings)         # SettingsError: refuse to start
         self._controller = controller_for(law, self._settings)
-        self._pending = None        # (settings, rig, model, law) validated, not yet applied
+        self._pending = None        # (settings, rig, model, law, source) validated, not applied
 
         self._period_ns = period_ns = 1e9 / self._settings.sample_rate_hz
         self._joiner = SampleJoiner(topics.LEG_COUNT, period_ns)
@@ -210,13 +224,19 @@ class ControllerNode(Node):
         self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS_TOPIC, 10)
         self.create_service(SetPayload, '~/set_payload', self._on_set_payload)
         self.create_service(Trigger, '~/reload_rig', self._on_reload_rig)
+        self.create_service(LoadIdentification, '~/load_identification',
+                            self._on_load_identification)
+        self._identification = None         # the last IdentificationRun
+        self.create_service(IdentifyPayload, '~/identify_payload', self._on_identify_payload)
+        self.create_timer(0.05, self._poll_identification)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         self.create_timer(1.0 / self.get_parameter('status_rate_hz').value, self._publish_status)
         self.get_logger().info(
             f'{self._settings.mode} control of rig {self._rig.name!r} at '
             f'{self._settings.sample_rate_hz:g} Hz, input {self._input}; modes '
-            + ', '.join(f'{f:.2f}' for f in self._model.natural_frequencies_hz) + ' Hz')
+            + ', '.join(f'{f:.2f}' for f in self._model.natural_frequencies_hz) + ' Hz from '
+            + self._model_source)
 
     # -- setup helpers ------------------------------------------------------------------
     def _settings_from_parameters(self, overrides: dict | None = None) -> ControllerSettings:
@@ -232,6 +252,18 @@ class ControllerNode(Node):
     @staticmethod
     def _load_rig(path: str):
         return load_rig(path or default_rig_path())
+
+    @staticmethod
+    def _modes_for(rig, identification_file: str):
+        """(model, source): the rig file's model, with its modes replaced by an
+        identification file's when one is named (IdentificationFileError if unusable)."""
+        model = mechanism_model(rig)
+        if not identification_file:
+            return model, f'rig file ({rig.name})'
+        document = load_identification(identification_file, model)
+        source = f'identification file {identification_file}'
+        return identified_mechanism_model(model, document['natural_frequencies_hz'],
+                                          document['psi'], source=source), source
 
     # -- the per-sample path --------------------------------------------------------------
     def _leg_callback(self, leg: int):
@@ -399,7 +431,9 @@ class ControllerNode(Node):
             diag.level = DiagnosticStatus.WARN if problems else DiagnosticStatus.OK
         diag.message = '; '.join(problems) or f'{s.mode} control running in-process'
         diag.values = [KeyValue(key=k, value=str(v)) for k, v in (
-            ('mode', s.mode), ('state', rt.supervisor.state), ('fault', rt.supervisor.reason),
+            ('mode', s.mode), ('model_source', self._model_source),
+            ('identification', self._identification_state()),
+            ('state', rt.supervisor.state), ('fault', rt.supervisor.reason),
             ('faults', rt.supervisor.faults), *values.items())]
         array = DiagnosticArray()
         array.header.stamp = status.header.stamp
@@ -415,7 +449,8 @@ class ControllerNode(Node):
         """Accept a change only if the law it gives can be built; keep the old one otherwise."""
         changes = {p.name: p.value for p in parameters}
         setting_changes = {k: v for k, v in changes.items() if k in SETTING_PARAMETERS}
-        if not setting_changes and 'rig_file' not in changes:
+        model_changes = {'rig_file', 'identification_file'} & set(changes)
+        if not setting_changes and not model_changes:
             self._pending = None
             return SetParametersResult(successful=True)      # ranges checked by ROS
         try:
@@ -423,15 +458,18 @@ class ControllerNode(Node):
                 if isinstance(value, float) and not math.isfinite(value):
                     raise SettingsError(f'{name} must be a finite number, got {value}')
             settings = self._settings_from_parameters(setting_changes)
-            rig = self._rig
+            rig, model, source = self._rig, self._model, self._model_source
             if 'rig_file' in changes:
                 rig = self._load_rig(changes['rig_file'])
-            model = self._model if rig is self._rig else mechanism_model(rig)
+            if model_changes:
+                model, source = self._modes_for(rig, changes.get(
+                    'identification_file', self.get_parameter('identification_file').value))
             law = build_law(model, settings)
-        except (SettingsError, RigError, OSError, ValueError) as error:
+        except (SettingsError, RigError, IdentificationFileError, OSError,
+                ValueError) as error:
             self.get_logger().warning(f'rejected {changes}: {error}')
             return SetParametersResult(successful=False, reason=str(error))
-        self._pending = (settings, rig, model, law)
+        self._pending = (settings, rig, model, law, source)
         return SetParametersResult(successful=True)
 
     def _apply_parameters(self, parameters) -> None:
@@ -446,16 +484,17 @@ class ControllerNode(Node):
                 self._supervisor.config = config
         if self._pending is None:
             return
-        settings, rig, model, law = self._pending
+        settings, rig, model, law, source = self._pending
         self._pending = None
         old = self._settings
-        self._install(settings, rig, model, law,
+        self._install(settings, rig, model, law, source,
                       restart=settings.loop_delay_samples != old.loop_delay_samples)
         changed = {f.name: getattr(settings, f.name) for f in dataclasses.fields(settings)
                    if getattr(settings, f.name) != getattr(old, f.name)}
-        self.get_logger().info(f'applied {changed or "rig file"}')
+        self.get_logger().info(f'applied {changed or "model"}; modes from {source}')
 
-    def _install(self, settings, rig, model, law, restart: bool = False) -> None:
+    def _install(self, settings, rig, model, law, source: str,
+                 restart: bool = False) -> None:
         """Switch to a new law without a bump (the core's swap_law), or restart if the
         command pipeline itself changes length (loop_delay_samples). In-process, the
         expensive half is done here and the loop commits it at a sample boundary."""
@@ -471,6 +510,7 @@ class ControllerNode(Node):
         self._settings, self._rig, self._model = settings, rig, model
         if self._runtime is None:
             self._check_rig()
+        self._model_source = source
 
     def _hand_to_loop(self, settings, law, restart: bool) -> None:
         runtime = self._runtime
@@ -510,7 +550,7 @@ class ControllerNode(Node):
             response.message = f'payload rejected, old payload kept: {error}'
             self.get_logger().warning(response.message)
             return response
-        self._install(self._settings, rig, model, law)
+        self._install(self._settings, rig, model, law, 'set_payload on the rig file')
         self._fill_model_fields(response)
         response.success = True
         response.message = (f'payload {request.mass:g} kg applied; modes '
@@ -529,12 +569,166 @@ class ControllerNode(Node):
             response.success = False
             response.message = f'rig not reloaded, old model kept: {error}'
             return response
-        self._install(self._settings, rig, model, law)
+        self._install(self._settings, rig, model, law, f'rig file ({rig.name})')
         response.success = True
         response.message = (f'rig {rig.name!r} reloaded from {path or "the default rig"}; '
                             'modes ' + ', '.join(f'{f:.2f}' for f in model.natural_frequencies_hz)
                             + ' Hz')
         return response
+
+    def _on_load_identification(self, request, response):
+        """Set identification_file: the same validation and bumpless swap as the parameter;
+        a refused file keeps the old modes and says why."""
+        path = str(request.path)
+        results = self.set_parameters([Parameter('identification_file',
+                                                 Parameter.Type.STRING, path)])
+        result = results[0]
+        response.success = bool(result.successful)
+        response.model_source = self._model_source
+        response.natural_frequencies_hz = np.asarray(self._model.natural_frequencies_hz, float)
+        response.psi_condition_number = float(self._model.psi_condition_number)
+        if result.successful:
+            response.message = ('modes from ' + self._model_source + ': '
+                                + ', '.join(f'{f:.2f}' for f in
+                                            self._model.natural_frequencies_hz) + ' Hz')
+        else:
+            response.message = f'identification not loaded, modes kept: {result.reason}'
+        return response
+
+    # -- identify_payload -------------------------------------------------------------------
+    def _loop_controller(self):
+        return self._controller if self._runtime is None else self._runtime.controller
+
+    def _held_samples(self) -> int:
+        supervisor = self._supervisor if self._runtime is None else self._runtime.supervisor
+        return int(supervisor.held_samples)
+
+    def _swap_in(self, law) -> None:
+        """The law the loop runs, changed bumplessly, the node's settings and model kept."""
+        if self._runtime is not None:
+            self._hand_to_loop(self._settings, law, restart=False)
+        else:
+            self._controller.swap_law(law)
+
+    def _on_identify_payload(self, request, response):
+        run = self._identification
+        if request.result_only:
+            return self._fill_identification(response, run)
+        if run is not None and not run.finished:
+            response.success, response.state = False, run.state
+            response.message = 'an identification is already running'
+            return response
+        s = self._settings
+        duration = float(request.duration_s) or 20.0
+        band = (float(request.band_low_hz) or 10.0, float(request.band_high_hz) or 300.0)
+        limit = float(s.force_limit_n)
+        peak = float(request.peak_force_n) or (0.4 * limit if limit else 20.0)
+        try:
+            if limit and peak > limit:
+                raise IdentificationError(f'peak_force_n {peak:g} N is above force_limit_n '
+                                          f'{limit:g} N; ask for at most the limit')
+            needed = required_duration_s(self._model, band)[0]
+            if duration < needed:
+                raise IdentificationError(f'duration_s {duration:g} s is too short: this rig '
+                                          f'needs {needed:.2f} s for band {band} Hz')
+            force = identification_excitation(s.sample_rate_hz, duration, peak, band,
+                                              peak_fraction=1.0, seed=self._sample_index)
+            off = build_law(self._model, s.replace(mode='off'))
+        except (IdentificationError, SettingsError) as error:
+            response.success, response.state = False, 'refused'
+            response.message = f'identification not started: {error}'
+            return response
+        run = IdentificationRun(self._model, s.sample_rate_hz, band, force.shape[0],
+                                self._held_samples(), timeout_s=60.0 + 20.0 * duration,
+                                estimate_only=request.estimate_only,
+                                output_file=request.output_file)
+        # Open loop: the law fades out first (the isotropic law makes f follow r in band
+        # and would feed the sensors' noise into the measured input; docs/identification.md).
+        self._swap_in(off)
+        if self._runtime is not None:
+            self._runtime.submit(lambda rt: rt.controller.inject(force))
+        else:
+            self._controller.inject(force)
+        self._identification = run
+        response.success, response.state = True, run.state
+        response.message = (f'started: {duration:g} s of random force, peak {peak:g} N per '
+                            f'leg, {band[0]:g}-{band[1]:g} Hz, the law faded out; then the '
+                            'fit; call with result_only: true for the outcome')
+        self.get_logger().info(f'identify_payload {response.message}')
+        return response
+
+    def _poll_identification(self) -> None:
+        run = self._identification
+        if run is None or run.finished:
+            return
+        run.poll(self._loop_controller(), self._held_samples())
+        if run.state == 'fitted':
+            self._apply_identified_payload(run)
+        if run.finished:
+            if run.state != 'applied':               # back to the law the node had
+                self._install(self._settings, self._rig, self._model,
+                              build_law(self._model, self._settings), self._model_source,
+                              restart=True)
+            # (rclpy refuses one call site logging at two severities: two calls)
+            if run.state == 'refused':
+                self.get_logger().warning(f'identify_payload refused: {run.message}')
+            else:
+                self.get_logger().info(f'identify_payload {run.state}: {run.message}')
+
+    def _apply_identified_payload(self, run) -> None:
+        payload = run.payload
+        if run.output_file:
+            try:
+                save_identification(run.output_file, identification_document(
+                    run.identified, payload, self._rig.name))
+            except OSError as error:
+                run.message += f' (not written to {run.output_file}: {error})'
+        if run.estimate_only:
+            run.state = 'estimated'
+            return
+        try:
+            validate_payload(payload.mass, payload.center_of_mass, payload.inertia, self._rig)
+            rig = self._rig.with_payload(payload.mass, payload.center_of_mass, payload.inertia)
+            model = mechanism_model(rig)
+            law = build_law(model, self._settings)
+        except (RigError, SettingsError, ValueError, np.linalg.LinAlgError) as error:
+            run.refuse(f'payload rejected, old payload kept: {error}')
+            return
+        # A restart, not a replaying swap: the law off, the command is zero, so rising from
+        # zero is bumpless, and a law replayed on the injection's history would start with
+        # integrator states that take seconds to settle.
+        self._install(self._settings, rig, model, law, 'identify_payload on the rig file',
+                      restart=True)
+        run.state = 'applied'
+        run.message = 'applied: ' + run.message + '; modes ' + ', '.join(
+            f'{f:.2f}' for f in model.natural_frequencies_hz) + ' Hz'
+
+    @staticmethod
+    def _fill_identification(response, run):
+        if run is None:
+            response.success, response.state = False, 'idle'
+            response.message = 'no identification has run'
+            return response
+        response.success = run.state in ('applied', 'estimated')
+        response.state, response.message = run.state, run.message
+        if run.payload is not None:
+            p = run.payload
+            response.mass, response.mass_std = float(p.mass), float(p.mass_std)
+            response.center_of_mass = Point(x=float(p.center_of_mass[0]),
+                                            y=float(p.center_of_mass[1]),
+                                            z=float(p.center_of_mass[2]))
+            response.center_of_mass_std = np.asarray(p.center_of_mass_std, float)
+            response.inertia = np.asarray(p.inertia, float).ravel()
+            response.inertia_std = np.asarray(p.inertia_std, float).ravel()
+        if run.identified is not None:
+            response.natural_frequencies_hz = np.asarray(
+                run.identified.natural_frequencies_hz, float)
+            response.damping_ratios = np.asarray(run.identified.damping_ratios, float)
+        return response
+
+    def _identification_state(self) -> str:
+        run = self._identification
+        return 'idle' if run is None else f'{run.state}: {run.message}'
 
     def _design_status(self) -> ControllerStatus:
         """A ControllerStatus with the design and model fields filled (both loop kinds)."""
@@ -599,7 +793,9 @@ class ControllerNode(Node):
         rig_check = ('not announced' if self._rig_info is None
                      else 'refused' if self._rig_refusal else 'agrees')
         diag.values = [KeyValue(key=k, value=str(v)) for k, v in (
-            ('mode', s.mode), ('state', self._supervisor.state),
+            ('mode', s.mode), ('model_source', self._model_source),
+            ('identification', self._identification_state()),
+            ('state', self._supervisor.state),
             ('fault', self._supervisor.reason), ('faults', self._supervisor.faults),
             ('rig_check', rig_check), ('refused_samples', self._refused_samples),
             *now.items(), ('compute_time_median_us', f'{status.compute_time_median_us:.1f}'))]
@@ -610,7 +806,7 @@ class ControllerNode(Node):
 
 
 #: What a bad start-up raises: reported in one line (node_main), never a traceback.
-START_ERRORS = (SettingsError, RigError, OSError,
+START_ERRORS = (SettingsError, RigError, IdentificationFileError, OSError,
                 rclpy.exceptions.InvalidParameterValueException,
                 rclpy.exceptions.InvalidParameterTypeException)
 

@@ -34,7 +34,7 @@ from iso_controller.core.mechanism import mechanism_model
 from iso_controller.core.rig import RigError, default_rig_path, load_rig
 from iso_controller.core.settings import ControllerSettings
 
-from . import demo_report
+from . import demo_identification, demo_report
 from .processes import NodeProcess
 
 #: (name, controller mode). Each run waits until its loop's start-up ring-down has decayed
@@ -212,7 +212,14 @@ def main(argv=None) -> int:
     parser.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap',
                         help='bag storage (default mcap)')
     parser.add_argument('--runs', default='open loop,isotropic,decentralized',
-                        help='comma-separated subset of: ' + ', '.join(r[0] for r in RUNS))
+                        help='comma-separated subset of: ' + ', '.join(r[0] for r in RUNS)
+                        + ', identification (docs/identification.md; not a default)')
+    parser.add_argument('--controller-rig', type=Path, default=None,
+                        help='identification: the rig file the controller and the payload '
+                             "estimate's geometry and stiffness use (default rig); --rig is "
+                             'what the simulator runs')
+    parser.add_argument('--identification-s', type=float, default=20.0,
+                        help='identification: injection length, s (default 20)')
     args = parser.parse_args(argv)
     if args.settle_s is not None and not args.settle_s >= 0:
         parser.error(f'--settle-s must be zero or positive, got {args.settle_s}')
@@ -222,9 +229,14 @@ def main(argv=None) -> int:
     except RigError as error:
         print(f'iso_demo: {error}', file=sys.stderr)
         return 2
+    try:
+        controller_rig = load_rig(args.controller_rig or default_rig_path())
+    except RigError as error:
+        print(f'iso_demo: --controller-rig: {error}', file=sys.stderr)
+        return 2
     model = mechanism_model(rig)
     wanted = [w.strip() for w in args.runs.split(',') if w.strip()]
-    unknown = set(wanted) - {r[0] for r in RUNS}
+    unknown = set(wanted) - {r[0] for r in RUNS} - {'identification'}
     if unknown:
         print(f'iso_demo: unknown run(s) {sorted(unknown)}', file=sys.stderr)
         return 2
@@ -254,12 +266,24 @@ def main(argv=None) -> int:
                              'lockstep, recorded)')
                     records.append(run_case(name, mode, settle, decay, args, model,
                                             Path(tmp), bag_dir, progress))
+            if 'identification' in wanted:
+                progress(f'identification: {args.identification_s:g} s of random actuator '
+                         'force on the simulated rig, the law faded out (lockstep, recorded)')
+                demo_identification.run_identification(
+                    args, rig, controller_rig, Path(tmp), bag_dir,
+                    lambda cmd, log: NodeProcess(
+                        [executable('iso_plant_sim', cmd[0]), *cmd[1:]], log),
+                    lambda bag, tag: _recorder(bag, args, Path(tmp), tag), progress)
+                progress(f'wrote {args.out}/identification.json, '
+                         f'{args.out}/identification_frf.png')
     except RuntimeError as error:
         print(f'iso_demo: {error}', file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         return 130
 
+    if not records:
+        return 0
     analyses = [demo_report.analyse_run(model, r) for r in records]
     print()
     print(demo_report.table(model, analyses))
