@@ -37,6 +37,23 @@ def two_cpu_hogs():
         hog.wait()
 
 
+def freeze_then_finish(recorder, sim, seconds: float) -> None:
+    """Freeze the recorder (SIGSTOP) for `seconds`, during which the simulator must not
+    finish (it waits for the recorder), then let both finish: the simulator exits once the
+    last sample is written, the recorder's own check of its bag passes (exit 0)."""
+    recorder.popen.send_signal(signal.SIGSTOP)
+    try:
+        time.sleep(seconds)
+        assert sim.poll() is None, 'the simulator finished while its recorder was frozen'
+    finally:
+        recorder.popen.send_signal(signal.SIGCONT)
+    deadline = time.monotonic() + 240.0
+    while sim.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert sim.poll() == 0, sim.tail()
+    assert recorder.stop(timeout=30) == 0, recorder.tail()
+
+
 def test_a_lockstep_session_beside_two_hogs_and_a_frozen_recorder_is_recorded_whole(
         ros_process, tmp_path, two_cpu_hogs):
     bag = tmp_path / 'session'
@@ -52,17 +69,7 @@ def test_a_lockstep_session_beside_two_hogs_and_a_frozen_recorder_is_recorded_wh
     sim.wait_for_output('in-process loop', timeout=60)
     recorder.wait_for_output('subscribed /sensor_frame_batch', timeout=60)
     time.sleep(2.0)                                   # the session is under way
-    recorder.popen.send_signal(signal.SIGSTOP)
-    try:
-        time.sleep(8.0)
-        assert sim.poll() is None, 'the simulator finished while its recorder was frozen'
-    finally:
-        recorder.popen.send_signal(signal.SIGCONT)
-    deadline = time.monotonic() + 240.0
-    while sim.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.2)
-    assert sim.poll() == 0, sim.tail()            # it exits once the last sample is written
-    assert recorder.stop(timeout=30) == 0, recorder.tail()     # its own bag check passed
+    freeze_then_finish(recorder, sim, 8.0)
 
     done = json.loads(summary.read_text())
     assert done['simulated_samples'] == SAMPLES
@@ -99,17 +106,7 @@ def test_the_two_process_lockstep_path_waits_for_a_frozen_recorder_too(ros_proce
                        '-p', f'summary_file:={summary}'])
     sim.wait_for_output('recorder(s) report progress', timeout=60)
     time.sleep(0.5)
-    recorder.popen.send_signal(signal.SIGSTOP)
-    try:
-        time.sleep(4.0)
-        assert sim.poll() is None, 'the simulator finished while its recorder was frozen'
-    finally:
-        recorder.popen.send_signal(signal.SIGCONT)
-    deadline = time.monotonic() + 240.0
-    while sim.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.2)
-    assert sim.poll() == 0, sim.tail()
-    assert recorder.stop(timeout=30) == 0, recorder.tail()
+    freeze_then_finish(recorder, sim, 4.0)
     done = json.loads(summary.read_text())
     assert done['samples'] == samples and done['recorder_waits'] > 0
     with open_bag(bag) as session:
