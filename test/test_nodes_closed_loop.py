@@ -112,7 +112,12 @@ def test_closed_loop_isotropy_payload_parameters_and_modes(loop):
         step_before = np.max(np.abs(np.diff(steady, axis=0)))
         result, = probe.set_parameters('iso_controller', mode=mode)
         assert result.successful, result.reason
-        switch = probe.last_index
+        # The switch happened in the controller at or before the sample count its first
+        # status in the new mode reports; this probe may lag behind it on a loaded machine,
+        # so its own last index is no bound.
+        probe.spin_until(lambda: probe.status is not None and probe.status.mode == mode,
+                         20.0, f'a controller status in mode {mode}')
+        switch = max(probe.last_index, int(probe.status.samples))
         # what the new law asks by itself: its steps over a whole sweep period, once settled
         probe.wait_for_sample(switch + 2000 + WINDOW)
         after = probe.command[switch + 2000:switch + 2000 + WINDOW - 100]
