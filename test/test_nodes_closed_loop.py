@@ -120,6 +120,9 @@ def test_closed_loop_isotropy_payload_parameters_and_modes(loop):
         switch = max(probe.last_index, int(probe.status.samples))
         # what the new law asks by itself: its steps over a whole sweep period, once settled
         probe.wait_for_sample(switch + 2000 + WINDOW)
+        # commands travel on their own topic and may lag the frames on a loaded machine
+        probe.spin_until(lambda: not np.isnan(probe.command[switch + 2000 + WINDOW - 100]).any(),
+                         60.0, 'the commands of the window')
         after = probe.command[switch + 2000:switch + 2000 + WINDOW - 100]
         step_after = np.max(np.abs(np.diff(after, axis=0)))
         around = probe.command[switch - 500:switch + 1000]

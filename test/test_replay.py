@@ -1,6 +1,6 @@
 """iso_replay over real DDS: original timing at --rate 1 and 2, --topics, --start-offset.
 
-The subscriber runs in this process (EventsExecutor, spin_once loop) and takes the receive
+The subscriber runs in this process (SingleThreadedExecutor, spin_once loop) and takes the receive
 time of each message; the replay is an installed executable in a subprocess.
 """
 import time
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import rclpy
 from geometry_msgs.msg import WrenchStamped
-from rclpy.experimental import EventsExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from iso_controller import topics as contract
@@ -68,7 +68,9 @@ def _replay_and_receive(ros_process, context, bag, expected, *options, timeout=3
     node.create_subscription(SensorFrame, contract.SENSOR_FRAME_TOPIC, on_frame, QOS, raw=True)
     node.create_subscription(WrenchStamped, contract.LEG_FORCE_TOPICS[0], on_wrench, QOS,
                              raw=True)
-    executor = EventsExecutor(context=context)
+    # The single-threaded executor takes every message waiting (on a loaded machine the
+    # EventsExecutor left most of one topic's messages untaken: 15 of 100 in two runs).
+    executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     proc = ros_process([installed_executable('iso_bags', 'iso_replay'), str(bag),
                         '--wait-s', '0.5', '--wait-for-subscribers', *options])

@@ -127,7 +127,11 @@ def main(argv=None) -> int:
         print(f'{PROG}: done: {published} messages in {passes} pass(es), publish lateness '
               f'median {p50 / 1e6:.3f} ms, p99 {p99 / 1e6:.3f} ms, max {lateness_max / 1e6:.3f} ms',
               flush=True)
-        time.sleep(0.2)      # let reliable writers deliver the last messages
+        # Let the reliable writers deliver the last messages (a fixed 0.2 s was not enough
+        # for a loaded machine's subscriber): until every subscriber acknowledged, 5 s at most.
+        from rclpy.duration import Duration
+        for publisher in publishers.values():
+            publisher.wait_for_all_acked(Duration(seconds=5.0))
         node.destroy_node()
         rclpy.try_shutdown()
         bag.close()
