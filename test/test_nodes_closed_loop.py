@@ -97,8 +97,8 @@ def test_closed_loop_isotropy_payload_parameters_and_modes(loop):
     assert probe.get_parameters('iso_controller', 'eta', 'corner_frequency_hz',
                                 'damping_ratio') == [0.5, 5.0, 1.0]
     before = probe.last_index
-    probe.spin_for(0.5)
-    assert probe.last_index > before + 100, 'the loop stopped'
+    probe.spin_until(lambda: probe.last_index > before + 100, 30.0,
+                     'the loop to go on after the refused values')
 
     # -- the paper's design: every mode the same, as designed ----------------------------------
     corner, damping, eta = identify_window(model, settings, *window(probe, SETTLE))

@@ -47,15 +47,22 @@ def recorder_gate(node, watched_topic: str, max_lead: int | None = None):
     return gate
 
 
-def wait_for_progress(gate, executor, node, timeout_s: float = 1.5) -> None:
+def wait_for_progress(gate, executor, node, topic: str | None = None,
+                      timeout_s: float = 1.5, match_timeout_s: float = 20.0) -> None:
     """After the subscribers matched: wait until a recorder reports its progress (at most
     timeout_s: subscribers that report none, a controller or a recorder that is not
-    iso_record, get no backpressure, and the log says so)."""
+    iso_record, get no backpressure, and the log says so), then until it lists `topic`:
+    its own side has matched this publisher, so sample 0 reaches it (a loaded machine's
+    recorder matched more than a second after our side did)."""
     if gate is None or not gate.active:
         return
     give_up = time.monotonic() + timeout_s
     while gate.reporting < gate.recorders and time.monotonic() < give_up:
         executor.spin_once(timeout_sec=0.05)
+    if topic is not None and gate.reporting >= gate.recorders:
+        give_up = time.monotonic() + match_timeout_s
+        while gate.listing(topic) < gate.reporting and time.monotonic() < give_up:
+            executor.spin_once(timeout_sec=0.05)
     if gate.reporting < gate.recorders:
         gate.active = False
         node.get_logger().info(

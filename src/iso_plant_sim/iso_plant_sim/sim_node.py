@@ -443,7 +443,8 @@ def run_lockstep(node: PlantSimNode, executor) -> None:
         recorder_gate(node, node.frame_publisher.topic_name,
                       max_lead=topics.SAMPLE_QUEUE_DEPTH // 2)
     wait_for_subscribers(node, executor)
-    wait_for_progress(gate, executor, node)
+    wait_for_progress(gate, executor, node,
+                      None if node.frame_publisher is None else node.frame_publisher.topic_name)
     node.recorder_gate = gate
     stamp_ns = node.publish_sample()
     sent_at = time.monotonic()

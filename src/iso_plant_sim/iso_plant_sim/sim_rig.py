@@ -37,7 +37,7 @@ def _wait_for_recorders(controller, executor, wanted: int, gate=None) -> None:
     settle = time.monotonic() + 1.0
     while time.monotonic() < settle:
         executor.spin_once(timeout_sec=0.05)
-    wait_for_progress(gate, executor, controller)
+    wait_for_progress(gate, executor, controller, publisher.topic_name)
 
 
 def main(argv=None) -> int:

@@ -195,7 +195,11 @@ class Recorder:
         """What has been written, as a RecorderProgress message."""
         msg = message_class(recorder=self.node.get_fully_qualified_name())
         msg.header.stamp = self.node.get_clock().now().to_msg()
-        names = sorted(self.gaps)
+        # Only topics this recorder has matched a publisher on: a lockstep simulator waits
+        # for its topic to be listed before sample 0, so nothing is sent before the match.
+        names = sorted(t for t in self.gaps
+                       if t in self.subscriptions
+                       and self.subscriptions[t].get_publisher_count() > 0)
         msg.topics = names
         msg.last_sample_index = [-1 if self.gaps[t].last is None else int(self.gaps[t].last)
                                  for t in names]
@@ -258,7 +262,8 @@ def main(argv=None) -> int:
     progress_sent = [None, 0.0]          # (what was last published, when)
 
     def publish_progress(now):
-        state = (recorder.written, len(recorder.gaps))
+        state = (recorder.written, len(recorder.gaps),
+                 sum(sub.get_publisher_count() for sub in recorder.subscriptions.values()))
         if state != progress_sent[0] or now - progress_sent[1] >= 0.5:
             progress_pub.publish(recorder.progress(RecorderProgress))
             progress_sent[:] = [state, now]

@@ -27,12 +27,14 @@ class RecorderGate:
         self.lead_samples = int(lead_samples)
         self.active = self.recorders > 0 and self.lead_samples > 0
         self._written: dict[str, int] = {}      # recorder -> newest sample index written
+        self._topics: dict[str, set] = {}       # recorder -> the topics it has matched
         self.refusals = 0                       # times the source was held back
 
     def update(self, recorder: str, topics, last_sample_index) -> None:
         """A recorder's progress: the newest sample index written per topic (-1: none). The
         batch topics decide when there are any (the per-sample topics of an in-process loop
         carry every N-th sample only); a recorder that records nothing yet counts as -1."""
+        self._topics[recorder] = set(topics)
         pairs = list(zip(topics, last_sample_index))
         batches = [index for topic, index in pairs if topic.endswith('_batch')]
         chosen = batches or [index for _topic, index in pairs]
@@ -43,12 +45,17 @@ class RecorderGate:
         """Recorders heard from so far."""
         return len(self._written)
 
+    def listing(self, topic: str) -> int:
+        """Recorders that have matched `topic` (list it in their progress)."""
+        return sum(topic in topics for topics in self._topics.values())
+
     def keep_only(self, present) -> list[str]:
         """Forget the recorders not in `present` (names of the nodes still subscribed: one
         that has gone must not hold the source forever); returns the forgotten."""
         gone = [name for name in self._written if name not in set(present)]
         for name in gone:
             del self._written[name]
+            self._topics.pop(name, None)
         return gone
 
     def slowest(self) -> int | None:
