@@ -38,3 +38,11 @@ def test_a_recorder_that_has_gone_no_longer_holds_the_source():
     assert not gate.allows(100)
     assert gate.keep_only(['/b']) == ['/a']
     assert gate.allows(1010)
+
+
+def test_when_the_last_recorder_has_gone_the_source_runs_free():
+    gate = RecorderGate(1, 10)
+    gate.update('/a', ['/sensor_frame_batch'], [5])
+    assert not gate.allows(100)
+    assert gate.keep_only([]) == ['/a']
+    assert gate.allows(10**6)

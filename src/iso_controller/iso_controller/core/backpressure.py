@@ -56,6 +56,8 @@ class RecorderGate:
         for name in gone:
             del self._written[name]
             self._topics.pop(name, None)
+        if gone and not self._written:
+            self.active = False      # every recorder has gone: nobody left to wait for
         return gone
 
     def slowest(self) -> int | None:
