@@ -50,13 +50,16 @@ def main() -> None:
             design='discrete', sample_rate_hz=2000.0, loop_delay_samples=1)),
         ('discrete, 1 kHz, no extra sample', ControllerSettings(
             design='discrete', sample_rate_hz=1000.0, lowpass_hz=300.0)),
+        ('discrete, 2 kHz, 2 extra, 11.2 Hz (predictor)', ControllerSettings(
+            design='discrete', sample_rate_hz=2000.0, loop_delay_samples=2,
+            corner_frequency_hz=11.22)),
     ]
     print(f'median of {args.repeats} (ms per law, build_law on the default rig): wall, cpu')
     for label, settings in cases:
-        print(f'  {label:<40} {median_ms(lambda s=settings: build_law(model, s), args.repeats)}')
+        print(f'  {label:<44} {median_ms(lambda s=settings: build_law(model, s), args.repeats)}')
     settings = cases[2][1]
     payload_ms = median_ms(lambda: build_law(mechanism_model(heavier), settings), args.repeats)
-    print(f"  {'payload update (model + law), 2 kHz':<40} {payload_ms}")
+    print(f"  {'payload update (model + law), 2 kHz':<44} {payload_ms}")
     refused = ControllerSettings(design='discrete', sample_rate_hz=1000.0, lowpass_hz=300.0,
                                  loop_delay_samples=1)
 
@@ -66,11 +69,11 @@ def main() -> None:
         except SettingsError:
             return
         raise AssertionError('expected a refusal')
-    print(f"  {'refused (1 kHz, 1 sample) + corner search':<40} "
+    print(f"  {'refused (1 kHz, 1 sample) + corner search':<44} "
           f'{median_ms(refuse, max(3, args.repeats // 5))}')
     print('controller step (us per sample, median of 5 runs of 20000 samples)')
     for label, settings in cases[:2]:
-        print(f'  {label:<40} {step_us(build_controller(model, settings)):8.2f}')
+        print(f'  {label:<44} {step_us(build_controller(model, settings)):8.2f}')
 
 
 def step_us(controller, samples: int = 20_000) -> float:

@@ -11,7 +11,10 @@ Figures these tests state (default rig; the asymmetric rig within a few tenths):
 * 2 kHz, 1 extra sample: within 1.0 %, identified eta, f_c, zeta spread <= 0.6 %;
 * 1 kHz, no extra sample: within 0.8 %; 1 kHz, 1 extra sample: refused on both rigs, and
   no corner below the mechanism's limit passes (the 115 Hz modes are unstable, off the
-  band, or amplify base motion near Nyquist where the continuous design sampled does not).
+  band, or amplify base motion near Nyquist where the continuous design sampled does not,
+  with the predictor too);
+* 2 kHz, 2 extra samples: the predictor over the last sample makes 11.2 Hz the lowest
+  corner that passes (43 Hz without it).
 """
 
 import math
@@ -24,7 +27,7 @@ from iso_controller.core.control_law import ControlLaw, FilterSpec
 from iso_controller.core.controller import DiscreteController
 from iso_controller.core.design import isotropic_gains
 from iso_controller.core.discrete_design import (STABILITY_DECAY_RATE, DesignRefused,
-                                                 design_discrete)
+                                                 design_discrete, mode_loop_coefficients)
 from iso_controller.core.frequency import (continuous_transmissibility,
                                            sampled_transmissibility)
 from iso_controller.core.identify import identify_modes, isotropy_spread
@@ -187,13 +190,16 @@ def test_above_the_band_it_never_amplifies_where_the_continuous_design_sampled_d
         assert np.all(np.abs(sampled[modes_band]) <= 1.05 * bound)
 
 
-def test_the_realised_law_is_the_designed_controller_per_mode():
-    """discrete_law() folds Psi around the per-mode K(z) = E - H F: in modal coordinates
-    its response is diagonal and equals each ModeDesign's K."""
+@pytest.mark.parametrize('delay, corner_hz', [(1, CORNER_HZ), (2, 11.22)])
+def test_the_realised_law_is_the_designed_controller_per_mode(delay, corner_hz):
+    """discrete_law() folds Psi around the per-mode K(z) = E - H F (with a predictor where
+    the design has one, as at two extra samples): in modal coordinates its response is
+    diagonal and equals each ModeDesign's K."""
     model = mechanism_model(default_rig())
-    law = paper_law(model, 2000.0)
-    design = design_discrete(model, law, 2000.0, 1)
-    z = np.exp(2j * np.pi * np.array([1.0, 10.0, 100.0]) / 2000.0)
+    law = paper_law(model, 2000.0, corner_hz)
+    design = design_discrete(model, law, 2000.0, delay)
+    assert any(m.predictor is not None for m in design.modes) == (delay == 2)
+    z = np.exp(2j * np.pi * np.array([1.0, 10.0, 100.0, 900.0]) / 2000.0)
     leg = design.discrete_law().response(z)
     modal = np.einsum('ij,kjl,lm->kim', law.psi_inv, leg, law.psi)
     for i, mode in enumerate(design.modes):
@@ -203,6 +209,45 @@ def test_the_realised_law_is_the_designed_controller_per_mode():
         np.testing.assert_allclose(modal[:, i, i], mode.response(h, z), rtol=1e-9)
     off_diagonal = modal - np.einsum('kii->ki', modal)[:, :, None] * np.eye(6)
     assert np.abs(off_diagonal).max() < 1e-9
+
+
+def test_a_predictor_over_the_last_sample_lowers_the_corner_that_passes():
+    """Default rig, 2 kHz with two extra samples: the 115 Hz modes' direct fit misses the
+    band, the paper's 5 Hz design is refused, and the lowest corner that passes is 11.2 Hz
+    (43 Hz without the predictor). At that corner the predicted modes' loop is exactly the
+    one-sample-less design's loop with the feedback part of T times z^-1 E_d (the Smith
+    structure, on the whole 6-DOF loop), stable with margin, and within 5 % of the
+    continuous loop."""
+    model = mechanism_model(default_rig())
+    with pytest.raises(DesignRefused) as refused:
+        design_discrete(model, paper_law(model, 2000.0), 2000.0, 2, CORNER_HZ, ETA, ZETA)
+    corner = refused.value.best_corner_hz
+    assert corner == pytest.approx(11.2, abs=0.1)
+    law = paper_law(model, 2000.0, corner)
+    design = design_discrete(model, law, 2000.0, 2)
+    predicted = [i for i, mode in enumerate(design.modes) if mode.predictor is not None]
+    assert predicted, 'the design at the named corner uses no predictor'
+    sampled, continuous = measured(model, law, design)
+    assert np.abs(sampled / continuous - 1.0).max() < 0.05
+    assert max(spreads(model, design).values()) <= 0.05
+    assert_stable_with_margin(model, design)
+    f = np.geomspace(1.0, 900.0, 30)
+    z = np.exp(2j * np.pi * f / 2000.0)
+    whole = np.einsum('kii->ki', sampled_transmissibility(
+        DiscretePlant(model, 2000.0), discrete_controller(design), f, plant_delay_samples=2))
+    for i in predicted:
+        mode = design.modes[i]
+        t_open, beta, plant = mode_loop_coefficients(float(model.omega[i]), model.c_over_k,
+                                                     2000.0, f)
+        a, b, c, d = law.mode_block(i, 2000.0)
+        h = np.array([(c @ np.linalg.solve(zk * np.eye(a.shape[0]) - a, b))[0, 0] + d[0, 0]
+                      for zk in z])
+        lags = np.stack([z ** -k for k in range(mode.e_taps.size)], 1)
+        part = lags @ mode.e_taps - h * (lags @ mode.f_taps)      # the design for 1 sample
+        feedback = beta * z ** -1 * part / (1.0 - z ** -1 * part * plant)
+        e_d = np.stack([z ** -k for k in range(mode.predictor.taps.size)], 1) \
+            @ mode.predictor.taps
+        np.testing.assert_allclose(whole[:, i], t_open + feedback * e_d / z, rtol=1e-6)
 
 
 def test_bad_delay_is_refused_with_the_field_named():
@@ -239,11 +284,14 @@ def test_the_design_setting_builds_the_discrete_law_and_turns_extrapolation_off(
                                                 design='discrete'))
 
 
-@pytest.mark.parametrize('rate_hz, delay', [(2000.0, 1), (1000.0, 0)])
-def test_switching_the_design_live_is_bumpless(rate_hz, delay):
-    """continuous -> discrete on a running loop, by the controller's swap as the node does
-    it: the command steps no more at the switch than either law does by itself; a naive
-    switch (new law from zero state, no fade) jumps."""
+@pytest.mark.parametrize('rate_hz, delay, before_design, corners_hz', [
+    (2000.0, 1, 'continuous', (5.0, 5.0)), (1000.0, 0, 'continuous', (5.0, 5.0)),
+    # Two designs with predictors (2 kHz, two extra samples): today's law is unstable there.
+    (2000.0, 2, 'discrete', (14.69, 11.22))])
+def test_switching_the_design_live_is_bumpless(rate_hz, delay, before_design, corners_hz):
+    """continuous -> discrete (or one discrete design to another) on a running loop, by the
+    controller's swap as the node does it: the command steps no more at the switch than
+    either law does by itself; a naive switch (new law from zero state, no fade) jumps."""
     from iso_controller.core.excitation import BaseExcitation
     from iso_controller.core.identify import modal_sweep
     from iso_controller.core.settings import (build_controller, build_law, compensates,
@@ -251,8 +299,9 @@ def test_switching_the_design_live_is_bumpless(rate_hz, delay):
     from iso_controller.core.simulated_rig import ArrayExcitation, SimulatedRig
     model = mechanism_model(default_rig())
     before = ControllerSettings(sample_rate_hz=rate_hz, loop_delay_samples=delay,
-                                lowpass_hz=min(600.0, 0.3 * rate_hz))
-    after = before.replace(design='discrete')
+                                lowpass_hz=min(600.0, 0.3 * rate_hz), design=before_design,
+                                corner_frequency_hz=corners_hz[0])
+    after = before.replace(design='discrete', corner_frequency_hz=corners_hz[1])
     switch = int(6 * rate_hz)
     base = BaseExcitation(modal_sweep(model, 0.5), rate_hz).samples(0, 2 * switch)
     law = build_law(model, after)

@@ -27,6 +27,9 @@ the residual the relative error of T to first order. Above the design band the s
 pulls towards the continuous design sampled with extrapolation (the reference), with a
 weight that is lowered step by step until the band is met: that is the trade between the
 band and what the loop transmits above it, chosen as the least departure from today's law.
+Where that misses and the loop has extra delay, the design for one sample less is fed r one
+sample ahead by a Smith-type Predictor on the known mode (its extrapolation and the design
+part fitted in turn), and the better of the two is taken.
 
 The result is checked exactly on the whole sampled 6-DOF loop (simulate.ClosedLoop) and
 refused, with the reason and the lowest corner frequency that passes, when it is unstable,
@@ -54,7 +57,8 @@ from .simulate import ClosedLoop
 
 __all__ = ['BAND_HZ', 'FIT_BAND_HZ', 'IDENTIFICATION_BAND_HZ', 'PREDICTOR_TAPS',
            'STABILITY_DECAY_RATE', 'TOLERANCE', 'SPREAD_TOLERANCE', 'DesignRefused',
-           'DiscreteDesign', 'ModeDesign', 'best_corner_hz', 'default_filters',
+           'DiscreteDesign', 'ModeDesign', 'PREDICTION_TAPS', 'Predictor', 'best_corner_hz',
+           'default_filters',
            'LimitPoint', 'design_discrete', 'limit_point', 'mode_loop_coefficients',
            'reference_loop_delay']
 
@@ -79,6 +83,14 @@ STABILITY_DECAY_RATE = 1.0
 _REFERENCE_WEIGHTS = (1.0, 0.3, 0.1, 0.03, 0.01, 0.003)
 #: Weights of F - E tried, relative to the band's rows (0: F free).
 _TIE_WEIGHTS = (0.01, 0.0)
+#: Taps of a predictor's extrapolation E_d of the base-driven part of r.
+PREDICTION_TAPS = 6
+#: Weights above the band of E_d's fit, and of the design part's refit, tried.
+_PREDICTION_WEIGHTS = (1.0, 0.3)
+_PART_WEIGHTS = (1.0, 0.3)
+#: Rounds of E_d and design part fitted in turn, and the refit's F - E weight.
+_ALTERNATIONS = 5
+_PART_TIE = 0.01
 
 
 class DesignRefused(DesignError):
@@ -152,8 +164,39 @@ def _block_response(block, z):
 
 
 @dataclasses.dataclass(frozen=True)
+class Predictor:
+    """A model-based predictor of r over the last sample of the loop delay (Smith-type).
+
+    r = r_d + y with y = z^-D P c what the commands did (the mode's sampled model P, exact)
+    and r_d what the base motion did. The controller designed for one sample less delay is
+    fed v = E_d(z) r_d + z y: y one sample ahead is known from the model, r_d is
+    extrapolated by the FIR E_d (E_d(1) = 1). Its loop is then that design's loop with the
+    feedback part of T multiplied by z^-1 E_d (T stays linear in E_d); the model copy adds
+    the mode's own poles, which are stable."""
+
+    taps: np.ndarray             # E_d: coefficients of z^0, z^-1, ...
+    phi: np.ndarray              # the mode's ZOH transition matrix (2, 2)
+    gamma_u: np.ndarray          # its held-force input (2,), force in units of k
+    c_over_k: float              # r/k = xi + (c/k) xi_d
+    loop_delay_samples: int      # D >= 1, whole samples beyond the hold
+
+    def plant(self, z) -> np.ndarray:
+        """P(z): held modal force to modal r (both in units of k) at z (F,)."""
+        eye = np.eye(2)
+        g = _solve2(z[:, None, None] * eye - self.phi,
+                    np.broadcast_to(self.gamma_u, (z.size, 2)))
+        return g @ np.array([1.0, self.c_over_k])
+
+    def extrapolation(self, z) -> np.ndarray:
+        return np.stack([z ** -k for k in range(self.taps.size)], 1) @ self.taps
+
+
+@dataclasses.dataclass(frozen=True)
 class ModeDesign:
-    """One mode's K(z) = E(z) - H_i(z) F(z) and how well it meets the continuous loop."""
+    """One mode's K(z) = E(z) - H_i(z) F(z) and how well it meets the continuous loop.
+
+    With a predictor, E - H_i F is the controller for one sample less loop delay and the
+    predictor feeds it r one sample ahead (Predictor)."""
 
     e_taps: np.ndarray           # E: coefficients of z^0, z^-1, ...
     f_taps: np.ndarray           # F
@@ -164,11 +207,17 @@ class ModeDesign:
     #: 1 the mode amplifies base motion where the continuous design sampled does not.
     amplification: float = math.nan
     amplification_hz: float = math.nan   # where that maximum is, Hz
+    predictor: Predictor | None = None
 
     def response(self, h, z) -> np.ndarray:
         """K(z) given H_i(z) = h at z."""
         lags = np.stack([z ** -k for k in range(self.e_taps.size)], 1)
-        return lags @ self.e_taps - h * (lags @ self.f_taps)
+        k = lags @ self.e_taps - h * (lags @ self.f_taps)
+        if self.predictor is None:
+            return k
+        e_d = self.predictor.extrapolation(z)
+        delay = self.predictor.loop_delay_samples
+        return k * e_d / (1.0 - z ** -delay * k * self.predictor.plant(z) * (z - e_d))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -216,8 +265,14 @@ def _realise(law: ControlLaw, h_blocks, modes, sample_rate_hz: float) -> Discret
 
 
 def _mode_controller(h_block, mode: ModeDesign):
-    """(A, B, C, D) of one mode's K(z) = E(z) - H_i(z) F(z), modal r in, modal u out.
-    States: the last taps - 1 inputs, then H_i's biquads (h_block, ControlLaw.mode_block)."""
+    """(A, B, C, D) of one mode's controller, modal r in, modal u out."""
+    block = _design_part(h_block, mode)
+    return block if mode.predictor is None else _with_predictor(block, mode.predictor)
+
+
+def _design_part(h_block, mode: ModeDesign):
+    """(A, B, C, D) of K(z) = E(z) - H_i(z) F(z). States: the last taps - 1 inputs, then
+    H_i's biquads (h_block, ControlLaw.mode_block)."""
     a_h, b_h, c_h, d_h = h_block
     n_d, n_h = mode.e_taps.size - 1, a_h.shape[0]
     # Delay line [r[n-1], ..., r[n-taps+1]]; v = F r feeds H_i; u = E r - H_i v.
@@ -230,6 +285,45 @@ def _mode_controller(h_block, mode: ModeDesign):
     c = np.hstack([e_tail - d_h * f_tail, -c_h])
     d = np.array([[e0 - d_h[0, 0] * f0]])
     return a, b, c, d
+
+
+def _with_predictor(block, predictor: Predictor):
+    """(A, B, C, D) of the design part `block` fed by the predictor, r in, command c out.
+
+    States [design part (n0), model x^ (2), commands c[n-1] .. c[n-D], r_d[n-1] ..]:
+        x^[n+1] = Phi x^[n] + gamma_u c[n-D],   y[n] = c_r x^[n]   (y = z^-D P c)
+        r_d[n] = r[n] - y[n],   v[n] = sum_k e_k r_d[n-k] + y[n+1],   c[n] = K0 v[n]."""
+    a0, b0, c0, d0 = block
+    n0, delay, taps = a0.shape[0], predictor.loop_delay_samples, predictor.taps
+    model = slice(n0, n0 + 2)
+    first_command, oldest_command = n0 + 2, n0 + 1 + delay          # c[n-1], c[n-D]
+    first_residual = n0 + 2 + delay                                 # r_d[n-1]
+    n = first_residual + taps.size - 1
+    c_r = np.array([1.0, predictor.c_over_k])
+    # v = v_state @ s + taps[0] r, with y[n+1] = c_r (Phi x^ + gamma_u c[n-D]).
+    v_state = np.zeros(n)
+    v_state[model] = c_r @ predictor.phi - taps[0] * c_r
+    v_state[oldest_command] += c_r @ predictor.gamma_u
+    v_state[first_residual:] = taps[1:]
+    out_c = d0[0, 0] * v_state
+    out_c[:n0] += c0[0]
+    out_d = d0[0, 0] * taps[0]
+    a = np.zeros((n, n))
+    b = np.zeros(n)
+    a[:n0] = b0 @ v_state[None, :]
+    a[:n0, :n0] += a0
+    b[:n0] = b0[:, 0] * taps[0]
+    a[model, model] = predictor.phi
+    a[model, oldest_command] = predictor.gamma_u
+    a[first_command], b[first_command] = out_c, out_d     # c[n] enters the command line
+    for k in range(first_command + 1, oldest_command + 1):
+        a[k, k - 1] = 1.0
+    if taps.size > 1:
+        a[first_residual, model] = -c_r                    # r_d[n] = r[n] - y[n]
+        b[first_residual] = 1.0
+        for k in range(first_residual + 1, n):
+            a[k, k - 1] = 1.0
+    return a, b[:, None], out_c[None, :], np.array([[out_d]])
 
 
 def _mode_radius(h_block, mode: ModeDesign, omega, c_over_k, fs, delay) -> float:
@@ -302,66 +396,162 @@ def _required(coefficients, t):
     return delta / (beta + delta * plant)
 
 
-def _design_mode(law, i, h_block, omega, c_over_k, fs, delay, reference_delay,
-                 f) -> ModeDesign:
-    z = np.exp(2j * np.pi * f / fs)
-    target = _continuous_mode(law, i, omega, c_over_k, f)
-    loop = mode_loop_coefficients(omega, c_over_k, fs, f)
-    h = _block_response(h_block, z)
+def _today_response(loop, h, z, reference_delay):
+    """T of today's law, K = (1 + a (1 - z^-1)) (1 - H_i), in the loop at reference_delay."""
+    extrapolation = 0.5 + reference_delay
+    return _closed(loop, z ** -reference_delay * (1.0 + extrapolation * (1.0 - 1.0 / z))
+                   * (1.0 - h))
+
+
+def _fit_taps(loop, wanted_t, h, z, delay, band, weight, tie):
+    """(e, f): the free taps of E = 1 + sum_k e_k (z^-k - 1) and F likewise (E(1) = F(1) =
+    1: K keeps the design's static gain 1 - H_i(1) exactly, which sets the loop's slowest
+    pole, 1 - K(1) P(1) = H_i(1)), fitted by weighted least squares so that K = E - H_i F
+    gives wanted_t in `loop` at `delay`. The weight dT/dK / T makes the residual T's
+    relative error to first order; rows above `band` are scaled by `weight`, and `tie`
+    penalises F - E (large alternating F taps, a controller gain near Nyquist, make a fit
+    ring; today's law has F = E)."""
     taps = PREDICTOR_TAPS
-    # E(1) = F(1) = 1, as for today's extrapolation: K keeps the design's static gain
-    # 1 - H_i(1) exactly, which sets the slowest pole of the loop (1 - K(1) P(1) = H_i(1)).
-    # So E = 1 + sum_k e_k (z^-k - 1), F likewise, and K = 1 - H_i + basis @ taps.
     lag = np.stack([z ** -k - 1.0 for k in range(1, taps)], 1)
     basis = np.hstack([lag, -h[:, None] * lag])
     static = 1.0 - h
-    # Reference above the band: today's law, K = (1 + a (1 - z^-1)) (1 - H_i), in the loop
-    # at reference_delay; as a K for this loop's delay, the one that gives the same T.
-    extrapolation = 0.5 + reference_delay
-    kappa_ref = z ** -reference_delay * (1.0 + extrapolation * (1.0 - 1.0 / z)) * (1.0 - h)
-    t_ref = _closed(loop, kappa_ref)
-    band = f <= FIT_BAND_HZ[1]
-    wanted_t = np.where(band, target, t_ref)
     wanted = _required(loop, wanted_t) * z ** delay
-    # dT/dK / T at the wanted K: the residual is then T's relative error, to first order.
-    t_open, beta, plant = loop
+    _, beta, plant = loop
     sensitivity = z ** -delay * beta / ((1.0 - z ** -delay * wanted * plant) ** 2 * wanted_t)
+    band_scale = np.median(np.abs(basis[band] * sensitivity[band, None]))
+    tie_rows = tie * band_scale * np.hstack([-np.eye(taps - 1), np.eye(taps - 1)])
+    w = sensitivity * np.where(band, 1.0, weight)
+    rows = basis * w[:, None]
+    rhs = (wanted - static) * w
+    fit = np.linalg.lstsq(np.vstack([rows.real, rows.imag, tie_rows]),
+                          np.concatenate([rhs.real, rhs.imag, np.zeros(taps - 1)]),
+                          rcond=None)[0]
+    return fit[:taps - 1], fit[taps - 1:]
+
+
+def _judged(e_fit, f_fit, t, target, t_ref, f, weight, tie, predictor=None) -> ModeDesign:
+    """A ModeDesign with its band error and its amplification above the band."""
     in_band = f <= BAND_HZ[1]
     above = ~in_band
+    error = float(np.max(np.abs(t[in_band] / target[in_band] - 1.0)))
+    excess = np.abs(t[above]) / np.maximum(1.0, np.abs(t_ref[above]))
+    worst = int(np.argmax(excess))
+    return ModeDesign(e_taps=np.r_[1.0 - e_fit.sum(), e_fit],
+                      f_taps=np.r_[1.0 - f_fit.sum(), f_fit], band_error=error,
+                      reference_weight=float(weight), tie_weight=float(tie),
+                      amplification=float(excess[worst]),
+                      amplification_hz=float(f[above][worst]), predictor=predictor)
+
+
+def _direct_design(h_block, omega, c_over_k, fs, delay, f, z, target, loop, h, t_ref):
+    """K = E - H_i F fitted for this delay: the first candidate within AIM, else the best
+    one that passes the mode's checks, else the last tried."""
+    band = f <= FIT_BAND_HZ[1]
+    # Above the band the fit pulls towards today's law (the reference).
+    wanted_t = np.where(band, target, t_ref)
     limit = math.exp(-STABILITY_DECAY_RATE / fs)
-    band_scale = np.median(np.abs(basis[band] * sensitivity[band, None]))
     best = last = None
     for tie in _TIE_WEIGHTS:
-        # F - E penalised: large alternating F taps (a high controller gain near Nyquist)
-        # are what makes a fit ring; today's law has F = E.
-        tie_rows = tie * band_scale * np.hstack([-np.eye(taps - 1), np.eye(taps - 1)])
         for weight in _REFERENCE_WEIGHTS:
-            w = sensitivity * np.where(band, 1.0, weight)
-            rows = basis * w[:, None]
-            rhs = (wanted - static) * w
-            fit = np.linalg.lstsq(np.vstack([rows.real, rows.imag, tie_rows]),
-                                  np.concatenate([rhs.real, rhs.imag, np.zeros(taps - 1)]),
-                                  rcond=None)[0]
-            t = _closed(loop, z ** -delay * (static + basis @ fit))
-            error = float(np.max(np.abs(t[in_band] / target[in_band] - 1.0)))
-            e_fit, f_fit = fit[:taps - 1], fit[taps - 1:]
-            excess = np.abs(t[above]) / np.maximum(1.0, np.abs(t_ref[above]))
-            worst = int(np.argmax(excess))
-            last = ModeDesign(e_taps=np.r_[1.0 - e_fit.sum(), e_fit],
-                              f_taps=np.r_[1.0 - f_fit.sum(), f_fit], band_error=error,
-                              reference_weight=float(weight), tie_weight=float(tie),
-                              amplification=float(excess[worst]),
-                              amplification_hz=float(f[above][worst]))
+            e_fit, f_fit = _fit_taps(loop, wanted_t, h, z, delay, band, weight, tie)
+            lags = np.stack([z ** -k - 1.0 for k in range(1, PREDICTOR_TAPS)], 1)
+            k = 1.0 - h + lags @ e_fit - h * (lags @ f_fit)
+            last = _judged(e_fit, f_fit, _closed(loop, z ** -delay * k), target, t_ref, f,
+                           weight, tie)
             # A fit that makes this mode's loop ring or creep, or amplify base motion where
             # today's law does not, is no candidate.
-            if last.amplification > 1.0 or \
-                    _mode_radius(h_block, last, omega, c_over_k, fs, delay) > limit:
+            if not _passes(h_block, last, omega, c_over_k, fs, delay, limit):
                 continue
-            if best is None or error < best.band_error:
+            if best is None or last.band_error < best.band_error:
                 best = last
-            if error <= AIM:
+            if last.band_error <= AIM:
                 return last
     return best if best is not None else last
+
+
+def _passes(h_block, mode, omega, c_over_k, fs, delay, limit) -> bool:
+    return mode.amplification <= 1.0 and \
+        _mode_radius(h_block, mode, omega, c_over_k, fs, delay) <= limit
+
+
+def _predicted_design(h_block, omega, c_over_k, fs, delay, f, z, target, loop, h, t_ref,
+                      start: ModeDesign):
+    """The design for delay - 1 (start, then refitted) fed by a Predictor; None when no
+    candidate passes the mode's checks.
+
+    With the design part K0 fixed, T = T_open + S E_d, S = beta z^-D K0 / (1 - z^-(D-1) K0
+    P), is linear in E_d: E_d is the weighted least-squares fit of T to the target in the
+    band (relative error) and to the ideal predictor's T (E_d = z) above it, with weight
+    `weight_e` against max(1, |T_reference|). With E_d fixed, the loop is the delay - 1 loop
+    with beta z^-1 E_d in place of beta, and K0 is refitted on it (_fit_taps, `weight_k`
+    towards today's law above the band). The two are alternated; every candidate is judged
+    on the true loop (band, amplification, poles of plant, model copy and controller)."""
+    _, _, phi, gamma_u = _mode_plant(omega, c_over_k, fs)
+    t_open, beta, plant = loop
+    band = f <= FIT_BAND_HZ[1]
+    limit = math.exp(-STABILITY_DECAY_RATE / fs)
+    lag = np.stack([z ** -k - 1.0 for k in range(1, PREDICTION_TAPS)], 1)
+    lags = np.stack([z ** -k - 1.0 for k in range(1, PREDICTOR_TAPS)], 1)
+    best = None
+    for weight_e in _PREDICTION_WEIGHTS:
+        scale = np.where(band, 1.0 / np.abs(target), weight_e / np.maximum(1.0, np.abs(t_ref)))
+        for weight_k in _PART_WEIGHTS:
+            e_fit, f_fit = start.e_taps[1:], start.f_taps[1:]
+            previous = math.inf
+            for _ in range(_ALTERNATIONS):
+                k0 = 1.0 - h + lags @ e_fit - h * (lags @ f_fit)
+                feedback = beta * z ** -delay * k0 / (1.0 - z ** -(delay - 1) * k0 * plant)
+                wanted = np.where(band, target, t_open + feedback * z)
+                rows = feedback[:, None] * lag * scale[:, None]
+                rhs = (wanted - t_open - feedback) * scale
+                d_fit = np.linalg.lstsq(np.vstack([rows.real, rows.imag]),
+                                        np.concatenate([rhs.real, rhs.imag]), rcond=None)[0]
+                e_d = 1.0 + lag @ d_fit
+                predictor = Predictor(taps=np.r_[1.0 - d_fit.sum(), d_fit], phi=phi,
+                                      gamma_u=gamma_u, c_over_k=c_over_k,
+                                      loop_delay_samples=delay)
+                mode = _judged(e_fit, f_fit, t_open + feedback * e_d, target, t_ref, f,
+                               weight_k, 0.0, predictor)
+                if (best is None or mode.band_error < best.band_error) and \
+                        _passes(h_block, mode, omega, c_over_k, fs, delay, limit):
+                    best = mode
+                    if best.band_error <= AIM:
+                        return best
+                if mode.band_error > 0.98 * previous:
+                    break                       # the alternation has stopped gaining
+                previous = mode.band_error
+                e_fit, f_fit = _fit_taps((t_open, beta * e_d / z, plant),
+                                         np.where(band, target, t_ref), h, z, delay - 1,
+                                         band, weight_k, _PART_TIE)
+    return best
+
+
+def _design_mode(law, i, h_block, omega, c_over_k, fs, delay, reference_delays,
+                 f) -> ModeDesign:
+    """One mode's design: K = E - H_i F for this delay, or, when that misses AIM and there
+    is a loop delay, the design for one sample less fed by a predictor, whichever passes
+    the mode's checks with the smaller band error. reference_delays: the reference's loop
+    delay for this delay and for one less (reference_loop_delay)."""
+    z = np.exp(2j * np.pi * f / fs)
+    target = _continuous_mode(law, i, omega, c_over_k, f)
+    h = _block_response(h_block, z)
+    loop = mode_loop_coefficients(omega, c_over_k, fs, f)
+    t_ref = _today_response(loop, h, z, reference_delays[0])
+    direct = _direct_design(h_block, omega, c_over_k, fs, delay, f, z, target, loop, h, t_ref)
+    limit = math.exp(-STABILITY_DECAY_RATE / fs)
+    direct_passes = _passes(h_block, direct, omega, c_over_k, fs, delay, limit)
+    if delay == 0 or (direct_passes and direct.band_error <= AIM):
+        return direct
+    # The start: the direct design for one sample less, fitted in its own loop.
+    less = delay - 1
+    start = _direct_design(h_block, omega, c_over_k, fs, less, f, z, target, loop, h,
+                           _today_response(loop, h, z, reference_delays[1]))
+    predicted = _predicted_design(h_block, omega, c_over_k, fs, delay, f, z, target, loop,
+                                  h, t_ref, start)
+    if predicted is not None and (not direct_passes
+                                  or predicted.band_error < direct.band_error):
+        return predicted
+    return direct
 
 
 def _identify(law, h_blocks, modes, model, fs, delay) -> dict:
@@ -388,7 +578,8 @@ def _check(model, law, fs, delay):
         raise DesignError(f'sample rate must be positive, got {fs}')
     f = _fit_frequencies(fs)
     h_blocks = tuple(law.mode_block(i, fs) for i in range(6))
-    reference_delay = reference_loop_delay(model, h_blocks, fs, delay)
+    reference_delays = (reference_loop_delay(model, h_blocks, fs, delay),
+                        reference_loop_delay(model, h_blocks, fs, max(delay - 1, 0)))
     shared = {}
     modes = []
     for i, omega in enumerate(model.omega):
@@ -396,7 +587,7 @@ def _check(model, law, fs, delay):
         key = round(float(omega), 6)
         if key not in shared:
             shared[key] = _design_mode(law, i, h_blocks[i], float(omega), model.c_over_k,
-                                       fs, delay, reference_delay, f)
+                                       fs, delay, reference_delays, f)
         modes.append(shared[key])
     modes = tuple(modes)
     realised = _realise(law, h_blocks, modes, fs)
