@@ -255,7 +255,12 @@ def test_killed_controller_zeroes_the_actuators_and_a_restart_resumes(
                  '-p', 'excitation.z.kind:=sine', '-p', 'excitation.z.amplitude:=0.5',
                  '-p', 'excitation.z.frequency_hz:=20.0'], env=env)
     probe.spin_until(lambda: len(applied) > 1500, 30.0, '1.5 s of samples')
-    assert max(np.abs(f).max() for _, f in applied[-1000:]) > 0.0      # the loop is closed
+    # The loop is closed: the newest sample carries a command. Free-running on a loaded
+    # machine the controller can miss a stretch of ticks and the watchdog holds zero
+    # meanwhile, so this waits for a commanded sample, and the kill follows it without a
+    # spin in between (so the newest sample the probe has is that commanded one).
+    probe.spin_until(lambda: np.abs(applied[-1][1]).max() > 0.0, 60.0,
+                     'a sample with a command applied (the loop closed)')
     os.killpg(ctl.pid, signal.SIGKILL)
     killed_at = applied[-1][0]
     probe.spin_until(lambda: applied[-1][0] > killed_at + 1000, 30.0, '1 s more')
