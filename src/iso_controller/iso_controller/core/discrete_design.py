@@ -490,8 +490,9 @@ def _predicted_design(h_block, omega, c_over_k, fs, delay, f, z, target, loop, h
     t_open, beta, plant = loop
     band = f <= FIT_BAND_HZ[1]
     limit = math.exp(-STABILITY_DECAY_RATE / fs)
-    lag = np.stack([z ** -k - 1.0 for k in range(1, PREDICTION_TAPS)], 1)
-    lags = np.stack([z ** -k - 1.0 for k in range(1, PREDICTOR_TAPS)], 1)
+    # E_d = 1 + prediction_lags @ d and K0 = 1 - H_i + part_lags @ (e - H_i f).
+    prediction_lags = np.stack([z ** -k - 1.0 for k in range(1, PREDICTION_TAPS)], 1)
+    part_lags = np.stack([z ** -k - 1.0 for k in range(1, PREDICTOR_TAPS)], 1)
     best = None
     for weight_e in _PREDICTION_WEIGHTS:
         scale = np.where(band, 1.0 / np.abs(target), weight_e / np.maximum(1.0, np.abs(t_ref)))
@@ -499,14 +500,14 @@ def _predicted_design(h_block, omega, c_over_k, fs, delay, f, z, target, loop, h
             e_fit, f_fit = start.e_taps[1:], start.f_taps[1:]
             previous = math.inf
             for _ in range(_ALTERNATIONS):
-                k0 = 1.0 - h + lags @ e_fit - h * (lags @ f_fit)
+                k0 = 1.0 - h + part_lags @ e_fit - h * (part_lags @ f_fit)
                 feedback = beta * z ** -delay * k0 / (1.0 - z ** -(delay - 1) * k0 * plant)
                 wanted = np.where(band, target, t_open + feedback * z)
-                rows = feedback[:, None] * lag * scale[:, None]
+                rows = feedback[:, None] * prediction_lags * scale[:, None]
                 rhs = (wanted - t_open - feedback) * scale
                 d_fit = np.linalg.lstsq(np.vstack([rows.real, rows.imag]),
                                         np.concatenate([rhs.real, rhs.imag]), rcond=None)[0]
-                e_d = 1.0 + lag @ d_fit
+                e_d = 1.0 + prediction_lags @ d_fit
                 predictor = Predictor(taps=np.r_[1.0 - d_fit.sum(), d_fit], phi=phi,
                                       gamma_u=gamma_u, c_over_k=c_over_k,
                                       loop_delay_samples=delay)
