@@ -197,7 +197,10 @@ def print_one_design(report: dict) -> None:
         best = report.get('best_corner_hz')
         print(f"refused: {report['refused']}"
               + ('' if 'best_corner_hz' not in report else
-                 f"; lowest corner that passes: {'none' if best is None else f'{best:.3g} Hz'}"))
+                 '; lowest corner that passes: ' + (
+                     f'{best:.3g} Hz' if best is not None else
+                     "none below the mechanism's limit (iso_model --limits shows the rates "
+                     'and delays at which one does)')))
 
 
 def main(argv=None) -> int:

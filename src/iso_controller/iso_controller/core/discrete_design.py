@@ -102,7 +102,8 @@ class DesignRefused(DesignError):
         self.attempt = attempt
         hint = (f'; the lowest corner that passes at this rate and delay is '
                 f'{best_corner_hz:.3g} Hz' if best_corner_hz is not None
-                else '; no corner below the mechanism\'s limit passes at this rate and delay')
+                else '; no corner below the mechanism\'s limit passes at this rate and delay '
+                '(iso_model --limits shows the rates and delays at which one does)')
         super().__init__(reason + hint)
         self.reason = reason
         self.best_corner_hz = best_corner_hz
