@@ -106,7 +106,13 @@ def test_closed_loop_isotropy_payload_parameters_and_modes(loop):
     assert_isotropic(corner, damping, eta)
 
     # -- switch to the decentralized baseline live: no jump, then the paper's anisotropy ------
+    def wait_for_commands(last):
+        # commands travel on their own topic and may lag the frames on a loaded machine
+        probe.spin_until(lambda: not np.isnan(probe.command[last]).any(), 60.0,
+                         f'the commands up to sample {last}')
+
     def switch_mode(mode, steady_start):
+        wait_for_commands(steady_start + WINDOW - 101)
         steady = probe.command[steady_start:steady_start + WINDOW - 100]  # last ones in flight
         assert not np.isnan(steady).any()
         step_before = np.max(np.abs(np.diff(steady, axis=0)))
@@ -120,9 +126,7 @@ def test_closed_loop_isotropy_payload_parameters_and_modes(loop):
         switch = max(probe.last_index, int(probe.status.samples))
         # what the new law asks by itself: its steps over a whole sweep period, once settled
         probe.wait_for_sample(switch + 2000 + WINDOW)
-        # commands travel on their own topic and may lag the frames on a loaded machine
-        probe.spin_until(lambda: not np.isnan(probe.command[switch + 2000 + WINDOW - 100]).any(),
-                         60.0, 'the commands of the window')
+        wait_for_commands(switch + 2000 + WINDOW - 100)
         after = probe.command[switch + 2000:switch + 2000 + WINDOW - 100]
         step_after = np.max(np.abs(np.diff(after, axis=0)))
         around = probe.command[switch - 500:switch + 1000]
