@@ -45,6 +45,13 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(Path(__file__).resolve().parent / 'helpers'))
 LOOPBACK_PROFILE = REPO_ROOT / 'config' / 'fastdds_loopback.xml'
 
+# The nodes the tests start are stopped with SIGINT. A suite started in the background of
+# a non-interactive shell (`make test &` in a script) inherits SIGINT ignored, and so would
+# every node it starts: each stop would end in the SIGKILL after its timeout. A handled
+# signal is reset to the default in a child at exec, an ignored one is not.
+if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+
 # Fast DDS ports: 7400 + 250 * domain + offsets (+ 2 per participant). Domains
 # up to 232 fit below 65535; domains up to 101 also stay below Linux's
 # ephemeral range (32768+), so a DDS port never collides with a socket that

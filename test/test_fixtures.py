@@ -2,9 +2,14 @@
 import fcntl
 import os
 import signal
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import conftest
+
+REPO_ROOT = conftest.REPO_ROOT
 
 
 def _alive(pid):
@@ -67,10 +72,35 @@ def test_rclpy_context_is_on_the_session_domain(rclpy_context, ros_domain_id):
         node.destroy_node()
 
 
+def sigint_ignored(pid: int) -> bool:
+    """Whether the process ignores SIGINT (bit 2 of SigIgn in /proc/<pid>/status)."""
+    for line in Path(f'/proc/{pid}/status').read_text().splitlines():
+        if line.startswith('SigIgn:'):
+            return bool(int(line.split()[1], 16) & (1 << (signal.SIGINT - 1)))
+    raise AssertionError(f'no SigIgn line for {pid}')
+
+
 def test_ros_process_runs_in_its_own_group_and_sigint_stops_it(ros_process):
     proc = ros_process(['sleep', '60'], name='sleeper')
     assert os.getpgid(proc.pid) == proc.pid != os.getpgid(0)
+    # Whatever the shell that started the suite did with SIGINT (conftest resets it).
+    assert not sigint_ignored(proc.pid)
     assert proc.stop(timeout=5) == -signal.SIGINT
+
+
+def test_with_cpu_hogs_gives_its_command_sigint_back_when_started_ignoring_it():
+    """Started in the background of a script (SIGINT ignored), tools/with_cpu_hogs.py
+    still hands its command a SIGINT that stops it, and can itself be stopped."""
+    report = ('import pathlib, os; print([l for l in pathlib.Path("/proc/self/status")'
+              '.read_text().splitlines() if l.startswith("SigIgn")][0])')
+    out = subprocess.run(
+        [sys.executable, str(REPO_ROOT / 'tools' / 'with_cpu_hogs.py'), '--hogs', '0', '--',
+         sys.executable, '-c', report],
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
+        capture_output=True, text=True, timeout=60, check=True).stdout
+    mask = int(next(line for line in out.splitlines() if line.startswith('SigIgn')).split()[1],
+               16)
+    assert not mask & (1 << (signal.SIGINT - 1)), out
 
 
 def test_ros_process_kills_the_whole_group_when_sigint_is_ignored(ros_process):

@@ -138,7 +138,11 @@ def test_closed_loop_isotropy_payload_parameters_and_modes(loop):
         return switch
 
     switch = switch_mode('decentralized', SETTLE)
-    start = switch + SETTLE // 2
+    # 1.5 s after the switch: the switch leaves a slow transient whose size depends on the
+    # sweep's phase at the switch (which the machine's load decides). Identified offline
+    # over eight phases, the damping was up to 9 % off 0.5 s after it, up to 6 % after 1 s,
+    # and within 0.5 % after 1.5 s.
+    start = switch + 3 * SETTLE // 2
     _, damping, _ = identify_window(model, settings.replace(mode='decentralized'),
                                     *window(probe, start), band=(1.0, 200.0))
     expected = decentralized_damping(model.omega, settings.decentralized_gain_i,

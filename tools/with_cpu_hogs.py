@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -26,6 +27,11 @@ def main(argv=None) -> int:
     command = args.command[1:] if args.command[:1] == ['--'] else args.command
     if not command or args.hogs < 0:
         parser.error('give --hogs >= 0 and a command after --')
+    # Started in the background of a script, this process and its command would ignore
+    # SIGINT: the suite stops its nodes with SIGINT, and Ctrl-C / kill -INT must stop this.
+    # A handled signal is reset to the default in a child at exec, an ignored one is not.
+    if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     hogs = [subprocess.Popen([sys.executable, '-c', HOG]) for _ in range(args.hogs)]
     print(f'with_cpu_hogs: {args.hogs} CPU hogs running (pids '
           f'{" ".join(str(h.pid) for h in hogs)}) on {os.cpu_count()} cores: '
