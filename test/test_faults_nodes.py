@@ -222,9 +222,11 @@ def test_parameter_and_service_abuse_is_refused_and_the_loop_runs_on(
     assert not result.successful and result.reason
     reload = probe.node.create_client(Trigger, '/iso_controller/reload_rig')
     assert probe.call(reload, Trigger.Request()).success        # the file in use is fine
+    # The loop goes on: 100 more samples (waited for, not timed: a reload rebuilds the law,
+    # which a loaded machine may take over a second to do while the lockstep loop waits).
     before_index = probe.last_index
-    probe.spin_for(1.0)
-    assert probe.last_index > before_index + 100, 'the loop stopped'
+    probe.spin_until(lambda: probe.last_index > before_index + 100, 60.0,
+                     'the loop to go on after the reload')
     probe.spin_for(0.3)
     np.testing.assert_array_equal(probe.status.natural_frequencies_hz, before)
     assert not probe.status.safe_state

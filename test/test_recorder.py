@@ -85,12 +85,15 @@ def _publish(frames, legs, chatter, count, start_index=0):
 @pytest.mark.parametrize('storage, options', [('mcap', []),
                                               ('sqlite3', ['--split-duration', '1.0'])],
                          ids=['mcap', 'sqlite3-split'])
-def test_records_every_message_and_closes_on_sigint(tmp_path, ros_process, rclpy_context,
+def test_records_every_message_and_closes_on_sigint(tmp_path, ros_process, private_domain,
                                                     storage, options):
+    # On a domain of its own: the recorder takes every session topic in the graph, and an
+    # earlier test's controller may linger in discovery on the shared domain.
+    _, context, env = private_domain
     bag = tmp_path / 'session'
-    proc = _start_recorder(ros_process, bag, '--storage', storage, *options)
+    proc = _start_recorder(ros_process, bag, '--storage', storage, *options, env=env)
     time.sleep(0.5)          # the topics appear after the recorder has started
-    node, frames, legs, chatter = _publishers(rclpy_context)
+    node, frames, legs, chatter = _publishers(context)
     _wait_matched(proc, [frames, *legs])
     count = 3000
     _publish(frames, legs, chatter, count)
@@ -176,15 +179,16 @@ def _closing_report(out: str, key: str) -> dict:
     return ast.literal_eval(re.search(r'; ' + re.escape(key) + r' (\{[^}]*\})', line).group(1))
 
 
-def test_records_batches_and_counts_a_lost_batch(tmp_path, ros_process, rclpy_context):
+def test_records_batches_and_counts_a_lost_batch(tmp_path, ros_process, private_domain):
     """An in-process loop at 10 kHz: every sample in SensorFrameBatch / ActuatorCommandBatch
     messages of 100 (100 per second), every 100th sample on sensor_frame. One sensor batch
     is not sent: the recorder counts its 100 samples missing, the rest are all in the bag
     and counted; the thinned sensor_frame's gaps are not losses."""
     batch, batches, lost = 100, 60, 23
+    _, context, env = private_domain         # its own domain, as above
     bag = tmp_path / 'in_process'
-    proc = _start_recorder(ros_process, bag)
-    node = rclpy.create_node('recorder_batch_source', context=rclpy_context)
+    proc = _start_recorder(ros_process, bag, env=env)
+    node = rclpy.create_node('recorder_batch_source', context=context)
     frame_batches = node.create_publisher(SensorFrameBatch, contract.SENSOR_FRAME_BATCH_TOPIC,
                                           QOS)
     command_batches = node.create_publisher(ActuatorCommandBatch,
