@@ -404,30 +404,43 @@ def _today_response(loop, h, z, reference_delay):
                    * (1.0 - h))
 
 
-def _fit_taps(loop, wanted_t, h, z, delay, band, weight, tie):
-    """(e, f): the free taps of E = 1 + sum_k e_k (z^-k - 1) and F likewise (E(1) = F(1) =
-    1: K keeps the design's static gain 1 - H_i(1) exactly, which sets the loop's slowest
-    pole, 1 - K(1) P(1) = H_i(1)), fitted by weighted least squares so that K = E - H_i F
-    gives wanted_t in `loop` at `delay`. The weight dT/dK / T makes the residual T's
-    relative error to first order; rows above `band` are scaled by `weight`, and `tie`
-    penalises F - E (large alternating F taps, a controller gain near Nyquist, make a fit
-    ring; today's law has F = E)."""
-    taps = PREDICTOR_TAPS
-    lag = np.stack([z ** -k - 1.0 for k in range(1, taps)], 1)
-    basis = np.hstack([lag, -h[:, None] * lag])
+def _part_lags(z) -> np.ndarray:
+    """(F, taps - 1) basis of the free taps: E = 1 + lags @ e, F = 1 + lags @ f."""
+    return np.stack([z ** -k - 1.0 for k in range(1, PREDICTOR_TAPS)], 1)
+
+
+def _part_response(lags, h, e_fit, f_fit) -> np.ndarray:
+    """K = E - H_i F from the free taps (E(1) = F(1) = 1)."""
+    return 1.0 - h + lags @ e_fit - h * (lags @ f_fit)
+
+
+def _tap_fit(loop, wanted_t, h, lags, z, delay, band):
+    """solve(weight, tie) -> (e, f): the free taps of E = 1 + sum_k e_k (z^-k - 1) and F
+    likewise (E(1) = F(1) = 1: K keeps the design's static gain 1 - H_i(1) exactly, which
+    sets the loop's slowest pole, 1 - K(1) P(1) = H_i(1)), fitted by weighted least squares
+    so that K = E - H_i F gives wanted_t in `loop` at `delay`. The weight dT/dK / T makes
+    the residual T's relative error to first order; rows above `band` are scaled by
+    `weight`, and `tie` penalises F - E (large alternating F taps, a controller gain near
+    Nyquist, make a fit ring; today's law has F = E). The problem is set up once and solved
+    per weight."""
+    free = lags.shape[1]
+    basis = np.hstack([lags, -h[:, None] * lags])
     static = 1.0 - h
     wanted = _required(loop, wanted_t) * z ** delay
     _, beta, plant = loop
     sensitivity = z ** -delay * beta / ((1.0 - z ** -delay * wanted * plant) ** 2 * wanted_t)
     band_scale = np.median(np.abs(basis[band] * sensitivity[band, None]))
-    tie_rows = tie * band_scale * np.hstack([-np.eye(taps - 1), np.eye(taps - 1)])
-    w = sensitivity * np.where(band, 1.0, weight)
-    rows = basis * w[:, None]
-    rhs = (wanted - static) * w
-    fit = np.linalg.lstsq(np.vstack([rows.real, rows.imag, tie_rows]),
-                          np.concatenate([rhs.real, rhs.imag, np.zeros(taps - 1)]),
-                          rcond=None)[0]
-    return fit[:taps - 1], fit[taps - 1:]
+    tie_pattern = band_scale * np.hstack([-np.eye(free), np.eye(free)])
+
+    def solve(weight, tie):
+        w = sensitivity * np.where(band, 1.0, weight)
+        rows = basis * w[:, None]
+        rhs = (wanted - static) * w
+        fit = np.linalg.lstsq(np.vstack([rows.real, rows.imag, tie * tie_pattern]),
+                              np.concatenate([rhs.real, rhs.imag, np.zeros(free)]),
+                              rcond=None)[0]
+        return fit[:free], fit[free:]
+    return solve
 
 
 def _judged(e_fit, f_fit, t, target, t_ref, f, weight, tie, predictor=None) -> ModeDesign:
@@ -445,34 +458,39 @@ def _judged(e_fit, f_fit, t, target, t_ref, f, weight, tie, predictor=None) -> M
 
 
 def _direct_design(h_block, omega, c_over_k, fs, delay, f, z, target, loop, h, t_ref):
-    """K = E - H_i F fitted for this delay: the first candidate within AIM, else the best
-    one that passes the mode's checks, else the last tried."""
+    """(mode, passes): K = E - H_i F fitted for this delay; the first candidate within AIM,
+    else the best one that passes the mode's checks, else the last tried (passes False)."""
     band = f <= FIT_BAND_HZ[1]
+    lags = _part_lags(z)
     # Above the band the fit pulls towards today's law (the reference).
-    wanted_t = np.where(band, target, t_ref)
-    limit = math.exp(-STABILITY_DECAY_RATE / fs)
+    solve = _tap_fit(loop, np.where(band, target, t_ref), h, lags, z, delay, band)
     best = last = None
     for tie in _TIE_WEIGHTS:
         for weight in _REFERENCE_WEIGHTS:
-            e_fit, f_fit = _fit_taps(loop, wanted_t, h, z, delay, band, weight, tie)
-            lags = np.stack([z ** -k - 1.0 for k in range(1, PREDICTOR_TAPS)], 1)
-            k = 1.0 - h + lags @ e_fit - h * (lags @ f_fit)
+            e_fit, f_fit = solve(weight, tie)
+            k = _part_response(lags, h, e_fit, f_fit)
             last = _judged(e_fit, f_fit, _closed(loop, z ** -delay * k), target, t_ref, f,
                            weight, tie)
             # A fit that makes this mode's loop ring or creep, or amplify base motion where
             # today's law does not, is no candidate.
-            if not _passes(h_block, last, omega, c_over_k, fs, delay, limit):
+            if not _passes(h_block, last, omega, c_over_k, fs, delay):
                 continue
             if best is None or last.band_error < best.band_error:
                 best = last
             if last.band_error <= AIM:
-                return last
-    return best if best is not None else last
+                return last, True
+    return (best, True) if best is not None else (last, False)
 
 
-def _passes(h_block, mode, omega, c_over_k, fs, delay, limit) -> bool:
+def _pole_limit(fs: float) -> float:
+    """The largest |z| a pole may have: decaying at STABILITY_DECAY_RATE or faster."""
+    return math.exp(-STABILITY_DECAY_RATE / fs)
+
+
+def _passes(h_block, mode, omega, c_over_k, fs, delay) -> bool:
+    """The mode's own checks: no amplification above the band, poles within the margin."""
     return mode.amplification <= 1.0 and \
-        _mode_radius(h_block, mode, omega, c_over_k, fs, delay) <= limit
+        _mode_radius(h_block, mode, omega, c_over_k, fs, delay) <= _pole_limit(fs)
 
 
 def _predicted_design(h_block, omega, c_over_k, fs, delay, f, z, target, loop, h, t_ref,
@@ -484,16 +502,15 @@ def _predicted_design(h_block, omega, c_over_k, fs, delay, f, z, target, loop, h
     P), is linear in E_d: E_d is the weighted least-squares fit of T to the target in the
     band (relative error) and to the ideal predictor's T (E_d = z) above it, with weight
     `weight_e` against max(1, |T_reference|). With E_d fixed, the loop is the delay - 1 loop
-    with beta z^-1 E_d in place of beta, and K0 is refitted on it (_fit_taps, `weight_k`
+    with beta z^-1 E_d in place of beta, and K0 is refitted on it (_tap_fit, `weight_k`
     towards today's law above the band). The two are alternated; every candidate is judged
     on the true loop (band, amplification, poles of plant, model copy and controller)."""
     _, _, phi, gamma_u = _mode_plant(omega, c_over_k, fs)
     t_open, beta, plant = loop
     band = f <= FIT_BAND_HZ[1]
-    limit = math.exp(-STABILITY_DECAY_RATE / fs)
-    # E_d = 1 + prediction_lags @ d and K0 = 1 - H_i + part_lags @ (e - H_i f).
+    # E_d = 1 + prediction_lags @ d; K0 from its free taps (_part_response).
     prediction_lags = np.stack([z ** -k - 1.0 for k in range(1, PREDICTION_TAPS)], 1)
-    part_lags = np.stack([z ** -k - 1.0 for k in range(1, PREDICTOR_TAPS)], 1)
+    part_lags = _part_lags(z)
     best = None
     for weight_e in _PREDICTION_WEIGHTS:
         scale = np.where(band, 1.0 / np.abs(target), weight_e / np.maximum(1.0, np.abs(t_ref)))
@@ -501,7 +518,7 @@ def _predicted_design(h_block, omega, c_over_k, fs, delay, f, z, target, loop, h
             e_fit, f_fit = start.e_taps[1:], start.f_taps[1:]
             previous = math.inf
             for _ in range(_ALTERNATIONS):
-                k0 = 1.0 - h + part_lags @ e_fit - h * (part_lags @ f_fit)
+                k0 = _part_response(part_lags, h, e_fit, f_fit)
                 feedback = beta * z ** -delay * k0 / (1.0 - z ** -(delay - 1) * k0 * plant)
                 wanted = np.where(band, target, t_open + feedback * z)
                 rows = feedback[:, None] * prediction_lags * scale[:, None]
@@ -515,16 +532,16 @@ def _predicted_design(h_block, omega, c_over_k, fs, delay, f, z, target, loop, h
                 mode = _judged(e_fit, f_fit, t_open + feedback * e_d, target, t_ref, f,
                                weight_k, 0.0, predictor)
                 if (best is None or mode.band_error < best.band_error) and \
-                        _passes(h_block, mode, omega, c_over_k, fs, delay, limit):
+                        _passes(h_block, mode, omega, c_over_k, fs, delay):
                     best = mode
                     if best.band_error <= AIM:
                         return best
                 if mode.band_error > 0.98 * previous:
                     break                       # the alternation has stopped gaining
                 previous = mode.band_error
-                e_fit, f_fit = _fit_taps((t_open, beta * e_d / z, plant),
-                                         np.where(band, target, t_ref), h, z, delay - 1,
-                                         band, weight_k, _PART_TIE)
+                e_fit, f_fit = _tap_fit((t_open, beta * e_d / z, plant),
+                                        np.where(band, target, t_ref), h, part_lags, z,
+                                        delay - 1, band)(weight_k, _PART_TIE)
     return best
 
 
@@ -539,15 +556,13 @@ def _design_mode(law, i, h_block, omega, c_over_k, fs, delay, reference_delays,
     h = _block_response(h_block, z)
     loop = mode_loop_coefficients(omega, c_over_k, fs, f)
     t_ref = _today_response(loop, h, z, reference_delays[0])
-    direct = _direct_design(h_block, omega, c_over_k, fs, delay, f, z, target, loop, h, t_ref)
-    limit = math.exp(-STABILITY_DECAY_RATE / fs)
-    direct_passes = _passes(h_block, direct, omega, c_over_k, fs, delay, limit)
+    direct, direct_passes = _direct_design(h_block, omega, c_over_k, fs, delay, f, z, target,
+                                           loop, h, t_ref)
     if delay == 0 or (direct_passes and direct.band_error <= AIM):
         return direct
     # The start: the direct design for one sample less, fitted in its own loop.
-    less = delay - 1
-    start = _direct_design(h_block, omega, c_over_k, fs, less, f, z, target, loop, h,
-                           _today_response(loop, h, z, reference_delays[1]))
+    start, _ = _direct_design(h_block, omega, c_over_k, fs, delay - 1, f, z, target, loop, h,
+                              _today_response(loop, h, z, reference_delays[1]))
     predicted = _predicted_design(h_block, omega, c_over_k, fs, delay, f, z, target, loop,
                                   h, t_ref, start)
     if predicted is not None and (not direct_passes
@@ -580,8 +595,10 @@ def _check(model, law, fs, delay):
         raise DesignError(f'sample rate must be positive, got {fs}')
     f = _fit_frequencies(fs)
     h_blocks = tuple(law.mode_block(i, fs) for i in range(6))
-    reference_delays = (reference_loop_delay(model, h_blocks, fs, delay),
-                        reference_loop_delay(model, h_blocks, fs, max(delay - 1, 0)))
+    # The reference's loop delay at this delay and at one less (for a predictor's start).
+    reference = reference_loop_delay(model, h_blocks, fs, delay)
+    less = reference_loop_delay(model, h_blocks, fs, delay - 1) if delay else reference
+    reference_delays = (reference, less)
     shared = {}
     modes = []
     for i, omega in enumerate(model.omega):
@@ -602,11 +619,10 @@ def _check(model, law, fs, delay):
     result = DiscreteDesign(law=law, modes=modes, sample_rate_hz=float(fs),
                             loop_delay_samples=int(delay), spectral_radius=radius,
                             identified=identified, spread=spread, realised=realised)
-    limit = math.exp(-STABILITY_DECAY_RATE / fs)
     worst = int(np.argmax([m.band_error for m in modes]))
     if radius >= 1.0:
         reason = f'the sampled loop is unstable (a pole at |z| = {radius:.4g})'
-    elif radius > limit:
+    elif radius > _pole_limit(fs):
         reason = (f'the sampled loop has too little stability margin (a pole at |z| = '
                   f'{radius:.6g}, decaying slower than {STABILITY_DECAY_RATE:g}/s)')
     elif max(m.amplification for m in modes) > 1.0:
