@@ -9,12 +9,15 @@ and test_core_loop.py use) against the same loop in continuous time with the sam
 Figures these tests state (default rig; the asymmetric rig within a few tenths):
 * 10 kHz, 1 extra sample: within 1.0 % up to 10 Hz (today's extrapolation: 9.6 %);
 * 2 kHz, 1 extra sample: within 1.0 %, identified eta, f_c, zeta spread <= 0.6 %;
-* 1 kHz, no extra sample: within 0.8 %; 1 kHz, 1 extra sample: refused on both rigs, and
-  no corner below the mechanism's limit passes (the 115 Hz modes are unstable, off the
-  band, or amplify base motion near Nyquist where the continuous design sampled does not,
-  with the predictor too);
-* 2 kHz, 2 extra samples: the predictor over the last sample makes 11.2 Hz the lowest
-  corner that passes (43 Hz without it).
+* 1 kHz, no extra sample: within 0.8 %;
+* 1 kHz, 1 extra sample: within 1.0 %, spread <= 1.3 %, with the accelerometer-aided
+  predictor (the base acceleration fed forward); from the leg forces alone refused on both
+  rigs, and no corner below the mechanism's limit passes (the 115 Hz modes are unstable,
+  off the band, or amplify base motion near Nyquist where the continuous design sampled
+  does not);
+* 2 kHz, 2 extra samples: within 1.0 % with the base acceleration; from the leg forces
+  alone the predictor over the last sample makes 11.2 Hz the lowest corner that passes
+  (43 Hz without it).
 """
 
 import math
@@ -141,37 +144,74 @@ def test_1khz_meets_the_band_or_is_refused_with_the_corner_that_does(model, dela
     assert_stable_with_margin(model, design)
 
 
-def test_1khz_without_delay_passes_on_the_default_rig_and_one_sample_is_refused():
-    model = mechanism_model(default_rig())
+def test_1khz_one_extra_sample_passes_with_the_base_acceleration_and_not_without(model):
+    """The issue's hardest row: at 1 kHz with one extra sample the design for no extra
+    delay, fed r one sample ahead by the accelerometer-aided predictor, is within 5 % of the
+    continuous loop up to 10 Hz on the whole 6-DOF loop, isotropic, and stable with margin;
+    from the leg forces alone no corner below the mechanism's limit passes."""
     law = paper_law(model, 1000.0)
-    design = design_discrete(model, law, 1000.0, 0)
-    assert design.band_error < 0.05
-    # With one extra sample the 115 Hz modes cannot be held (unstable, or amplifying base
-    # motion near Nyquist where today's law does not) at any corner below the mechanism's
-    # limit: refused, and no corner is named.
+    design = design_discrete(model, law, 1000.0, 1, CORNER_HZ, ETA, ZETA)
+    assert design.discrete_law().uses_base_accel
+    sampled, continuous = measured(model, law, design)
+    assert np.abs(sampled / continuous - 1.0).max() < 0.05
+    assert max(spreads(model, design).values()) <= 0.05
+    assert_stable_with_margin(model, design)
     with pytest.raises(DesignRefused, match='no corner below') as refused:
-        design_discrete(model, law, 1000.0, 1, CORNER_HZ, ETA, ZETA)
+        design_discrete(model, law, 1000.0, 1, CORNER_HZ, ETA, ZETA, base_accel=False)
     assert refused.value.best_corner_hz is None
     assert refused.value.attempt is not None
+
+
+@pytest.mark.parametrize('rate_hz, delay', [(1000.0, 1), (2000.0, 2)])
+def test_the_base_feedforward_is_realised_as_designed_on_the_6dof_loop(rate_hz, delay):
+    """The realised law's base-acceleration input (Phi^T M T a_b scaled by k into each
+    predicted mode) gives each mode exactly the T its ModeDesign was judged on, at every
+    frequency to near Nyquist, on the asymmetric rig (no two modes alike)."""
+    from iso_controller.core.discrete_design import _base_ratio, _block_response
+    model = mechanism_model(load_rig(ASYMMETRIC_RIG))
+    law = paper_law(model, rate_hz)
+    design = design_discrete(model, law, rate_hz, delay)
+    assert all(m.predictor is not None and m.predictor.uses_base_accel
+               for m in design.modes if m.band_error > 0.01)
+    f = np.geomspace(0.5, 0.45 * rate_hz, 40)
+    z = np.exp(2j * np.pi * f / rate_hz)
+    whole = np.einsum('kii->ki', sampled_transmissibility(
+        DiscretePlant(model, rate_hz), discrete_controller(design), f,
+        plant_delay_samples=delay))
+    for i, mode in enumerate(design.modes):
+        omega = float(model.omega[i])
+        loop = mode_loop_coefficients(omega, model.c_over_k, rate_hz, f)
+        own = mode.transmissibility(_block_response(law.mode_block(i, rate_hz), z), z, loop,
+                                    _base_ratio(omega, model.c_over_k, rate_hz, f), delay)
+        np.testing.assert_allclose(whole[:, i], own, rtol=1e-6)
+    # Without the base acceleration the same law commands something else: it is used.
+    controller = discrete_controller(design)
+    with pytest.raises(ValueError, match='base acceleration'):
+        controller.step(np.zeros(6))
+    assert controller.samples == 0
 
 
 def test_a_fit_that_would_amplify_base_motion_above_the_band_is_not_taken():
     """At 1 kHz with one extra sample and a 6.55 Hz corner a fit meets the band, but it
     amplifies the base motion near Nyquist (18x at 423 Hz) where the continuous design
     sampled does not (0.76). Such fits are not candidates: the 115 Hz modes keep one that
-    does not amplify, which misses the band, and the design is refused for that."""
+    does not amplify, which misses the band, and the design is refused for that (from the
+    leg forces alone; with the base acceleration it passes)."""
     model = mechanism_model(default_rig())
     law = paper_law(model, 1000.0, 6.5465)
     with pytest.raises(DesignRefused, match='off the continuous loop') as refused:
-        design_discrete(model, law, 1000.0, 1)
+        design_discrete(model, law, 1000.0, 1, base_accel=False)
     attempt = refused.value.attempt
     assert all(m.amplification <= 1.0 for m in attempt.modes)
     assert attempt.band_error > 0.05
 
 
-@pytest.mark.parametrize('rate_hz, delay', [(10_000.0, 1), (2000.0, 1), (1000.0, 0)])
+@pytest.mark.parametrize('rate_hz, delay, today_delay', [
+    (10_000.0, 1, 1), (2000.0, 1, 1), (1000.0, 0, 0),
+    # today's law is unstable at 1 kHz with one extra sample: the best it does is none
+    (1000.0, 1, 0)])
 def test_above_the_band_it_never_amplifies_where_the_continuous_design_sampled_does_not(
-        model, rate_hz, delay):
+        model, rate_hz, delay, today_delay):
     """From 10 Hz to Nyquist, every mode's |T| <= max(1, |T| of today's law at this rate
     and delay); and from 10 to 200 Hz (the modes' band, below the low-pass) at 10 and
     2 kHz no more than the larger of the continuous design and today's law."""
@@ -181,8 +221,8 @@ def test_above_the_band_it_never_amplifies_where_the_continuous_design_sampled_d
     sampled, continuous = measured(model, law, design, f)
     today = np.einsum('kii->ki', sampled_transmissibility(
         DiscretePlant(model, rate_hz), DiscreteController(law.discretize(rate_hz),
-                                                         loop_delay_samples=delay),
-        f, plant_delay_samples=delay))
+                                                         loop_delay_samples=today_delay),
+        f, plant_delay_samples=today_delay))
     assert np.all(np.abs(sampled) <= 1.02 * np.maximum(1.0, np.abs(today)))
     if rate_hz >= 2000.0:
         modes_band = f <= 200.0
@@ -212,19 +252,22 @@ def test_the_realised_law_is_the_designed_controller_per_mode(delay, corner_hz):
 
 
 def test_a_predictor_over_the_last_sample_lowers_the_corner_that_passes():
-    """Default rig, 2 kHz with two extra samples: the 115 Hz modes' direct fit misses the
-    band, the paper's 5 Hz design is refused, and the lowest corner that passes is 11.2 Hz
-    (43 Hz without the predictor). At that corner the predicted modes' loop is exactly the
+    """Default rig, 2 kHz with two extra samples, from the leg forces alone: the 115 Hz
+    modes' direct fit misses the band, the paper's 5 Hz design is refused, and the lowest
+    corner that passes is 11.2 Hz (43 Hz without the predictor). With the base
+    acceleration the 5 Hz design passes. At that corner the predicted modes' loop is exactly the
     one-sample-less design's loop with the feedback part of T times z^-1 E_d (the Smith
     structure, on the whole 6-DOF loop), stable with margin, and within 5 % of the
     continuous loop."""
     model = mechanism_model(default_rig())
     with pytest.raises(DesignRefused) as refused:
-        design_discrete(model, paper_law(model, 2000.0), 2000.0, 2, CORNER_HZ, ETA, ZETA)
+        design_discrete(model, paper_law(model, 2000.0), 2000.0, 2, CORNER_HZ, ETA, ZETA,
+                        base_accel=False)
     corner = refused.value.best_corner_hz
     assert corner == pytest.approx(11.2, abs=0.1)
+    assert design_discrete(model, paper_law(model, 2000.0), 2000.0, 2).band_error < 0.05
     law = paper_law(model, 2000.0, corner)
-    design = design_discrete(model, law, 2000.0, 2)
+    design = design_discrete(model, law, 2000.0, 2, base_accel=False)
     predicted = [i for i, mode in enumerate(design.modes) if mode.predictor is not None]
     assert predicted, 'the design at the named corner uses no predictor'
     sampled, continuous = measured(model, law, design)
@@ -276,18 +319,21 @@ def test_the_design_setting_builds_the_discrete_law_and_turns_extrapolation_off(
     with pytest.raises(SettingsError, match="design must be one of"):
         build_law(model, settings.replace(design='turbo'))
     # Refused where the rate and delay cannot meet it, in every mode (a later switch to
-    # isotropic cannot fail), naming the reason and that no corner passes.
+    # isotropic cannot fail), naming the reason and that no corner passes: 1 kHz with one
+    # extra sample on a loop without the base acceleration (the node's legs input).
+    hard = ControllerSettings(sample_rate_hz=1000.0, lowpass_hz=300.0, loop_delay_samples=1,
+                              design='discrete')
     for mode in ('isotropic', 'off'):
-        with pytest.raises(SettingsError, match=r'refused: .*no corner below'):
-            build_law(model, ControllerSettings(mode=mode, sample_rate_hz=1000.0,
-                                                lowpass_hz=300.0, loop_delay_samples=1,
-                                                design='discrete'))
+        with pytest.raises(SettingsError, match=r'refused: .*no corner below.*without the '
+                                                r'base acceleration'):
+            build_law(model, hard.replace(mode=mode), base_accel=False)
+    assert build_law(model, hard).uses_base_accel
 
 
 @pytest.mark.parametrize('rate_hz, delay, before_design, corners_hz', [
     (2000.0, 1, 'continuous', (5.0, 5.0)), (1000.0, 0, 'continuous', (5.0, 5.0)),
-    # Two designs with predictors (2 kHz, two extra samples): today's law is unstable there.
-    (2000.0, 2, 'discrete', (14.69, 11.22))])
+    # Two designs with accelerometer-aided predictors (today's law is unstable there).
+    (2000.0, 2, 'discrete', (14.69, 11.22)), (1000.0, 1, 'discrete', (7.0, 5.0))])
 def test_switching_the_design_live_is_bumpless(rate_hz, delay, before_design, corners_hz):
     """continuous -> discrete (or one discrete design to another) on a running loop, by the
     controller's swap as the node does it: the command steps no more at the switch than
@@ -314,7 +360,8 @@ def test_switching_the_design_live_is_bumpless(rate_hz, delay, before_design, co
         for n in range(base.shape[0]):
             if n == switch:
                 change(controller)
-            commands[n] = controller.step(rig.reading().leg_force)
+            reading = rig.reading()
+            commands[n] = controller.step(reading.leg_force, base_accel=reading.base_accel)
             rig.apply(commands[n])
         return np.abs(np.diff(commands, axis=0)).max(axis=1)
 

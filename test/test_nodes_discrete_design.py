@@ -2,10 +2,10 @@
 lockstep over topics at 1 kHz, the controller switched live between designs.
 
 * With one sample of loop delay (the simulator applies each command from the next sample
-  on) the discrete design is refused at 1 kHz on the default rig, at every corner
-  (test_discrete_design.py): the node refuses it with that reason, keeps the continuous
-  design, and the loop over topics is the same loop offline: its transmissibility
-  identified from the readings equals the offline run's to 1 %.
+  on) the discrete design at 1 kHz needs the base acceleration (its accelerometer-aided
+  predictor, test_discrete_design.py): on the frame input the node takes it live, and the
+  eta, corner and damping identified over topics equal the offline run's to 1 %; on the
+  legs input, which carries no base acceleration, the node refuses it with that reason.
 * Without the extra sample the discrete design passes: switched on live it does not jump,
   and the identified eta, corner and damping of every mode over topics equal the offline
   run's to 1 %; the exact sampled loop of that design is the design within 5 %.
@@ -54,7 +54,7 @@ def offline_readings(model, settings):
     for n in range(samples):
         reading = rig.reading()
         base[n], payload[n] = reading.base_accel, reading.payload_accel
-        rig.apply(controller.step(reading.leg_force))
+        rig.apply(controller.step(reading.leg_force, base_accel=reading.base_accel))
     return base[-2 * PERIOD:], payload[-2 * PERIOD:]
 
 
@@ -93,29 +93,69 @@ def steady_window(probe, start, tries=8):
     raise AssertionError(f'the probe missed samples in every window from {start} on')
 
 
-def test_one_sample_of_delay_refuses_the_discrete_design_and_equals_offline(
+def test_one_sample_of_delay_takes_the_discrete_design_live_and_equals_offline(
         ros_process, rclpy_context, tmp_path):
     model = mechanism_model(default_rig())
-    settings = ControllerSettings(sample_rate_hz=RATE_HZ, lowpass_hz=300.0,
-                                  loop_delay_samples=1)
+    continuous = ControllerSettings(sample_rate_hz=RATE_HZ, lowpass_hz=300.0,
+                                    loop_delay_samples=1)
+    discrete = continuous.replace(design='discrete')
     probe = LoopProbe(rclpy_context, CAPACITY, sample_rate_hz=RATE_HZ)
     try:
-        controller, sim = start_pair(ros_process, probe, tmp_path, model, settings)
+        controller, sim = start_pair(ros_process, probe, tmp_path, model, continuous)
         probe.wait_for_sample(500, timeout=120.0)
-        result, = probe.set_parameters('iso_controller', design='discrete')
-        assert not result.successful
-        assert 'refused' in result.reason and 'no corner below' in result.reason, \
-            result.reason
         result, = probe.set_parameters('iso_controller', design='turbo')
         assert not result.successful and 'design must be one of' in result.reason
-        assert probe.get_parameters('iso_controller', 'design') == ['continuous']
+        result, = probe.set_parameters('iso_controller', design='discrete')
+        assert result.successful, result.reason
+        switch = probe.last_index
+        base, payload = steady_window(probe, switch + SETTLE)
 
-        f, over_topics = modal_response(model, *steady_window(probe, SETTLE))
-        _, offline = modal_response(model, *offline_readings(model, settings))
-        error = np.abs(over_topics / offline - 1.0)
+        f, over_topics = modal_response(model, base, payload)
+        _, offline_t = modal_response(model, *offline_readings(model, discrete))
+        error = np.abs(over_topics / offline_t - 1.0)
         assert error.max() < 0.01, error.max(axis=0)
+        measured = identify_modes(model, f, over_topics, discrete, band_hz=BAND_HZ)
+        offline = identify_modes(model, f, offline_t, discrete, band_hz=BAND_HZ)
+        for name in ('eta', 'corner_hz', 'damping_ratio'):
+            np.testing.assert_allclose(getattr(measured, name), getattr(offline, name),
+                                       rtol=0.01, err_msg=name)
+        # and the exact sampled loop of that design, one sample late, is the design
+        exact_t = sampled_transmissibility(
+            DiscretePlant(model, RATE_HZ), build_controller(model, discrete), f,
+            plant_delay_samples=1)
+        exact = identify_modes(model, f, np.einsum('kii->ki', exact_t), discrete,
+                               band_hz=BAND_HZ)
+        np.testing.assert_allclose(exact.corner_hz, 5.0, rtol=0.05)
+        np.testing.assert_allclose(exact.damping_ratio, 1.0, rtol=0.05)
+        np.testing.assert_allclose(exact.eta, 0.5, rtol=0.05)
         assert controller.poll() is None and sim.poll() is None
-        print({'1 kHz, 1 sample, continuous: max |T_topics / T_offline - 1|': error.max()})
+        print({'1 kHz, 1 sample, discrete: max |T_topics / T_offline - 1|': error.max(), **{
+            f'{name} {label}': getattr(found, name).round(4).tolist()
+            for name in ('eta', 'corner_hz', 'damping_ratio')
+            for label, found in (('topics', measured), ('offline run', offline),
+                                 ('exact', exact))}})
+    finally:
+        probe.close()
+
+
+def test_the_legs_input_refuses_a_design_that_needs_the_base_acceleration(
+        ros_process, rclpy_context, tmp_path):
+    """The six WrenchStamped topics carry no base acceleration: at 1 kHz with one extra
+    sample the node refuses the discrete design, says why, and keeps the continuous one."""
+    params = write_params(tmp_path / 'ctl.yaml', 'iso_controller', {
+        'input': 'legs', 'sample_rate_hz': RATE_HZ, 'lowpass_hz': 300.0,
+        'loop_delay_samples': 1})
+    probe = LoopProbe(rclpy_context, CAPACITY, sample_rate_hz=RATE_HZ)
+    try:
+        controller = ros_process([installed_executable('iso_controller', 'iso_controller_node'),
+                                  '--ros-args', '--params-file', str(params)])
+        probe.wait_for_publisher(topics.ACTUATOR_COMMAND_TOPIC)
+        result, = probe.set_parameters('iso_controller', design='discrete')
+        assert not result.successful
+        assert 'no corner below' in result.reason and 'without the base acceleration' in \
+            result.reason, result.reason
+        assert probe.get_parameters('iso_controller', 'design') == ['continuous']
+        assert controller.poll() is None
     finally:
         probe.close()
 

@@ -60,7 +60,7 @@ def rerun_controller(frames: SensorFrames, model, settings: ControllerSettings,
     force = np.empty((order.size, 6))
     for k, n in enumerate(order):
         applied = frames.applied_force[n] if use_applied_force else None
-        force[k] = controller.step(frames.leg_force[n], applied)
+        force[k] = controller.step(frames.leg_force[n], applied, frames.base_accel[n])
     return RerunResult(frames.sample_index[order].copy(), frames.stamps_ns[order].copy(),
                        frames.bag_time_ns[order].copy(), force)
 

@@ -168,7 +168,8 @@ class ControllerNode(Node):
         self._rig = self._load_rig(self.get_parameter('rig_file').value)
         self._model, self._model_source = self._modes_for(
             self._rig, self.get_parameter('identification_file').value)
-        law = build_law(self._model, self._settings)         # SettingsError: refuse to start
+        self._input = self.get_parameter('input').value
+        law = self._build_law(self._model, self._settings)   # SettingsError: refuse to start
         self._controller = controller_for(law, self._settings)
         self._pending = None        # (settings, rig, model, law, source) validated, not applied
 
@@ -181,7 +182,6 @@ class ControllerNode(Node):
         self._late = 0
         self._last_command = ActuatorCommand()
         self._sample_index = 0
-        self._input = self.get_parameter('input').value
         self._use_applied_force = self.get_parameter('use_applied_force').value
         if (self._input == 'in_process') != (runtime_factory is not None):
             raise SettingsError(f"input must be 'legs' or 'frame', got {self._input!r}"
@@ -284,18 +284,32 @@ class ControllerNode(Node):
         if self._use_applied_force:
             applied = np.asarray(msg.applied_force, dtype=float)
             if not np.all(np.isfinite(applied)):     # no usable r: not a sample to run on
-                for event in events:
-                    if isinstance(event, JoinedSample):
-                        event.valid[:] = False
+                self._invalidate(events)
                 applied = None
-        self._handle(events, applied)
+        base = np.asarray(msg.base_accel, dtype=float)
+        if not np.all(np.isfinite(base)):
+            if self._controller.law.uses_base_accel:   # the law's predictor needs it
+                self._invalidate(events)
+            base = None
+        self._handle(events, applied, base)
 
-    def _handle(self, events, applied_force=None) -> None:
+    @staticmethod
+    def _invalidate(events) -> None:
+        for event in events:
+            if isinstance(event, JoinedSample):
+                event.valid[:] = False
+
+    def _handle(self, events, applied_force=None, base_accel=None) -> None:
         for event in events:
             if event is DUPLICATE:
                 self._command_pub.publish(self._last_command)
             else:
-                self._run_sample(event, applied_force)
+                self._run_sample(event, applied_force, base_accel)
+
+    def _build_law(self, model, settings):
+        """build_law for this node's input: the legs input carries no base acceleration,
+        so its discrete design predicts from the leg forces alone."""
+        return build_law(model, settings, base_accel=self._input != 'legs')
 
     def _on_rig_info(self, info: RigInfo) -> None:
         self._rig_info = info
@@ -314,7 +328,7 @@ class ControllerNode(Node):
             self._controller.restart()
         self._rig_refusal = reason
 
-    def _run_sample(self, sample: JoinedSample, applied_force=None) -> None:
+    def _run_sample(self, sample: JoinedSample, applied_force=None, base_accel=None) -> None:
         """Answer one final sample as the supervisor decides (supervisor.py)."""
         start = time.perf_counter()
         action = self._supervisor.on_sample(sample.valid)
@@ -326,7 +340,7 @@ class ControllerNode(Node):
             self._controller.restart()
             self.get_logger().info('sensors are back: control resumes, fading in')
         if action in (RUN, RESUME):
-            force = self._controller.step(sample.values, applied_force)
+            force = self._controller.step(sample.values, applied_force, base_accel)
             if not self._supervisor.check_command(force):
                 self._controller.restart()
                 force, safe = np.zeros(6), True
@@ -464,7 +478,7 @@ class ControllerNode(Node):
             if model_changes:
                 model, source = self._modes_for(rig, changes.get(
                     'identification_file', self.get_parameter('identification_file').value))
-            law = build_law(model, settings)
+            law = self._build_law(model, settings)
         except (SettingsError, RigError, IdentificationFileError, OSError,
                 ValueError) as error:
             self.get_logger().warning(f'rejected {changes}: {error}')
@@ -544,7 +558,7 @@ class ControllerNode(Node):
             validate_payload(request.mass, com, inertia, self._rig)
             rig = self._rig.with_payload(request.mass, com, inertia)
             model = mechanism_model(rig)
-            law = build_law(model, self._settings)
+            law = self._build_law(model, self._settings)
         except (RigError, SettingsError, ValueError, np.linalg.LinAlgError) as error:
             response.success = False
             response.message = f'payload rejected, old payload kept: {error}'
@@ -564,7 +578,7 @@ class ControllerNode(Node):
         try:
             rig = self._load_rig(path)
             model = mechanism_model(rig)
-            law = build_law(model, self._settings)
+            law = self._build_law(model, self._settings)
         except (RigError, SettingsError, OSError, ValueError) as error:
             response.success = False
             response.message = f'rig not reloaded, old model kept: {error}'
@@ -633,7 +647,7 @@ class ControllerNode(Node):
                                           f'needs {needed:.2f} s for band {band} Hz')
             force = identification_excitation(s.sample_rate_hz, duration, peak, band,
                                               peak_fraction=1.0, seed=self._sample_index)
-            off = build_law(self._model, s.replace(mode='off'))
+            off = self._build_law(self._model, s.replace(mode='off'))
         except (IdentificationError, SettingsError) as error:
             response.success, response.state = False, 'refused'
             response.message = f'identification not started: {error}'
@@ -667,7 +681,7 @@ class ControllerNode(Node):
         if run.finished:
             if run.state != 'applied':               # back to the law the node had
                 self._install(self._settings, self._rig, self._model,
-                              build_law(self._model, self._settings), self._model_source,
+                              self._build_law(self._model, self._settings), self._model_source,
                               restart=True)
             # (rclpy refuses one call site logging at two severities: two calls)
             if run.state == 'refused':
@@ -690,7 +704,7 @@ class ControllerNode(Node):
             validate_payload(payload.mass, payload.center_of_mass, payload.inertia, self._rig)
             rig = self._rig.with_payload(payload.mass, payload.center_of_mass, payload.inertia)
             model = mechanism_model(rig)
-            law = build_law(model, self._settings)
+            law = self._build_law(model, self._settings)
         except (RigError, SettingsError, ValueError, np.linalg.LinAlgError) as error:
             run.refuse(f'payload rejected, old payload kept: {error}')
             return

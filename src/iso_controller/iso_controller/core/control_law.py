@@ -248,13 +248,24 @@ class ControlLaw:
 
 @dataclasses.dataclass(frozen=True)
 class DiscreteLaw:
-    """x[n+1] = a x[n] + b r[n];  f[n] = c x[n] + d r[n]: the law as the loop runs it."""
+    """x[n+1] = a x[n] + B u[n];  f[n] = c x[n] + D u[n]: the law as the loop runs it.
+
+    The input u is r[n] (6, N), then, where the law has them, the base plate's six-axis
+    acceleration a_b[n] (b_base, d_base: SensorFrame.base_accel, m/s^2 and rad/s^2, the
+    interval mean) and the force command sent at the previous sample f_sent[n-1] (b_sent,
+    d_sent, N: after the force limit, a fade or ramp, an injection). The discrete design's
+    predictors need them: the base acceleration to predict the passive force, the sent
+    commands to drive their model of the mechanism with what the actuators really got."""
 
     a: np.ndarray
     b: np.ndarray
     c: np.ndarray
     d: np.ndarray
     sample_rate_hz: float
+    b_base: np.ndarray | None = None
+    d_base: np.ndarray | None = None
+    b_sent: np.ndarray | None = None
+    d_sent: np.ndarray | None = None
 
     @classmethod
     def off(cls, sample_rate_hz: float):
@@ -265,16 +276,55 @@ class DiscreteLaw:
     def states(self) -> int:
         return self.a.shape[0]
 
+    @property
+    def uses_base_accel(self) -> bool:
+        """True when the law takes the base acceleration beside r."""
+        return self.b_base is not None
+
+    @property
+    def uses_sent_command(self) -> bool:
+        """True when the law takes the previous sample's sent command."""
+        return self.b_sent is not None
+
+    @property
+    def inputs(self) -> int:
+        """Width of the law's input u."""
+        return 6 * (1 + self.uses_base_accel + self.uses_sent_command)
+
+    def input_matrices(self):
+        """(B, D) for the input u = [r, a_b (if used), f_sent[n-1] (if used)]."""
+        bs, ds = [self.b], [self.d]
+        if self.uses_base_accel:
+            bs.append(self.b_base)
+            ds.append(self.d_base)
+        if self.uses_sent_command:
+            bs.append(self.b_sent)
+            ds.append(self.d_sent)
+        return np.hstack(bs), np.hstack(ds)
+
     def step_matrix(self) -> np.ndarray:
-        """[[a, b], [c, d]]: one product gives the next state and the output."""
-        return np.block([[self.a, self.b], [self.c, self.d]])
+        """[[a, B], [c, D]]: one product gives the next state and the output."""
+        b, d = self.input_matrices()
+        return np.block([[self.a, b], [self.c, d]])
 
     def response(self, z) -> np.ndarray:
-        """Transfer matrix c (zI - a)^-1 b + d at z, shape z.shape + (6, 6)."""
+        """Transfer matrix from r to f at z, shape z.shape + (6, 6): c (zI - a)^-1 b + d,
+        with the law's own output as its sent command where it takes one (no limit, no
+        fade), and no base acceleration."""
         z = np.asarray(z, dtype=complex)
         n = self.states
         out = np.empty(z.shape + (6, 6), dtype=complex)
         for index, zk in np.ndenumerate(z):
-            out[index] = self.d if n == 0 else (
-                self.c @ np.linalg.solve(zk * np.eye(n) - self.a, self.b) + self.d)
+            if n == 0:
+                out[index] = self.d
+                continue
+            resolvent = np.linalg.solve(zk * np.eye(n) - self.a,
+                                        np.hstack([self.b] + ([self.b_sent]
+                                                              if self.uses_sent_command
+                                                              else [])))
+            from_r = self.c @ resolvent[:, :6] + self.d
+            if self.uses_sent_command:
+                from_sent = (self.c @ resolvent[:, 6:] + self.d_sent) / zk
+                from_r = np.linalg.solve(np.eye(6) - from_sent, from_r)
+            out[index] = from_r
         return out

@@ -47,7 +47,7 @@ class DiscreteController:
 
     def __init__(self, law: DiscreteLaw, loop_delay_samples: int = 0,
                  delay_compensation: bool = True, force_limit: float | None = None,
-                 blend_time_s: float = 0.02, history_s: float = 5.0):
+                 blend_time_s: float = 0.02, history_s: float = 10.0):
         if int(loop_delay_samples) != loop_delay_samples or loop_delay_samples < 0:
             raise ValueError(f'loop_delay_samples must be a whole number >= 0, '
                              f'got {loop_delay_samples}')
@@ -57,7 +57,10 @@ class DiscreteController:
         self.delay_compensation = bool(delay_compensation)
         self.force_limit = force_limit
         self.blend_time_s = float(blend_time_s)
-        self._history = np.zeros((max(1, int(math.ceil(history_s * law.sample_rate_hz))), 6))
+        # Per sample every input a law may take: r_hat (6), the base acceleration (6; 0 if
+        # not given), the command sent at the sample before (6), so that a new law is
+        # replayed on what it will see whichever of them it takes (_HISTORY_COLUMNS).
+        self._history = np.zeros((max(1, int(math.ceil(history_s * law.sample_rate_hz))), 18))
         self._set_law(law)
         self._injection = None
         self.injection_interrupted = False
@@ -81,6 +84,8 @@ class DiscreteController:
         self._law = law
         self._n = law.states
         self._step_matrix = law.step_matrix()
+        self._takes_base = law.uses_base_accel
+        self._columns = _input_columns(law)
 
     def reset(self) -> None:
         """Forget all state: zero filter states, no command history, no fade in progress.
@@ -146,7 +151,7 @@ class DiscreteController:
         return record.applied, record.sensed
 
     # -- the loop -------------------------------------------------------------------------
-    def step(self, sensor_force, applied_force=None) -> np.ndarray:
+    def step(self, sensor_force, applied_force=None, base_accel=None) -> np.ndarray:
         """One sample: the six leg sensor forces (N) in, the six commanded forces (N) out.
 
         The passive leg force r = f_applied - f_s (eq. 1) needs the force the actuators held
@@ -156,8 +161,14 @@ class DiscreteController:
         applied_force) gives it here instead, so that a late, missed or saturated command
         does not corrupt r.
 
+        base_accel: the base plate's six-axis acceleration at this sample (SensorFrame's
+        base_accel, m/s^2 and rad/s^2), which a law with an accelerometer-aided predictor
+        needs (DiscreteLaw.uses_base_accel); recorded for a later law change otherwise.
+
         Raises:
-            ValueError: a sensor or applied force is NaN or infinite (nothing is changed).
+            ValueError: a sensor or applied force or the base acceleration is NaN or
+                infinite, or the law needs the base acceleration and none is given
+                (nothing is changed).
         """
         sensor_force = np.asarray(sensor_force, dtype=float)
         # One reduction per check: a sum is NaN or infinite exactly when an entry is (or in
@@ -170,6 +181,13 @@ class DiscreteController:
             applied_force = np.asarray(applied_force, dtype=float)
             if not math.isfinite(applied_force.sum()):
                 raise ValueError('applied force is NaN or infinite')
+        if base_accel is not None:
+            base_accel = np.asarray(base_accel, dtype=float)
+            if not math.isfinite(base_accel.sum()):
+                raise ValueError('base acceleration is NaN or infinite')
+        elif self._takes_base:
+            raise ValueError('this law feeds the base acceleration forward (the discrete '
+                             "design's predictor) and none was given")
         r = applied_force - sensor_force
         injection, slot = self._injection, -1
         if injection is not None and not injection.done:
@@ -178,11 +196,14 @@ class DiscreteController:
         r_prev = r if self._r_prev is None else self._r_prev
         self._r_prev = r
         r_hat = r + self.extrapolation * (r - r_prev)
-        self._history[self._samples % self._history.shape[0]] = r_hat
+        row = self._history[self._samples % self._history.shape[0]]
+        row[:6] = r_hat
+        row[6:12] = 0.0 if base_accel is None else base_accel
+        row[12:] = self._commands[0]                 # what was sent at the last sample
         self._samples += 1
         if self._ramp == 0.0 and not r_hat.any():
             self._ramp = None        # starting at rest: the law's output is 0, nothing to ramp
-        out = self._step_matrix @ np.concatenate([self._x, r_hat])
+        out = self._step_matrix @ np.concatenate([self._x, row[self._columns]])
         self._x = out[:self._n]
         command = out[self._n:]
         self._last_output = command
@@ -220,8 +241,10 @@ class DiscreteController:
     def set_state(self, law_state, commands, r_prev, inputs=None) -> None:
         """Continue from a state computed elsewhere (the lifted simulator): the law's state,
         the command pipeline (newest first, loop_delay_samples + 1 rows), the last r and
-        optionally the extrapolated inputs r_hat of the samples run meanwhile (oldest first;
-        kept as the history a later law change replays)."""
+        optionally the inputs of the samples run meanwhile (oldest first; kept as the
+        history a later law change replays): r_hat (N, 6), or r_hat, the base
+        acceleration and the command sent at the sample before (N, 18), as ClosedLoop's
+        outputs give them."""
         commands = np.asarray(commands, dtype=float)
         if commands.shape != (self.loop_delay_samples + 1, 6):
             raise ValueError(f'commands must have shape ({self.loop_delay_samples + 1}, 6), '
@@ -232,6 +255,8 @@ class DiscreteController:
         self._r_prev = None if r_prev is None else np.array(r_prev, dtype=float)
         if inputs is not None:
             inputs = np.asarray(inputs, dtype=float)
+            if inputs.shape[1] == 6:
+                inputs = np.hstack([inputs, np.zeros((inputs.shape[0], 12))])
             size = self._history.shape[0]
             recent = inputs[-size:]
             slots = (self._samples + np.arange(inputs.shape[0] - recent.shape[0],
@@ -242,7 +267,9 @@ class DiscreteController:
     # -- law changes ------------------------------------------------------------------------
     def _ordered_history(self, end_sample: int | None = None, margin: int = 0,
                          last: int | None = None) -> np.ndarray:
-        """Inputs r_hat of the samples before end_sample (default: all run), oldest first;
+        """Inputs [r_hat, base acceleration, sent command] (18 columns) of the samples
+        before end_sample
+        (default: all run), oldest first;
         margin rows at the old end are left out (they may be overwritten meanwhile); at
         most the `last` newest rows when given."""
         size = self._history.shape[0]
@@ -251,13 +278,13 @@ class DiscreteController:
         if last is not None:
             count = min(count, last)
         if count == 0:
-            return np.zeros((0, 6))
+            return np.zeros((0, 18))
         idx = np.arange(end_sample - count, end_sample) % size
         return self._history[idx]
 
     def input_history(self) -> np.ndarray:
         """The recorded inputs r_hat (oldest first, at most history_s of them), (N, 6) N."""
-        return self._ordered_history().copy()
+        return self._ordered_history()[:, :6].copy()
 
     def switch_law(self, law: DiscreteLaw, law_state=None) -> None:
         """Change the law abruptly, its state set to law_state (zero by default): no
@@ -289,8 +316,10 @@ class DiscreteController:
         forget that start as e^(-t/tau). 1 s suits the continuous design and the baseline
         (measured bumpless in test_nodes_closed_loop; a 5 s replay made the switch to the
         decentralized baseline step twice as much as the law itself does); the discrete
-        design's predictor turns the 15 % its 1 Hz high-pass keeps after 1 s into a visible
-        bump at 1 kHz, and needs 5 s (settings.replay_seconds)."""
+        design needs 10 s (settings.replay_seconds): its predictors' model of each mode
+        forgets a start at the mode's own passive decay (1.15/s for the default rig's 42 Hz
+        modes), and 5 s left a bump 1.6x the law's own steps at 1 kHz with one extra
+        sample (10 s: 1.0x)."""
         if law.sample_rate_hz != self._law.sample_rate_hz:
             raise ValueError('a new law must keep the sample rate; rebuild the controller')
         end = self._samples
@@ -298,9 +327,11 @@ class DiscreteController:
         margin = min(1000, self._history.shape[0] // 2) if concurrent else 0
         new = self._extrapolation_for(delay_compensation)
         rows = max(1, int(round(replay_s * self._law.sample_rate_hz)))
-        history = reextrapolate(self._ordered_history(end, margin=margin, last=rows),
-                                self.extrapolation, new)
-        state = final_state(law.a, law.b, history[:-1], np.zeros(law.states))
+        history = _reextrapolated(self._ordered_history(end, margin=margin, last=rows),
+                                  self.extrapolation, new)
+        b, _ = law.input_matrices()
+        state = final_state(law.a, b, history[:-1, _input_columns(law)],
+                            np.zeros(law.states))
         return PreparedSwap(law, state, max(0, end - 1), delay_compensation)
 
     def commit_swap(self, prepared: 'PreparedSwap') -> None:
@@ -318,14 +349,16 @@ class DiscreteController:
         rows = self._ordered_history(last=catch_up)
         if new != self.extrapolation:
             # The conversion recovers r recursively: start it some rows earlier.
-            rows = reextrapolate(self._ordered_history(last=catch_up + _REEXTRAPOLATION_LEAD),
-                                 self.extrapolation, new)[-catch_up:] if catch_up else rows
+            rows = _reextrapolated(
+                self._ordered_history(last=catch_up + _REEXTRAPOLATION_LEAD),
+                self.extrapolation, new)[-catch_up:] if catch_up else rows
         if prepared.delay_compensation is not None:
             self.delay_compensation = bool(prepared.delay_compensation)
         state, new_output = prepared.state, np.zeros(6)
-        for r_hat in rows:
-            new_output = law.c @ state + law.d @ r_hat
-            state = law.a @ state + law.b @ r_hat
+        b, d = law.input_matrices()
+        for row in rows[:, _input_columns(law)]:
+            new_output = law.c @ state + d @ row
+            state = law.a @ state + b @ row
         old_output = self._last_output + (0.0 if self._offset is None else self._offset
                                           / self._fade)
         self._set_law(law)
@@ -353,6 +386,25 @@ class DiscreteController:
 #: Rows a re-extrapolation starts early: the recovery of r from r_hat forgets its unknown
 #: start as (a / (1 + a))^n, below 1e-14 after 64 rows for a loop delay up to 2 samples.
 _REEXTRAPOLATION_LEAD = 64
+
+
+def _input_columns(law: DiscreteLaw) -> np.ndarray:
+    """The history columns (r_hat 0-5, base acceleration 6-11, sent command 12-17) that
+    make the law's input, in its order (DiscreteLaw.input_matrices)."""
+    columns = [np.arange(6)]
+    if law.uses_base_accel:
+        columns.append(np.arange(6, 12))
+    if law.uses_sent_command:
+        columns.append(np.arange(12, 18))
+    return np.concatenate(columns)
+
+
+def _reextrapolated(rows: np.ndarray, old: float, new: float) -> np.ndarray:
+    """History rows [r_hat, base acceleration, sent command] with r_hat re-extrapolated
+    (reextrapolate)."""
+    if old == new or rows.shape[0] == 0:
+        return rows
+    return np.hstack([reextrapolate(rows[:, :6], old, new), rows[:, 6:]])
 
 
 def reextrapolate(r_hat: np.ndarray, old: float, new: float) -> np.ndarray:

@@ -56,7 +56,8 @@ from .plant import DiscretePlant
 from .simulate import ClosedLoop
 
 __all__ = ['BAND_HZ', 'FIT_BAND_HZ', 'IDENTIFICATION_BAND_HZ', 'PREDICTOR_TAPS',
-           'STABILITY_DECAY_RATE', 'TOLERANCE', 'SPREAD_TOLERANCE', 'DesignRefused',
+           'STABILITY_DECAY_RATE', 'TOLERANCE', 'SPREAD_TOLERANCE', 'BASE_TAPS',
+           'BASE_PREDICTION_TAPS', 'DesignRefused',
            'DiscreteDesign', 'ModeDesign', 'PREDICTION_TAPS', 'Predictor', 'best_corner_hz',
            'default_filters',
            'LimitPoint', 'design_discrete', 'limit_point', 'mode_loop_coefficients',
@@ -91,6 +92,11 @@ _PART_WEIGHTS = (1.0, 0.3)
 #: Rounds of E_d and design part fitted in turn, and the refit's F - E weight.
 _ALTERNATIONS = 5
 _PART_TIE = 0.01
+#: The accelerometer-aided predictor: taps of its E_d on r_d and of G_a on the measured
+#: base acceleration, and its weights above the band (towards the ideal predictor).
+BASE_PREDICTION_TAPS = 4
+BASE_TAPS = 5
+_BASE_WEIGHTS = (1.0, 0.3, 0.1, 0.03)
 
 
 class DesignRefused(DesignError):
@@ -156,6 +162,20 @@ def mode_loop_coefficients(omega: float, c_over_k: float, sample_rate_hz: float,
     return t_open, beta, g @ c
 
 
+def _base_ratio(omega: float, c_over_k: float, sample_rate_hz: float, frequencies_hz):
+    """A_m / R_d of one mode at frequencies_hz: the measured base acceleration (the interval
+    mean of a base acceleration linear between samples, (1 + z^-1) / 2 at the sample
+    instants, as simulate.ClosedLoop and the rig's accelerometers read it) per unit of the
+    r/k the base motion drives in the open mode (no command)."""
+    a, b_a, phi, _ = _mode_plant(omega, c_over_k, sample_rate_hz)
+    w = 2.0 * np.pi * np.asarray(frequencies_hz, dtype=float)
+    z = np.exp(1j * w / sample_rate_hz)
+    eye = np.eye(2)
+    m0 = z[:, None, None] * eye - phi
+    x_open = _solve2(m0, _solve2(1j * w[:, None, None] * eye - a, m0 @ b_a))
+    return 0.5 * (1.0 + 1.0 / z) / (x_open @ np.array([1.0, c_over_k]))
+
+
 def _block_response(block, z):
     """c (zI - a)^-1 b + d of a SISO state-space block at z (F,)."""
     a, b, c, d = block
@@ -180,6 +200,13 @@ class Predictor:
     gamma_u: np.ndarray          # its held-force input (2,), force in units of k
     c_over_k: float              # r/k = xi + (c/k) xi_d
     loop_delay_samples: int      # D >= 1, whole samples beyond the hold
+    #: G_a: coefficients of z^0, z^-1, ... on the mode's measured base acceleration
+    #: (r/k per m/s^2 of d_Phi_dd, the interval mean); empty: r_d extrapolated alone.
+    base_taps: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
+
+    @property
+    def uses_base_accel(self) -> bool:
+        return self.base_taps.size > 0
 
     def plant(self, z) -> np.ndarray:
         """P(z): held modal force to modal r (both in units of k) at z (F,)."""
@@ -190,6 +217,14 @@ class Predictor:
 
     def extrapolation(self, z) -> np.ndarray:
         return np.stack([z ** -k for k in range(self.taps.size)], 1) @ self.taps
+
+    def prediction(self, z, base_ratio) -> np.ndarray:
+        """The predictor's v / r_d at z: E_d + G_a A_m / R_d, base_ratio = A_m / R_d the
+        measured base acceleration per unit r_d of the open mode (_base_ratio)."""
+        if not self.uses_base_accel:
+            return self.extrapolation(z)
+        lags = np.stack([z ** -k for k in range(self.base_taps.size)], 1)
+        return self.extrapolation(z) + (lags @ self.base_taps) * base_ratio
 
 
 @dataclasses.dataclass(frozen=True)
@@ -219,6 +254,19 @@ class ModeDesign:
         e_d = self.predictor.extrapolation(z)
         delay = self.predictor.loop_delay_samples
         return k * e_d / (1.0 - z ** -delay * k * self.predictor.plant(z) * (z - e_d))
+
+    def transmissibility(self, h, z, loop, base_ratio, delay) -> np.ndarray:
+        """T of this mode's sampled loop at z (loop: mode_loop_coefficients; base_ratio:
+        _base_ratio). Without base taps T is a function of K (response); with them the
+        feedforward adds beta S G_a A_m / R_d: T = T_open + S (E_d + G_a A_m / R_d),
+        S = beta z^-D K0 / (1 - z^-(D-1) K0 P), K0 the design part."""
+        if self.predictor is None or not self.predictor.uses_base_accel:
+            return _closed(loop, z ** -delay * self.response(h, z))
+        t_open, beta, plant = loop
+        lags = np.stack([z ** -k for k in range(self.e_taps.size)], 1)
+        k0 = lags @ self.e_taps - h * (lags @ self.f_taps)
+        feedback = beta * z ** -delay * k0 / (1.0 - z ** -(delay - 1) * k0 * plant)
+        return t_open + feedback * self.predictor.prediction(z, base_ratio)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -255,20 +303,39 @@ class DiscreteDesign:
         return self.realised
 
 
-def _realise(law: ControlLaw, h_blocks, modes, sample_rate_hz: float) -> DiscreteLaw:
+def _realise(law: ControlLaw, model: MechanismModel, h_blocks, modes,
+             sample_rate_hz: float) -> DiscreteLaw:
+    """f = Psi K Psi^-1 r. Where a mode has a predictor the law also takes the sent
+    command, Psi^-1 f_sent in modal coordinates, and, where a predictor takes the base
+    acceleration, its modal part d_Phi_dd = Phi^T M T a_b (the mode equation's base term,
+    docs/control_law.md) scaled by the leg stiffness k (the per-mode design works in r/k)."""
     blocks = [_mode_controller(h, mode) for h, mode in zip(h_blocks, modes)]
     a = scipy.linalg.block_diag(*[blk[0] for blk in blocks])
-    b = scipy.linalg.block_diag(*[blk[1] for blk in blocks])
+    b = scipy.linalg.block_diag(*[blk[1][:, :1] for blk in blocks])
     c = scipy.linalg.block_diag(*[blk[2] for blk in blocks])
     d = np.diag([blk[3][0, 0] for blk in blocks])
-    return DiscreteLaw(a=a, b=b @ law.psi_inv, c=law.psi @ c, d=law.psi @ d @ law.psi_inv,
-                       sample_rate_hz=sample_rate_hz)
+    result = dict(a=a, b=b @ law.psi_inv, c=law.psi @ c, d=law.psi @ d @ law.psi_inv,
+                  sample_rate_hz=sample_rate_hz)
+    if any(m.predictor is not None and m.predictor.uses_base_accel for m in modes):
+        modal_base = model.rig.stiffness * (model.Phi.T @ model.M @ model.T)
+        b_a = scipy.linalg.block_diag(*[blk[1][:, 1:2] for blk in blocks])
+        d_a = np.diag([blk[3][0, 1] for blk in blocks])
+        result.update(b_base=b_a @ modal_base, d_base=law.psi @ d_a @ modal_base)
+    if any(m.predictor is not None for m in modes):
+        b_s = scipy.linalg.block_diag(*[blk[1][:, 2:] for blk in blocks])
+        d_s = np.diag([blk[3][0, 2] for blk in blocks])
+        result.update(b_sent=b_s @ law.psi_inv, d_sent=law.psi @ d_s @ law.psi_inv)
+    return DiscreteLaw(**result)
 
 
 def _mode_controller(h_block, mode: ModeDesign):
-    """(A, B, C, D) of one mode's controller, modal r in, modal u out."""
-    block = _design_part(h_block, mode)
-    return block if mode.predictor is None else _with_predictor(block, mode.predictor)
+    """(A, B, C, D) of one mode's controller: inputs modal r, the mode's measured base
+    acceleration and its command sent at the sample before (B (n, 3), D (1, 3); the last
+    two columns 0 without a predictor), modal u out."""
+    a, b, c, d = _design_part(h_block, mode)
+    if mode.predictor is None:
+        return a, np.hstack([b, np.zeros((b.shape[0], 2))]), c, np.hstack([d, np.zeros((1, 2))])
+    return _with_predictor((a, b, c, d), mode.predictor)
 
 
 def _design_part(h_block, mode: ModeDesign):
@@ -289,42 +356,61 @@ def _design_part(h_block, mode: ModeDesign):
 
 
 def _with_predictor(block, predictor: Predictor):
-    """(A, B, C, D) of the design part `block` fed by the predictor, r in, command c out.
+    """(A, B, C, D) of the design part `block` fed by the predictor; inputs r, the mode's
+    measured base acceleration a_m and the mode's command sent at the sample before
+    c[n-1] (the model is driven by what was sent: a force limit, a fade or an injection
+    then leave no error in the prediction), command c out.
 
-    States [design part (n0), model x^ (2), commands c[n-1] .. c[n-D], r_d[n-1] ..]:
+    States [design part (n0), model x^ (2), sent commands c[n-2] .. c[n-D], r_d[n-1] ..,
+    a_m[n-1] ..]:
         x^[n+1] = Phi x^[n] + gamma_u c[n-D],   y[n] = c_r x^[n]   (y = z^-D P c)
-        r_d[n] = r[n] - y[n],   v[n] = sum_k e_k r_d[n-k] + y[n+1],   c[n] = K0 v[n]."""
+        r_d[n] = r[n] - y[n],
+        v[n] = sum_k e_k r_d[n-k] + sum_k g_k a_m[n-k] + y[n+1],   c[n] = K0 v[n]."""
     a0, b0, c0, d0 = block
     n0, delay, taps = a0.shape[0], predictor.loop_delay_samples, predictor.taps
+    base_taps = predictor.base_taps
     model = slice(n0, n0 + 2)
-    first_command, oldest_command = n0 + 2, n0 + 1 + delay          # c[n-1], c[n-D]
-    first_residual = n0 + 2 + delay                                 # r_d[n-1]
-    n = first_residual + taps.size - 1
+    first_sent = n0 + 2                                             # c[n-2]
+    first_residual = first_sent + delay - 1                         # r_d[n-1]
+    first_base = first_residual + taps.size - 1                     # a_m[n-1]
+    n = first_base + max(0, base_taps.size - 1)
     c_r = np.array([1.0, predictor.c_over_k])
-    # v = v_state @ s + taps[0] r, with y[n+1] = c_r (Phi x^ + gamma_u c[n-D]).
+    # v = v_state @ s + v_input @ [r, a_m, c[n-1]], y[n+1] = c_r (Phi x^ + gamma_u c[n-D]).
     v_state = np.zeros(n)
+    v_input = np.array([taps[0], base_taps[0] if base_taps.size else 0.0, 0.0])
     v_state[model] = c_r @ predictor.phi - taps[0] * c_r
-    v_state[oldest_command] += c_r @ predictor.gamma_u
-    v_state[first_residual:] = taps[1:]
+    if delay == 1:
+        v_input[2] = c_r @ predictor.gamma_u
+    else:
+        v_state[first_residual - 1] = c_r @ predictor.gamma_u       # c[n-D]
+    v_state[first_residual:first_base] = taps[1:]
+    v_state[first_base:] = base_taps[1:]
     out_c = d0[0, 0] * v_state
     out_c[:n0] += c0[0]
-    out_d = d0[0, 0] * taps[0]
+    out_d = d0[0, 0] * v_input
     a = np.zeros((n, n))
-    b = np.zeros(n)
+    b = np.zeros((n, 3))
     a[:n0] = b0 @ v_state[None, :]
     a[:n0, :n0] += a0
-    b[:n0] = b0[:, 0] * taps[0]
+    b[:n0] = b0 @ v_input[None, :]
     a[model, model] = predictor.phi
-    a[model, oldest_command] = predictor.gamma_u
-    a[first_command], b[first_command] = out_c, out_d     # c[n] enters the command line
-    for k in range(first_command + 1, oldest_command + 1):
-        a[k, k - 1] = 1.0
+    if delay == 1:
+        b[model, 2] = predictor.gamma_u
+    else:
+        a[model, first_residual - 1] = predictor.gamma_u
+        b[first_sent, 2] = 1.0                             # c[n-1] enters the sent line
+        for k in range(first_sent + 1, first_residual):
+            a[k, k - 1] = 1.0
     if taps.size > 1:
         a[first_residual, model] = -c_r                    # r_d[n] = r[n] - y[n]
-        b[first_residual] = 1.0
-        for k in range(first_residual + 1, n):
+        b[first_residual, 0] = 1.0
+        for k in range(first_residual + 1, first_base):
             a[k, k - 1] = 1.0
-    return a, b[:, None], out_c[None, :], np.array([[out_d]])
+    if base_taps.size > 1:
+        b[first_base, 1] = 1.0                             # a_m[n] enters its line
+        for k in range(first_base + 1, n):
+            a[k, k - 1] = 1.0
+    return a, b, out_c[None, :], out_d[None, :]
 
 
 def _mode_radius(h_block, mode: ModeDesign, omega, c_over_k, fs, delay) -> float:
@@ -332,17 +418,24 @@ def _mode_radius(h_block, mode: ModeDesign, omega, c_over_k, fs, delay) -> float
     controller (_mode_controller), the command pipeline (delay samples)."""
     _, _, phi, gamma_u = _mode_plant(omega, c_over_k, fs)
     a_k, b_k, c_k, d_k = _mode_controller(h_block, mode)
+    # The base acceleration is the disturbance, outside the loop: r and the sent command
+    # (the pipeline's c[n-1]) close it.
+    (b_k, b_sent), (d_k, d_sent) = (b_k[:, :1], b_k[:, 2:]), (d_k[:, :1], d_k[:, 2:])
     c_r = np.array([[1.0, c_over_k]])
     n_k = a_k.shape[0]
     n = 2 + n_k + delay
     a = np.zeros((n, n))
     # State [xi, xi_d, controller, commands c[n-1] .. c[n-delay]], the loop of ClosedLoop.
     command_row = np.hstack([d_k @ c_r, c_k, np.zeros((1, delay))])
+    if delay:
+        command_row[0, 2 + n_k] += d_sent[0, 0]
     applied = command_row if delay == 0 else np.eye(1, n, n - 1)
     a[:2] = gamma_u[:, None] @ applied
     a[:2, :2] += phi
     a[2:2 + n_k, :2] = b_k @ c_r
     a[2:2 + n_k, 2:2 + n_k] = a_k
+    if delay:
+        a[2:2 + n_k, 2 + n_k] = b_sent[:, 0]
     if delay:
         a[2 + n_k] = command_row
         a[3 + n_k:, 2 + n_k:n - 1] = np.eye(delay - 1)
@@ -545,12 +638,65 @@ def _predicted_design(h_block, omega, c_over_k, fs, delay, f, z, target, loop, h
     return best
 
 
+def _base_predicted_design(h_block, omega, c_over_k, fs, delay, f, z, target, loop, t_ref,
+                           start: ModeDesign):
+    """The design for delay - 1 (start, kept) fed by an accelerometer-aided Predictor; None
+    when no candidate passes the mode's checks.
+
+    r_d, the part of r the base motion drives, is the open mode's response to the base
+    acceleration: with the measured base acceleration a_m beside r_d, a few taps of each
+    reconstruct the mode's state and so r_d one sample ahead, up to the base acceleration
+    over the coming sample, which is smooth in the band. T = T_open + S (E_d + G_a A_m /
+    R_d) is linear in the free taps of both (E_d(1) = 1 and G_a(1) = 0: the static
+    prediction stays exact and a constant accelerometer offset does nothing); they are one
+    weighted least-squares fit, relative error in the band and the ideal prediction (E_d =
+    z) above it with weight w against max(1, |T_reference|), w lowered step by step until
+    the band is within AIM. The base acceleration is outside the loop, so the poles are the
+    start's loop's and the model copy's."""
+    _, _, phi, gamma_u = _mode_plant(omega, c_over_k, fs)
+    t_open, beta, plant = loop
+    band = f <= FIT_BAND_HZ[1]
+    base_ratio = _base_ratio(omega, c_over_k, fs, f)
+    lags = _part_lags(z)
+    h = _block_response(h_block, z)
+    k0 = _part_response(lags, h, start.e_taps[1:], start.f_taps[1:])
+    feedback = beta * z ** -delay * k0 / (1.0 - z ** -(delay - 1) * k0 * plant)
+    e_lags = np.stack([z ** -k - 1.0 for k in range(1, BASE_PREDICTION_TAPS)], 1)
+    g_lags = np.stack([1.0 - z ** -k for k in range(1, BASE_TAPS)], 1) * base_ratio[:, None]
+    basis = np.hstack([e_lags, g_lags])
+    norms = np.linalg.norm(basis, axis=0)          # the G_a taps are ~1e-6: scale them
+    rows = feedback[:, None] * basis / norms
+    rhs = feedback * (z - 1.0)                     # the ideal T minus T with E_d = 1
+    wanted = np.where(band, target - t_open - feedback, rhs)
+    best = None
+    for weight in _BASE_WEIGHTS:
+        scale = np.where(band, 1.0 / np.abs(target), weight / np.maximum(1.0, np.abs(t_ref)))
+        fit = np.linalg.lstsq(np.vstack([(rows * scale[:, None]).real,
+                                         (rows * scale[:, None]).imag]),
+                              np.concatenate([(wanted * scale).real, (wanted * scale).imag]),
+                              rcond=None)[0] / norms
+        d_fit, g_fit = fit[:e_lags.shape[1]], fit[e_lags.shape[1]:]
+        predictor = Predictor(taps=np.r_[1.0 - d_fit.sum(), d_fit], phi=phi, gamma_u=gamma_u,
+                              c_over_k=c_over_k, loop_delay_samples=delay,
+                              base_taps=np.r_[g_fit.sum(), -g_fit])
+        t = t_open + feedback * (1.0 + basis @ fit)
+        mode = _judged(start.e_taps[1:], start.f_taps[1:], t, target, t_ref, f, weight, 0.0,
+                       predictor)
+        if (best is None or mode.band_error < best.band_error) and \
+                _passes(h_block, mode, omega, c_over_k, fs, delay):
+            best = mode
+            if best.band_error <= AIM:
+                break
+    return best
+
+
 def _design_mode(law, i, h_block, omega, c_over_k, fs, delay, reference_delays,
-                 f) -> ModeDesign:
+                 f, base_accel: bool) -> ModeDesign:
     """One mode's design: K = E - H_i F for this delay, or, when that misses AIM and there
-    is a loop delay, the design for one sample less fed by a predictor, whichever passes
-    the mode's checks with the smaller band error. reference_delays: the reference's loop
-    delay for this delay and for one less (reference_loop_delay)."""
+    is a loop delay, the design for one sample less fed by a predictor (accelerometer-aided
+    when base_accel, else on r alone), whichever passes the mode's checks with the smaller
+    band error. reference_delays: the reference's loop delay for this delay and for one
+    less (reference_loop_delay)."""
     z = np.exp(2j * np.pi * f / fs)
     target = _continuous_mode(law, i, omega, c_over_k, f)
     h = _block_response(h_block, z)
@@ -563,8 +709,16 @@ def _design_mode(law, i, h_block, omega, c_over_k, fs, delay, reference_delays,
     # The start: the direct design for one sample less, fitted in its own loop.
     start, _ = _direct_design(h_block, omega, c_over_k, fs, delay - 1, f, z, target, loop, h,
                               _today_response(loop, h, z, reference_delays[1]))
-    predicted = _predicted_design(h_block, omega, c_over_k, fs, delay, f, z, target, loop,
+    predicted = None
+    if base_accel:
+        predicted = _base_predicted_design(h_block, omega, c_over_k, fs, delay, f, z, target,
+                                           loop, t_ref, start)
+    if predicted is None or predicted.band_error > AIM:
+        alone = _predicted_design(h_block, omega, c_over_k, fs, delay, f, z, target, loop,
                                   h, t_ref, start)
+        if predicted is None or (alone is not None
+                                 and alone.band_error < predicted.band_error):
+            predicted = alone
     if predicted is not None and (not direct_passes
                                   or predicted.band_error < direct.band_error):
         return predicted
@@ -578,9 +732,10 @@ def _identify(law, h_blocks, modes, model, fs, delay) -> dict:
     loop_filter = filter_response(law.filters, 2j * np.pi * f)
     found = {'eta': [], 'corner_hz': [], 'zeta': []}
     for i, mode in enumerate(modes):
-        k = mode.response(_block_response(h_blocks[i], z), z)
-        t = _closed(mode_loop_coefficients(model.omega[i], model.c_over_k, fs, f),
-                    z ** -delay * k)
+        omega = float(model.omega[i])
+        t = mode.transmissibility(_block_response(h_blocks[i], z), z,
+                                  mode_loop_coefficients(omega, model.c_over_k, fs, f),
+                                  _base_ratio(omega, model.c_over_k, fs, f), delay)
         ident = identify_mode(f, t, model.omega[i], model.c_over_k, loop_filter,
                               band_hz=IDENTIFICATION_BAND_HZ)
         found['eta'].append(ident.eta)
@@ -589,7 +744,7 @@ def _identify(law, h_blocks, modes, model, fs, delay) -> dict:
     return {name: np.array(values) for name, values in found.items()}
 
 
-def _check(model, law, fs, delay):
+def _check(model, law, fs, delay, base_accel=True):
     """The design and the reason it fails (None when it passes)."""
     if not (math.isfinite(fs) and fs > 0):
         raise DesignError(f'sample rate must be positive, got {fs}')
@@ -606,10 +761,10 @@ def _check(model, law, fs, delay):
         key = round(float(omega), 6)
         if key not in shared:
             shared[key] = _design_mode(law, i, h_blocks[i], float(omega), model.c_over_k,
-                                       fs, delay, reference_delays, f)
+                                       fs, delay, reference_delays, f, base_accel)
         modes.append(shared[key])
     modes = tuple(modes)
-    realised = _realise(law, h_blocks, modes, fs)
+    realised = _realise(law, model, h_blocks, modes, fs)
     loop = ClosedLoop(DiscretePlant(model, fs),
                       DiscreteController(realised, loop_delay_samples=delay,
                                          delay_compensation=False), delay)
@@ -652,7 +807,7 @@ def _isotropic_law(model, eta, corner_hz, zeta, filters):
 
 def best_corner_hz(model: MechanismModel, eta: float, zeta: float, filters: FilterSpec,
                    sample_rate_hz: float, loop_delay_samples: int,
-                   from_hz: float, steps: int = 10) -> float | None:
+                   from_hz: float, steps: int = 10, base_accel: bool = True) -> float | None:
     """The lowest corner frequency from from_hz up (same eta, zeta) whose discrete design
     passes, on a geometric grid of `steps` corners up to 95 % of the mechanism's limit
     omega_1 / sqrt(eta) (eq. 26, g_P > 0); None if none does. Hz."""
@@ -662,7 +817,7 @@ def best_corner_hz(model: MechanismModel, eta: float, zeta: float, filters: Filt
     for corner in np.geomspace(from_hz, limit_hz, steps)[1:]:
         try:
             law = _isotropic_law(model, eta, float(corner), zeta, filters)
-            _, reason = _check(model, law, sample_rate_hz, loop_delay_samples)
+            _, reason = _check(model, law, sample_rate_hz, loop_delay_samples, base_accel)
         except DesignError:
             continue
         if reason is None:
@@ -673,7 +828,7 @@ def best_corner_hz(model: MechanismModel, eta: float, zeta: float, filters: Filt
 def design_discrete(model: MechanismModel, law: ControlLaw, sample_rate_hz: float,
                     loop_delay_samples: int, corner_hz: float | None = None,
                     eta: float | None = None, zeta: float | None = None,
-                    search_corner: bool = True) -> DiscreteDesign:
+                    search_corner: bool = True, base_accel: bool = True) -> DiscreteDesign:
     """The discrete design of `law` (an isotropic ControlLaw) for this rate and delay.
 
     Args:
@@ -683,6 +838,9 @@ def design_discrete(model: MechanismModel, law: ControlLaw, sample_rate_hz: floa
         loop_delay_samples: whole samples of loop delay beyond the hold (0 in lockstep).
         corner_hz, eta, zeta: the design's parameters, used to search the best corner when
             it is refused (search_corner); without them no corner is searched.
+        base_accel: the loop gives the controller the base's six-axis acceleration
+            (SensorFrame.base_accel), so a predictor may feed it forward; False for a loop
+            without it (the law then never needs it).
 
     Raises:
         DesignRefused: the rate and delay cannot meet it (reason and best_corner_hz).
@@ -691,13 +849,14 @@ def design_discrete(model: MechanismModel, law: ControlLaw, sample_rate_hz: floa
     if int(loop_delay_samples) != loop_delay_samples or loop_delay_samples < 0:
         raise DesignError(f'loop_delay_samples must be a whole number >= 0, '
                           f'got {loop_delay_samples}')
-    result, reason = _check(model, law, float(sample_rate_hz), int(loop_delay_samples))
+    result, reason = _check(model, law, float(sample_rate_hz), int(loop_delay_samples),
+                            base_accel)
     if reason is None:
         return result
     best = None
     if search_corner and None not in (corner_hz, eta, zeta):
         best = best_corner_hz(model, eta, zeta, law.filters, float(sample_rate_hz),
-                              int(loop_delay_samples), corner_hz)
+                              int(loop_delay_samples), corner_hz, base_accel=base_accel)
     raise DesignRefused(f'discrete design at {sample_rate_hz:g} Hz with '
                         f'{int(loop_delay_samples)} extra sample(s) of delay refused: {reason}',
                         best, result)
@@ -720,13 +879,14 @@ class LimitPoint:
 
 def limit_point(model: MechanismModel, eta: float, corner_hz: float, zeta: float,
                 sample_rate_hz: float, loop_delay_samples: int,
-                filters: FilterSpec | None = None) -> LimitPoint:
+                filters: FilterSpec | None = None, base_accel: bool = True) -> LimitPoint:
     """Whether the discrete design of (eta, corner_hz, zeta) passes at this rate and delay
     (the checks of design_discrete, no corner search). filters: default_filters(rate)."""
     filters = default_filters(sample_rate_hz) if filters is None else filters
     try:
         law = _isotropic_law(model, eta, corner_hz, zeta, filters)
-        result, reason = _check(model, law, float(sample_rate_hz), int(loop_delay_samples))
+        result, reason = _check(model, law, float(sample_rate_hz), int(loop_delay_samples),
+                                base_accel)
     except DesignError as error:        # the continuous design itself is impossible
         return LimitPoint(eta, corner_hz, zeta, sample_rate_hz, loop_delay_samples, False,
                           math.nan, math.nan, str(error))

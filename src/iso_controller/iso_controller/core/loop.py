@@ -312,7 +312,8 @@ class LoopRuntime:
         if step and not self._last_safe and self.supervisor.state == 'running' \
                 and (sample.valid is _ALL_VALID or sample.valid.all()):
             try:
-                self.controller.step(sample.leg_force, sample.applied_force)
+                self.controller.step(sample.leg_force, sample.applied_force,
+                                     sample.base_accel)
             except ValueError:
                 pass                          # not finite: as a held sample
         self.records.add(sample, self._last_command, self._last_safe, ACTION_MISSED, False, 0)
@@ -330,7 +331,8 @@ class LoopRuntime:
             self.events.append(('info', 'sensors are back: control resumes, fading in'))
         if action == RUN or action == RESUME:
             try:
-                force = controller.step(sample.leg_force, sample.applied_force)
+                force = controller.step(sample.leg_force, sample.applied_force,
+                                        sample.base_accel)
             except ValueError:               # a non-finite applied force: no r to run on
                 force, action = self._last_command, HOLD
                 supervisor.held_samples += 1

@@ -137,8 +137,14 @@ def build_gains(model: MechanismModel, settings: ControllerSettings) -> ModalGai
         raise SettingsError(str(error)) from None
 
 
-def build_law(model: MechanismModel, settings: ControllerSettings) -> DiscreteLaw:
+def build_law(model: MechanismModel, settings: ControllerSettings,
+              base_accel: bool = True) -> DiscreteLaw:
     """Validate the settings against the model and discretise the law they define.
+
+    base_accel: the loop gives the controller the base's six-axis acceleration (a
+    SensorFrame, an in-process loop, the simulators): the discrete design may feed it
+    forward (DiscreteLaw.uses_base_accel). False for a loop without it (the controller
+    node's input legs), whose discrete design then predicts from the leg forces alone.
 
     The isotropic gains are checked even in the other modes, so that a later switch to
     'isotropic' cannot fail on values accepted earlier.
@@ -156,7 +162,8 @@ def build_law(model: MechanismModel, settings: ControllerSettings) -> DiscreteLa
         # lowest corner that passes, and a later switch to 'isotropic' cannot fail.
         discrete = design_discrete(model, isotropic, fs, int(settings.loop_delay_samples),
                                    float(settings.corner_frequency_hz),
-                                   float(settings.eta), float(settings.damping_ratio)) \
+                                   float(settings.eta), float(settings.damping_ratio),
+                                   base_accel=base_accel) \
             if settings.design == 'discrete' else None
         if settings.mode == 'off':
             return ControlLaw.off().discretize(fs)
@@ -165,7 +172,9 @@ def build_law(model: MechanismModel, settings: ControllerSettings) -> DiscreteLa
                                             filters).discretize(fs)
         return discrete.discrete_law() if discrete is not None else isotropic.discretize(fs)
     except (DesignError, ValueError) as error:
-        raise SettingsError(str(error)) from None
+        note = '' if base_accel or settings.design != 'discrete' else (
+            ' (designed without the base acceleration, which this input does not carry)')
+        raise SettingsError(str(error) + note) from None
 
 
 def uses_discrete_design(settings: ControllerSettings) -> bool:
@@ -182,9 +191,10 @@ def compensates(settings: ControllerSettings) -> bool:
 
 def replay_seconds(settings: ControllerSettings) -> float:
     """How much recorded input a law change to these settings replays (prepare_swap's
-    replay_s): 5 s under the discrete design (its predictor shows what a shorter replay's
-    start leaves), the default 1 s otherwise."""
-    return 5.0 if uses_discrete_design(settings) else DEFAULT_REPLAY_S
+    replay_s): 10 s under the discrete design (its predictors' model of each mode shows
+    what a shorter replay's start leaves, DiscreteController.prepare_swap), the default 1 s
+    otherwise."""
+    return 10.0 if uses_discrete_design(settings) else DEFAULT_REPLAY_S
 
 
 def controller_for(law: DiscreteLaw, settings: ControllerSettings) -> DiscreteController:

@@ -50,7 +50,9 @@ class ClosedLoop:
     State X = [plant state (12), controller state, past commands c[n-1..n-1-Dmax] (6 each),
     previous passive force r[n-1] (6), previous e_dot and base acceleration (12)];
     input U = [a_d[n], a_d[n+1]] (12); output Y = [f_s[n], payload accelerometer[n], c[n],
-    extrapolated r[n]] (24).
+    extrapolated r[n], base accelerometer[n], c[n-1]] (36): the last two with r_hat the
+    inputs a law may take (DiscreteLaw.input_matrices). The base accelerometer reads the
+    mean over the interval, (a_d[n-1] + a_d[n]) / 2.
     """
 
     def __init__(self, plant: DiscretePlant, controller: DiscreteController | None,
@@ -80,6 +82,7 @@ class ClosedLoop:
         h = [hist[6 * k:6 * k + 6] for k in range(self.history)]
         sensor = h[self.plant_delay] - p.r_matrix @ xp
         accel = p.accelerometer(xp[6:12], last[:6], last[6:], u[:6])
+        base = 0.5 * (last[6:] + u[:6])
         if self.controller is None:
             command = np.zeros_like(sensor)
             xc_next, r, r_hat = xc, np.zeros_like(sensor), np.zeros_like(sensor)
@@ -87,12 +90,15 @@ class ClosedLoop:
             law = self.controller.law
             r = h[self.controller_delay] - sensor
             r_hat = (1.0 + self.extrapolation) * r - self.extrapolation * r_prev
-            command = law.c @ xc + law.d @ r_hat
-            xc_next = law.a @ xc + law.b @ r_hat
+            law_input = np.vstack([r_hat] + ([base] if law.uses_base_accel else [])
+                                  + ([h[0]] if law.uses_sent_command else []))
+            b, d = law.input_matrices()
+            command = law.c @ xc + d @ law_input
+            xc_next = law.a @ xc + b @ law_input
         applied = command if self.plant_delay == 0 else h[self.plant_delay - 1]
         xp_next = p.phi @ xp + p.gamma_f @ applied + p.gamma_a0 @ u[:6] + p.gamma_a1 @ u[6:]
         x_next = np.vstack([xp_next, xc_next, command] + h[:-1] + [r, xp[6:12], u[:6]])
-        return x_next, np.vstack([sensor, accel, command, r_hat])
+        return x_next, np.vstack([sensor, accel, command, r_hat, base, h[0]])
 
     def initial_state(self) -> np.ndarray:
         """X[0] from the current state of the plant and controller objects."""
@@ -136,11 +142,13 @@ class ClosedLoop:
         """Steady-state loop state X (states, m) at the sample instants for base
         accelerations a_d(t) = base_accel e^{j w t} (columns of base_accel, (6, m)).
 
-        Exact for the sampled loop: the disturbance is not sampled, it enters through the
-        plant's Gamma(w). The first 6 rows are the payload pose relative to the base, e."""
+        Exact for the sampled loop: the disturbance is not sampled, it enters the plant
+        through its Gamma(w); the rest of the loop (the base accelerometer a law may take)
+        sees a_d at the sample instants. The first 6 rows are the payload pose relative to
+        the base, e."""
         omega = 2.0 * np.pi * frequency_hz
         z = np.exp(1j * omega * self.plant.dt)
-        forcing = np.zeros((self.states, base_accel.shape[1]), dtype=complex)
+        forcing = (self.B[:, :6] + z * self.B[:, 6:]) @ base_accel.astype(complex)
         forcing[:self.plant.states] = self.plant.harmonic_input(omega) @ base_accel
         return np.linalg.solve(z * np.eye(self.states) - self.A, forcing)
 
@@ -193,7 +201,8 @@ def _simulate_stepwise(plant, controller, base_accel, plant_delay):
         reading = rig.reading()
         sensor[n] = reading.leg_force
         accel[n] = reading.payload_accel
-        command[n] = 0.0 if controller is None else controller.step(sensor[n])
+        command[n] = 0.0 if controller is None else controller.step(
+            sensor[n], base_accel=reading.base_accel)
         rig.apply(command[n])
     return SimulationResult(plant.sample_rate_hz, base_accel, accel, sensor, command)
 
@@ -211,6 +220,6 @@ def _simulate_lifted(plant, controller, base_accel, plant_delay):
     if controller is not None:
         # and the controller's input history, which a later law change replays
         controller.set_state(end['law'], end['commands'][:controller.loop_delay_samples + 1],
-                             end['r_prev'], inputs=outputs[:, 18:24])
+                             end['r_prev'], inputs=outputs[:, 18:36])
     return SimulationResult(plant.sample_rate_hz, base_accel, outputs[:, 6:12],
                             outputs[:, 0:6], outputs[:, 12:18])
