@@ -82,10 +82,17 @@ def test_offline_discrete_design_json_is_the_documented_object():
 
 
 def test_offline_discrete_design_refusal_names_the_reason_and_the_corner():
-    # 1 kHz with one extra sample: refused, and no corner passes on the default rig.
-    out = offline_design('--sample-rate-hz', '1000', '--loop-delay-samples', '1')
+    # 1 kHz with one extra sample from the leg forces alone: refused, and no corner passes
+    # on the default rig; with the base acceleration (the default) the paper's design
+    # passes, within 5 % of the continuous loop at 10 Hz in every mode, and isotropic.
+    out = offline_design('--sample-rate-hz', '1000', '--loop-delay-samples', '1',
+                         '--no-base-accel')
     assert 'refused' in out['refused'] and 'best_corner_hz' in out
     assert out['best_corner_hz'] is None
+    out = offline_design('--sample-rate-hz', '1000', '--loop-delay-samples', '1')
+    assert out['refused'] is None
+    assert max(m['t_rel_error_10hz'] for m in out['modes']) < 0.05
+    assert max(out['spread'].values()) <= 0.05
     # 1 kHz without: the paper's design passes.
     assert offline_design('--sample-rate-hz', '1000', '--loop-delay-samples', '0')['refused'] \
         is None
@@ -117,7 +124,8 @@ def test_iso_model_discrete_design_and_its_refusal():
     assert section['spectral_radius'] < 1.0
     np.testing.assert_allclose(section['identified']['corner_hz'], 5.0, rtol=0.05)
     table = run('iso_model', '--eta', '0.5', '--corner-hz', '5', '--zeta', '1', '--design',
-                'discrete', '--sample-rate-hz', '1000', '--loop-delay-samples', '1').stdout
+                'discrete', '--sample-rate-hz', '1000', '--loop-delay-samples', '1',
+                '--no-base-accel').stdout
     assert 'REFUSED' in table and 'lowest corner that passes: none' in table
 
 

@@ -121,7 +121,7 @@ def plot(path: Path, frequencies_hz, results: list[dict], open_loop, eq27, title
 
 
 def one_design(model, design: str, eta: float, corner_hz: float, zeta: float,
-               sample_rate_hz: float, loop_delay_samples: int) -> dict:
+               sample_rate_hz: float, loop_delay_samples: int, base_accel: bool = True) -> dict:
     """The --design report: one design on the sampled loop, measured on the whole 6-DOF loop
     against the same loop in continuous time with the same filters."""
     filters = default_filters(sample_rate_hz)
@@ -131,7 +131,7 @@ def one_design(model, design: str, eta: float, corner_hz: float, zeta: float,
     if design == 'discrete':
         try:
             result = design_discrete(model, law, sample_rate_hz, loop_delay_samples,
-                                     corner_hz, eta, zeta)
+                                     corner_hz, eta, zeta, base_accel=base_accel)
         except DesignRefused as refusal:
             refused, best_corner, result = refusal.reason, refusal.best_corner_hz, \
                 refusal.attempt
@@ -218,6 +218,8 @@ def main(argv=None) -> int:
                         help='loop sample rate for --design, Hz')
     parser.add_argument('--loop-delay-samples', type=int, default=0,
                         help='extra samples of loop delay beyond the hold, for --design')
+    parser.add_argument('--no-base-accel', action='store_true',
+                        help='the loop gives the controller no base acceleration (the controller node\'s legs input): the discrete design predicts from the leg forces alone')
     parser.add_argument('--json', action='store_true',
                         help='with --design: print one JSON object')
     args = parser.parse_args(argv)
@@ -231,7 +233,8 @@ def main(argv=None) -> int:
                                   f'{args.loop_delay_samples}')
             model = mechanism_model(load_rig(args.rig or default_rig_path()))
             report = one_design(model, args.design, args.eta, args.corner_hz, args.zeta,
-                                args.sample_rate_hz, args.loop_delay_samples)
+                                args.sample_rate_hz, args.loop_delay_samples,
+                                base_accel=not args.no_base_accel)
         except (RigError, DesignError) as err:
             print(f'iso_demo_offline: error: {err}', file=sys.stderr)
             return 2

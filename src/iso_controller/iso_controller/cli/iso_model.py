@@ -57,6 +57,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help='the design-limits report for this rig, rate and delay')
     parser.add_argument('--plot', default='out/design_limits.png',
                         help='--limits: where to write the plot over f_c and rate (PNG)')
+    parser.add_argument('--no-base-accel', action='store_true',
+                        help='the loop gives the controller no base acceleration (the controller node\'s legs input): the discrete design predicts from the leg forces alone')
     parser.add_argument('--json', action='store_true', help='print one JSON object')
     return parser
 
@@ -74,7 +76,8 @@ def _limit_corners(model, eta: float) -> np.ndarray:
     return np.geomspace(1.0, top, LIMIT_CORNERS)
 
 
-def discrete_section(model, eta, corner_hz, zeta, sample_rate_hz, loop_delay_samples) -> dict:
+def discrete_section(model, eta, corner_hz, zeta, sample_rate_hz, loop_delay_samples,
+                     base_accel: bool = True) -> dict:
     """The discrete design of this design at this rate and delay, or its refusal."""
     law = ControlLaw.isotropic(model, isotropic_gains(model.omega, model.c_over_k, eta,
                                                       2 * math.pi * corner_hz, zeta),
@@ -83,7 +86,7 @@ def discrete_section(model, eta, corner_hz, zeta, sample_rate_hz, loop_delay_sam
            'refused': None}
     try:
         design = design_discrete(model, law, sample_rate_hz, loop_delay_samples, corner_hz,
-                                 eta, zeta)
+                                 eta, zeta, base_accel=base_accel)
     except DesignRefused as refused:
         out.update(refused=refused.reason, best_corner_hz=refused.best_corner_hz)
         design = refused.attempt
@@ -93,14 +96,17 @@ def discrete_section(model, eta, corner_hz, zeta, sample_rate_hz, loop_delay_sam
     return out
 
 
-def compute_limits(rig_path, eta, zeta, sample_rate_hz, loop_delay_samples) -> dict:
+def compute_limits(rig_path, eta, zeta, sample_rate_hz, loop_delay_samples,
+                   base_accel: bool = True) -> dict:
     """The --limits report: the table's grid at this rate and delay, the plot's grid over
     corner and rate for (eta, zeta)."""
     rig = load_rig(rig_path or default_rig_path())
     model = mechanism_model(rig)
-    table = [limit_point(model, e, float(c), z, sample_rate_hz, loop_delay_samples)
+    table = [limit_point(model, e, float(c), z, sample_rate_hz, loop_delay_samples,
+                         base_accel=base_accel)
              for e in LIMIT_ETAS for z in LIMIT_ZETAS for c in _limit_corners(model, e)]
-    plot = [limit_point(model, eta, float(c), zeta, r, loop_delay_samples)
+    plot = [limit_point(model, eta, float(c), zeta, r, loop_delay_samples,
+                        base_accel=base_accel)
             for r in LIMIT_RATES_HZ for c in _limit_corners(model, eta)]
 
     def row(point):
@@ -237,7 +243,8 @@ def main(argv=None) -> int:
         try:
             result = compute_limits(args.rig, 0.5 if args.eta is None else args.eta,
                                     1.0 if args.zeta is None else args.zeta,
-                                    args.sample_rate_hz, args.loop_delay_samples)
+                                    args.sample_rate_hz, args.loop_delay_samples,
+                                    base_accel=not args.no_base_accel)
         except (RigError, DesignError) as err:
             print(f'iso_model: error: {err}', file=sys.stderr)
             return 2
@@ -256,7 +263,7 @@ def main(argv=None) -> int:
             model = mechanism_model(load_rig(args.rig or default_rig_path()))
             result['discrete_design'] = discrete_section(
                 model, args.eta, args.corner_hz, args.zeta, args.sample_rate_hz,
-                args.loop_delay_samples)
+                args.loop_delay_samples, base_accel=not args.no_base_accel)
     except (RigError, DesignError) as err:
         print(f'iso_model: error: {err}', file=sys.stderr)
         return 2
