@@ -28,8 +28,11 @@ pulls towards the continuous design sampled with extrapolation (the reference), 
 weight that is lowered step by step until the band is met: that is the trade between the
 band and what the loop transmits above it, chosen as the least departure from today's law.
 Where that misses and the loop has extra delay, the design for one sample less is fed r one
-sample ahead by a Smith-type Predictor on the known mode (its extrapolation and the design
-part fitted in turn), and the better of the two is taken.
+sample ahead by a Smith-type Predictor on the known mode, and the better of the two is
+taken. The predictor's model is driven by the commands really sent; the part of r the base
+motion drives it predicts from the measured base acceleration and r (accelerometer-aided,
+one least-squares fit) where the loop gives the base acceleration, else from r alone (its
+extrapolation and the design part fitted in turn).
 
 The result is checked exactly on the whole sampled 6-DOF loop (simulate.ClosedLoop) and
 refused, with the reason and the lowest corner frequency that passes, when it is unstable,
