@@ -219,7 +219,9 @@ def main(argv=None) -> int:
     parser.add_argument('--loop-delay-samples', type=int, default=0,
                         help='extra samples of loop delay beyond the hold, for --design')
     parser.add_argument('--no-base-accel', action='store_true',
-                        help='the loop gives the controller no base acceleration (the controller node\'s legs input): the discrete design predicts from the leg forces alone')
+                        help="the loop gives the controller no base acceleration (the "
+                        "controller node's legs input): the discrete design predicts from "
+                        "the leg forces alone")
     parser.add_argument('--json', action='store_true',
                         help='with --design: print one JSON object')
     args = parser.parse_args(argv)

@@ -58,7 +58,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--plot', default='out/design_limits.png',
                         help='--limits: where to write the plot over f_c and rate (PNG)')
     parser.add_argument('--no-base-accel', action='store_true',
-                        help='the loop gives the controller no base acceleration (the controller node\'s legs input): the discrete design predicts from the leg forces alone')
+                        help="the loop gives the controller no base acceleration (the "
+                        "controller node's legs input): the discrete design predicts from "
+                        "the leg forces alone")
     parser.add_argument('--json', action='store_true', help='print one JSON object')
     return parser
 
