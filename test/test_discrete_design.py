@@ -167,23 +167,18 @@ def test_the_base_feedforward_is_realised_as_designed_on_the_6dof_loop(rate_hz, 
     """The realised law's base-acceleration input (Phi^T M T a_b scaled by k into each
     predicted mode) gives each mode exactly the T its ModeDesign was judged on, at every
     frequency to near Nyquist, on the asymmetric rig (no two modes alike)."""
-    from iso_controller.core.discrete_design import _base_ratio, _block_response
     model = mechanism_model(load_rig(ASYMMETRIC_RIG))
     law = paper_law(model, rate_hz)
     design = design_discrete(model, law, rate_hz, delay)
     assert all(m.predictor is not None and m.predictor.uses_base_accel
                for m in design.modes if m.band_error > 0.01)
     f = np.geomspace(0.5, 0.45 * rate_hz, 40)
-    z = np.exp(2j * np.pi * f / rate_hz)
     whole = np.einsum('kii->ki', sampled_transmissibility(
         DiscretePlant(model, rate_hz), discrete_controller(design), f,
         plant_delay_samples=delay))
-    for i, mode in enumerate(design.modes):
-        omega = float(model.omega[i])
-        loop = mode_loop_coefficients(omega, model.c_over_k, rate_hz, f)
-        own = mode.transmissibility(_block_response(law.mode_block(i, rate_hz), z), z, loop,
-                                    _base_ratio(omega, model.c_over_k, rate_hz, f), delay)
-        np.testing.assert_allclose(whole[:, i], own, rtol=1e-6)
+    for i in range(6):
+        np.testing.assert_allclose(whole[:, i], design.mode_transmissibility(i, f),
+                                   rtol=1e-6)
     # Without the base acceleration the same law commands something else: it is used.
     controller = discrete_controller(design)
     with pytest.raises(ValueError, match='base acceleration'):

@@ -285,6 +285,7 @@ class DiscreteDesign:
             sampled loop (eqs. 23-25, the loop filter divided out).
         spread: isotropy_spread of each of them, a fraction.
         realised: the DiscreteLaw (discrete_law()).
+        model: the mechanism it is designed for.
     """
 
     law: ControlLaw
@@ -295,6 +296,7 @@ class DiscreteDesign:
     identified: dict
     spread: dict
     realised: DiscreteLaw
+    model: MechanismModel
 
     @property
     def band_error(self) -> float:
@@ -304,6 +306,19 @@ class DiscreteDesign:
         """The law as the loop runs it, on r without extrapolation (E is the prediction, so
         the controller's delay compensation must be off); f = Psi K Psi^-1 r."""
         return self.realised
+
+    def mode_transmissibility(self, i: int, frequencies_hz) -> np.ndarray:
+        """T = q_Phi / d_Phi of mode i's sampled loop at the sample instants, at
+        frequencies_hz (F,): what the design was judged on (ModeDesign.transmissibility),
+        and what the whole 6-DOF loop gives mode by mode."""
+        f = np.asarray(frequencies_hz, dtype=float)
+        fs, delay = self.sample_rate_hz, self.loop_delay_samples
+        omega, c_over_k = float(self.model.omega[i]), self.model.c_over_k
+        z = np.exp(2j * np.pi * f / fs)
+        return self.modes[i].transmissibility(
+            _block_response(self.law.mode_block(i, fs), z), z,
+            mode_loop_coefficients(omega, c_over_k, fs, f),
+            _base_ratio(omega, c_over_k, fs, f), delay)
 
 
 def _realise(law: ControlLaw, model: MechanismModel, h_blocks, modes,
@@ -728,17 +743,14 @@ def _design_mode(law, i, h_block, omega, c_over_k, fs, delay, reference_delays,
     return direct
 
 
-def _identify(law, h_blocks, modes, model, fs, delay) -> dict:
+def _identify(design: DiscreteDesign) -> dict:
     """eta, corner_hz, zeta per mode from each mode's exact sampled response."""
     f = np.geomspace(IDENTIFICATION_BAND_HZ[0], IDENTIFICATION_BAND_HZ[1], 40)
-    z = np.exp(2j * np.pi * f / fs)
-    loop_filter = filter_response(law.filters, 2j * np.pi * f)
+    loop_filter = filter_response(design.law.filters, 2j * np.pi * f)
+    model = design.model
     found = {'eta': [], 'corner_hz': [], 'zeta': []}
-    for i, mode in enumerate(modes):
-        omega = float(model.omega[i])
-        t = mode.transmissibility(_block_response(h_blocks[i], z), z,
-                                  mode_loop_coefficients(omega, model.c_over_k, fs, f),
-                                  _base_ratio(omega, model.c_over_k, fs, f), delay)
+    for i in range(len(design.modes)):
+        t = design.mode_transmissibility(i, f)
         ident = identify_mode(f, t, model.omega[i], model.c_over_k, loop_filter,
                               band_hz=IDENTIFICATION_BAND_HZ)
         found['eta'].append(ident.eta)
@@ -772,11 +784,12 @@ def _check(model, law, fs, delay, base_accel=True):
                       DiscreteController(realised, loop_delay_samples=delay,
                                          delay_compensation=False), delay)
     radius = float(np.max(np.abs(loop.eigenvalues())))
-    identified = _identify(law, h_blocks, modes, model, fs, delay)
-    spread = {name: isotropy_spread(values) for name, values in identified.items()}
     result = DiscreteDesign(law=law, modes=modes, sample_rate_hz=float(fs),
                             loop_delay_samples=int(delay), spectral_radius=radius,
-                            identified=identified, spread=spread, realised=realised)
+                            identified={}, spread={}, realised=realised, model=model)
+    identified = _identify(result)
+    spread = {name: isotropy_spread(values) for name, values in identified.items()}
+    result = dataclasses.replace(result, identified=identified, spread=spread)
     worst = int(np.argmax([m.band_error for m in modes]))
     if radius >= 1.0:
         reason = f'the sampled loop is unstable (a pole at |z| = {radius:.4g})'
