@@ -162,6 +162,42 @@ def test_1khz_one_extra_sample_passes_with_the_base_acceleration_and_not_without
     assert refused.value.attempt is not None
 
 
+def test_the_predictor_does_not_amplify_sensor_noise():
+    """Sensor noise through the loop, no base motion (the core's simulated rig with
+    SensorErrors): at 1 kHz the design with one extra sample, whose predictor feeds the base
+    acceleration forward, puts the same force-sensor noise into the commands and the
+    payload as the design without the extra sample (5.1 N RMS per 0.01 N), and the
+    accelerometer noise adds a tenth of that (0.48 N per 0.01 m/s^2). Every predictor's
+    noise gain is within the limit the design enforces."""
+    from iso_controller.core.discrete_design import PREDICTION_GAIN_LIMIT, prediction_gain
+    from iso_controller.core.settings import build_controller
+    from iso_controller.core.simulated_rig import ArrayExcitation, SensorErrors, SimulatedRig
+    model = mechanism_model(default_rig())
+
+    def noise(delay, errors, samples=12_000):
+        settings = ControllerSettings(sample_rate_hz=1000.0, lowpass_hz=300.0,
+                                      loop_delay_samples=delay, design='discrete')
+        controller = build_controller(model, settings)
+        rig = SimulatedRig(default_rig(), 1000.0, ArrayExcitation(np.zeros((samples, 6)), 1000.0),
+                           extra_delay_samples=delay, sensor_errors=errors)
+        commands, pose = np.empty((samples, 6)), np.empty((samples, 3))
+        for n in range(samples):
+            reading = rig.reading()
+            commands[n] = controller.step(reading.leg_force, base_accel=reading.base_accel)
+            rig.apply(commands[n])
+            pose[n] = rig.plant.state[:3]
+        return commands[4000:].std(), pose[4000:].std()
+
+    force_noise = SensorErrors(force_noise_std_n=0.01, seed=3)
+    without, with_delay = noise(0, force_noise), noise(1, force_noise)
+    np.testing.assert_allclose(with_delay, without, rtol=0.05)
+    accel_command, _ = noise(1, SensorErrors(accel_noise_std=0.01, seed=3))
+    assert 0.0 < accel_command < 0.2 * without[0]
+    design = design_discrete(model, paper_law(model, 1000.0), 1000.0, 1)
+    gains = [prediction_gain(m.predictor, w) for m, w in zip(design.modes, model.omega)]
+    assert max(gains) <= PREDICTION_GAIN_LIMIT and max(gains) > 1.0
+
+
 @pytest.mark.parametrize('rate_hz, delay', [(1000.0, 1), (2000.0, 2)])
 def test_the_base_feedforward_is_realised_as_designed_on_the_6dof_loop(rate_hz, delay):
     """The realised law's base-acceleration input (Phi^T M T a_b scaled by k into each

@@ -60,10 +60,11 @@ from .simulate import ClosedLoop
 
 __all__ = ['BAND_HZ', 'FIT_BAND_HZ', 'IDENTIFICATION_BAND_HZ', 'PREDICTOR_TAPS',
            'STABILITY_DECAY_RATE', 'TOLERANCE', 'SPREAD_TOLERANCE', 'BASE_TAPS',
-           'BASE_PREDICTION_TAPS', 'DesignRefused',
+           'BASE_PREDICTION_TAPS', 'PREDICTION_GAIN_LIMIT', 'DesignRefused',
            'DiscreteDesign', 'ModeDesign', 'PREDICTION_TAPS', 'Predictor', 'best_corner_hz',
            'default_filters',
            'LimitPoint', 'design_discrete', 'limit_point', 'mode_loop_coefficients',
+           'prediction_gain',
            'reference_loop_delay']
 
 #: Every mode within TOLERANCE of the continuous loop from BAND_HZ[0] to BAND_HZ[1], Hz.
@@ -100,6 +101,12 @@ _PART_TIE = 0.01
 BASE_PREDICTION_TAPS = 4
 BASE_TAPS = 5
 _BASE_WEIGHTS = (1.0, 0.3, 0.1, 0.03)
+#: Largest noise gain of a predictor, sum |E_d| + omega^2 sum |G_a| (what white noise on r
+#: and, scaled to r_d, on the base acceleration is multiplied by in the prediction): the
+#: designs taken are at 6 to 9; a fit with large cancelling taps (a prediction over two
+#: samples reached the band with taps of 3600 and put 55x the force-sensor noise into the
+#: commands) is no candidate.
+PREDICTION_GAIN_LIMIT = 20.0
 
 
 class DesignRefused(DesignError):
@@ -599,9 +606,20 @@ def _pole_limit(fs: float) -> float:
 
 
 def _passes(h_block, mode, omega, c_over_k, fs, delay) -> bool:
-    """The mode's own checks: no amplification above the band, poles within the margin."""
+    """The mode's own checks: no amplification above the band, a predictor's noise gain
+    within PREDICTION_GAIN_LIMIT, poles within the margin."""
     return mode.amplification <= 1.0 and \
+        prediction_gain(mode.predictor, omega) <= PREDICTION_GAIN_LIMIT and \
         _mode_radius(h_block, mode, omega, c_over_k, fs, delay) <= _pole_limit(fs)
+
+
+def prediction_gain(predictor: Predictor | None, omega: float) -> float:
+    """sum |E_d| + omega^2 sum |G_a| of a predictor (0 without one): the factor white noise
+    on r, and on the base acceleration scaled to the r_d it drives below the mode
+    (R_d ~ A_m / omega^2), gets in the prediction."""
+    if predictor is None:
+        return 0.0
+    return float(np.abs(predictor.taps).sum() + omega ** 2 * np.abs(predictor.base_taps).sum())
 
 
 def _predicted_design(h_block, omega, c_over_k, fs, delay, f, z, target, loop, h, t_ref,
