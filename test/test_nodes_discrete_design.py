@@ -108,6 +108,8 @@ def test_one_sample_of_delay_takes_the_discrete_design_live_and_equals_offline(
         result, = probe.set_parameters('iso_controller', design='discrete')
         assert result.successful, result.reason
         switch = probe.last_index
+        controller.wait_for_output('design discrete (base acceleration fed forward)',
+                                   timeout=30.0)
         base, payload = steady_window(probe, switch + SETTLE)
 
         f, over_topics = modal_response(model, base, payload)

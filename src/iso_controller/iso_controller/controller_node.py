@@ -148,6 +148,15 @@ def mode_name(value) -> str:
     return value
 
 
+def _design_words(settings, law) -> str:
+    """How the law is realised, for the log: the design, and whether it feeds the base
+    acceleration forward (the discrete design's predictor)."""
+    words = f'design {settings.design}'
+    if law.uses_base_accel:
+        words += ' (base acceleration fed forward)'
+    return words
+
+
 class ControllerNode(Node):
     """The controller's ROS interface. On its own (iso_controller_node) it runs the law in
     its subscription callbacks (input legs or frame). Given a runtime_factory (iso_rig,
@@ -234,7 +243,8 @@ class ControllerNode(Node):
         self.create_timer(1.0 / self.get_parameter('status_rate_hz').value, self._publish_status)
         self.get_logger().info(
             f'{self._settings.mode} control of rig {self._rig.name!r} at '
-            f'{self._settings.sample_rate_hz:g} Hz, input {self._input}; modes '
+            f'{self._settings.sample_rate_hz:g} Hz, input {self._input}, '
+            f'{_design_words(self._settings, law)}; modes '
             + ', '.join(f'{f:.2f}' for f in self._model.natural_frequencies_hz) + ' Hz from '
             + self._model_source)
 
@@ -505,7 +515,8 @@ class ControllerNode(Node):
                       restart=settings.loop_delay_samples != old.loop_delay_samples)
         changed = {f.name: getattr(settings, f.name) for f in dataclasses.fields(settings)
                    if getattr(settings, f.name) != getattr(old, f.name)}
-        self.get_logger().info(f'applied {changed or "model"}; modes from {source}')
+        self.get_logger().info(f'applied {changed or "model"}; {_design_words(settings, law)}; '
+                               f'modes from {source}')
 
     def _install(self, settings, rig, model, law, source: str,
                  restart: bool = False) -> None:
