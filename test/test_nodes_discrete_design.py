@@ -102,7 +102,8 @@ def test_one_sample_of_delay_takes_the_discrete_design_live_and_equals_offline(
     probe = LoopProbe(rclpy_context, CAPACITY, sample_rate_hz=RATE_HZ)
     try:
         controller, sim = start_pair(ros_process, probe, tmp_path, model, continuous)
-        probe.wait_for_sample(500, timeout=120.0)
+        probe.wait_for_sample(SETTLE, timeout=120.0)
+        steady_start = probe.last_index - 2 * PERIOD
         result, = probe.set_parameters('iso_controller', design='turbo')
         assert not result.successful and 'design must be one of' in result.reason
         result, = probe.set_parameters('iso_controller', design='discrete')
@@ -110,7 +111,17 @@ def test_one_sample_of_delay_takes_the_discrete_design_live_and_equals_offline(
         switch = probe.last_index
         controller.wait_for_output('design discrete (base acceleration fed forward)',
                                    timeout=30.0)
-        base, payload = steady_window(probe, switch + SETTLE)
+        start = switch + SETTLE
+        base, payload = steady_window(probe, start)
+
+        # No jump at the switch (offline the step there is half the laws' own steps).
+        before = probe.command[steady_start:steady_start + PERIOD]
+        around = probe.command[switch - 200:switch + 400]
+        after = probe.command[start:start + PERIOD]
+        for part in (before, around, after):
+            assert not np.isnan(part).any(), 'samples lost'
+        step = [np.max(np.abs(np.diff(p, axis=0))) for p in (before, around, after)]
+        assert step[1] < 1.5 * max(step[0], step[2]), step
 
         f, over_topics = modal_response(model, base, payload)
         _, offline_t = modal_response(model, *offline_readings(model, discrete))
@@ -131,7 +142,8 @@ def test_one_sample_of_delay_takes_the_discrete_design_live_and_equals_offline(
         np.testing.assert_allclose(exact.damping_ratio, 1.0, rtol=0.05)
         np.testing.assert_allclose(exact.eta, 0.5, rtol=0.05)
         assert controller.poll() is None and sim.poll() is None
-        print({'1 kHz, 1 sample, discrete: max |T_topics / T_offline - 1|': error.max(), **{
+        print({'1 kHz, 1 sample, discrete: max |T_topics / T_offline - 1|': error.max(),
+               'steps N': step, **{
             f'{name} {label}': getattr(found, name).round(4).tolist()
             for name in ('eta', 'corner_hz', 'damping_ratio')
             for label, found in (('topics', measured), ('offline run', offline),
