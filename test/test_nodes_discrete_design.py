@@ -19,6 +19,7 @@ between samples (test_discrete_design.py) do not: like is compared with like.
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from conftest import installed_executable
 from loop_support import excitation_parameters, write_params
@@ -93,65 +94,6 @@ def steady_window(probe, start, tries=8):
     raise AssertionError(f'the probe missed samples in every window from {start} on')
 
 
-def test_one_sample_of_delay_takes_the_discrete_design_live_and_equals_offline(
-        ros_process, rclpy_context, tmp_path):
-    model = mechanism_model(default_rig())
-    continuous = ControllerSettings(sample_rate_hz=RATE_HZ, lowpass_hz=300.0,
-                                    loop_delay_samples=1)
-    discrete = continuous.replace(design='discrete')
-    probe = LoopProbe(rclpy_context, CAPACITY, sample_rate_hz=RATE_HZ)
-    try:
-        controller, sim = start_pair(ros_process, probe, tmp_path, model, continuous)
-        probe.wait_for_sample(SETTLE, timeout=120.0)
-        steady_start = probe.last_index - 2 * PERIOD
-        result, = probe.set_parameters('iso_controller', design='turbo')
-        assert not result.successful and 'design must be one of' in result.reason
-        result, = probe.set_parameters('iso_controller', design='discrete')
-        assert result.successful, result.reason
-        switch = probe.last_index
-        controller.wait_for_output('design discrete (base acceleration fed forward)',
-                                   timeout=30.0)
-        start = switch + SETTLE
-        base, payload = steady_window(probe, start)
-
-        # No jump at the switch (offline the step there is half the laws' own steps).
-        before = probe.command[steady_start:steady_start + PERIOD]
-        around = probe.command[switch - 200:switch + 400]
-        after = probe.command[start:start + PERIOD]
-        for part in (before, around, after):
-            assert not np.isnan(part).any(), 'samples lost'
-        step = [np.max(np.abs(np.diff(p, axis=0))) for p in (before, around, after)]
-        assert step[1] < 1.5 * max(step[0], step[2]), step
-
-        f, over_topics = modal_response(model, base, payload)
-        _, offline_t = modal_response(model, *offline_readings(model, discrete))
-        error = np.abs(over_topics / offline_t - 1.0)
-        assert error.max() < 0.01, error.max(axis=0)
-        measured = identify_modes(model, f, over_topics, discrete, band_hz=BAND_HZ)
-        offline = identify_modes(model, f, offline_t, discrete, band_hz=BAND_HZ)
-        for name in ('eta', 'corner_hz', 'damping_ratio'):
-            np.testing.assert_allclose(getattr(measured, name), getattr(offline, name),
-                                       rtol=0.01, err_msg=name)
-        # and the exact sampled loop of that design, one sample late, is the design
-        exact_t = sampled_transmissibility(
-            DiscretePlant(model, RATE_HZ), build_controller(model, discrete), f,
-            plant_delay_samples=1)
-        exact = identify_modes(model, f, np.einsum('kii->ki', exact_t), discrete,
-                               band_hz=BAND_HZ)
-        np.testing.assert_allclose(exact.corner_hz, 5.0, rtol=0.05)
-        np.testing.assert_allclose(exact.damping_ratio, 1.0, rtol=0.05)
-        np.testing.assert_allclose(exact.eta, 0.5, rtol=0.05)
-        assert controller.poll() is None and sim.poll() is None
-        print({'1 kHz, 1 sample, discrete: max |T_topics / T_offline - 1|': error.max(),
-               'steps N': step, **{
-            f'{name} {label}': getattr(found, name).round(4).tolist()
-            for name in ('eta', 'corner_hz', 'damping_ratio')
-            for label, found in (('topics', measured), ('offline run', offline),
-                                 ('exact', exact))}})
-    finally:
-        probe.close()
-
-
 def test_the_legs_input_refuses_a_design_that_needs_the_base_acceleration(
         ros_process, rclpy_context, tmp_path):
     """The six WrenchStamped topics carry no base acceleration: at 1 kHz with one extra
@@ -174,19 +116,30 @@ def test_the_legs_input_refuses_a_design_that_needs_the_base_acceleration(
         probe.close()
 
 
+@pytest.mark.parametrize('delay', [0, 1])
 def test_the_discrete_design_switched_on_live_over_topics_equals_offline(
-        ros_process, rclpy_context, tmp_path):
+        ros_process, rclpy_context, tmp_path, delay):
+    """Continuous, then the discrete design switched on live: no jump, and over topics the
+    loop is the offline loop (identified eta, corner and damping to 1 %); its exact sampled
+    loop is the design within 5 %. With one extra sample the law feeds the base
+    acceleration (in sensor_frame) forward."""
     model = mechanism_model(default_rig())
-    continuous = ControllerSettings(sample_rate_hz=RATE_HZ, lowpass_hz=300.0)
+    continuous = ControllerSettings(sample_rate_hz=RATE_HZ, lowpass_hz=300.0,
+                                    loop_delay_samples=delay)
     discrete = continuous.replace(design='discrete')
     probe = LoopProbe(rclpy_context, CAPACITY, sample_rate_hz=RATE_HZ)
     try:
         controller, sim = start_pair(ros_process, probe, tmp_path, model, continuous)
         probe.wait_for_sample(SETTLE, timeout=120.0)
         steady_start = probe.last_index - 2 * PERIOD
+        result, = probe.set_parameters('iso_controller', design='turbo')
+        assert not result.successful and 'design must be one of' in result.reason
         result, = probe.set_parameters('iso_controller', design='discrete')
         assert result.successful, result.reason
         switch = probe.last_index
+        if delay:
+            controller.wait_for_output('design discrete (base acceleration fed forward)',
+                                       timeout=30.0)
         start = switch + SETTLE
         base, payload = steady_window(probe, start)
 
@@ -207,23 +160,26 @@ def test_the_discrete_design_switched_on_live_over_topics_equals_offline(
         offline = identify_modes(model, f, offline_t, discrete, band_hz=BAND_HZ)
         # (the readings give the 115 Hz modes no second-order shape at 1 kHz: nan on both
         # sides; their transmissibility is compared directly)
-        assert np.abs(over_topics / offline_t - 1.0).max() < 0.01
+        error = np.abs(over_topics / offline_t - 1.0)
+        assert error.max() < 0.01, error.max(axis=0)
         for name in ('eta', 'corner_hz', 'damping_ratio'):
             np.testing.assert_allclose(getattr(measured, name), getattr(offline, name),
                                        rtol=0.01, err_msg=name)
         # and the exact sampled loop of that design is the design
         exact_t = sampled_transmissibility(
-            DiscretePlant(model, RATE_HZ), build_controller(model, discrete), f)
+            DiscretePlant(model, RATE_HZ), build_controller(model, discrete), f,
+            plant_delay_samples=delay)
         exact = identify_modes(model, f, np.einsum('kii->ki', exact_t), discrete,
                                band_hz=BAND_HZ)
         np.testing.assert_allclose(exact.corner_hz, 5.0, rtol=0.05)
         np.testing.assert_allclose(exact.damping_ratio, 1.0, rtol=0.05)
         np.testing.assert_allclose(exact.eta, 0.5, rtol=0.05)
         assert controller.poll() is None and sim.poll() is None
-        print({'steps N': step, **{
-            f'{name} {label}': getattr(found, name).round(4).tolist()
-            for name in ('eta', 'corner_hz', 'damping_ratio')
-            for label, found in (('topics', measured), ('offline run', offline),
-                                 ('exact', exact))}})
+        print({f'{delay} extra sample(s): max |T_topics / T_offline - 1|': error.max(),
+               'steps N': step, **{
+                   f'{name} {label}': getattr(found, name).round(4).tolist()
+                   for name in ('eta', 'corner_hz', 'damping_ratio')
+                   for label, found in (('topics', measured), ('offline run', offline),
+                                        ('exact', exact))}})
     finally:
         probe.close()
