@@ -59,7 +59,7 @@ class DiscreteController:
         self.blend_time_s = float(blend_time_s)
         # Per sample every input a law may take: r_hat (6), the base acceleration (6; 0 if
         # not given), the command sent at the sample before (6), so that a new law is
-        # replayed on what it will see whichever of them it takes (_HISTORY_COLUMNS).
+        # replayed on what it will see whichever of them it takes (_input_columns).
         self._history = np.zeros((max(1, int(math.ceil(history_s * law.sample_rate_hz))), 18))
         self._set_law(law)
         self._injection = None
@@ -268,10 +268,9 @@ class DiscreteController:
     def _ordered_history(self, end_sample: int | None = None, margin: int = 0,
                          last: int | None = None) -> np.ndarray:
         """Inputs [r_hat, base acceleration, sent command] (18 columns) of the samples
-        before end_sample
-        (default: all run), oldest first;
-        margin rows at the old end are left out (they may be overwritten meanwhile); at
-        most the `last` newest rows when given."""
+        before end_sample (default: all run), oldest first; margin rows at the old end are
+        left out (they may be overwritten meanwhile); at most the `last` newest rows when
+        given."""
         size = self._history.shape[0]
         end_sample = self._samples if end_sample is None else end_sample
         count = max(0, min(end_sample, size - margin))
