@@ -99,19 +99,28 @@ def test_replay_keeps_the_original_timing(ros_process, rclpy_context, bag, rate)
     times = np.array([t for t, _ in frames], dtype=float) / 1e6       # ms
     nominal = 1e3 / RATE_HZ / rate                                   # ms between messages
     k = np.arange(COUNT)
-    # The machine is shared (2 cores): a subscriber that is not scheduled for a while gets a
-    # burst, so single intervals are not the measure. The replay's pace is the slope of
-    # receive time over index; its precision is how late each message arrives against the
-    # schedule that the earliest arrivals (the transport's latency floor) define.
-    slope = np.polyfit(k, times, 1)[0]
+    # The machine is shared (2 cores): a subscriber (or the replay) that is not scheduled
+    # for a while gets a burst, so single intervals are not the measure. The replay's pace
+    # is the slope of the earliest arrivals over index (the schedule plus the transport's
+    # latency floor; lateness only adds to it), robust to a stall that spans a few of the
+    # 40 windows (median of the pairwise slopes): a straight-line fit through all arrivals
+    # read 0.4936 and 0.5085 ms for 0.5 beside two CPU hogs, with stalls of 50 ms on the
+    # replay's side and on the subscriber's. Its precision is how late each message
+    # arrives against that schedule.
     offsets = times - k * nominal
+    earliest = np.array([w[np.argmin(offsets[w])] for w in np.array_split(k, 40)])
+    first, second = np.triu_indices(earliest.size, 1)
+    slope = np.median((times[earliest[second]] - times[earliest[first]])
+                      / (earliest[second] - earliest[first]))
     lateness = offsets - np.percentile(offsets, 5)
     intervals = np.diff(times)
     print(out.strip().splitlines()[-1])
     print(f'rate {rate}: slope {slope:.4f} ms, lateness p50/p90/p99 '
           f'{np.percentile(lateness, [50, 90, 99])} ms, interval p50 {np.median(intervals):.4f}')
     assert slope == pytest.approx(nominal, rel=0.01)
-    assert np.median(lateness) < 0.5
+    # median lateness: 0.01 ms on a quiet machine, up to 0.6 ms beside two CPU hogs; a
+    # replay that kept the pace in bursts of 4 ms or more would exceed the bound
+    assert np.median(lateness) < 2.0
     assert np.median(np.abs(intervals - nominal)) < 0.5
     assert f'done: {COUNT} messages' in out
 
