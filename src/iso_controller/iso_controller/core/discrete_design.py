@@ -157,14 +157,8 @@ def mode_loop_coefficients(omega: float, c_over_k: float, sample_rate_hz: float,
     acts D samples later and is held (the loop of simulate.ClosedLoop, one mode; the delay
     is all in kappa). P is the sampled plant from held force to r; exact, the base motion is
     not sampled."""
-    a, b_a, phi, gamma_u = _mode_plant(omega, c_over_k, sample_rate_hz)
-    w = 2.0 * np.pi * np.asarray(frequencies_hz, dtype=float)
-    z = np.exp(1j * w / sample_rate_hz)
-    eye = np.eye(2)
-    m0 = z[:, None, None] * eye - phi
-    # Base acceleration e^{jwt} over one sample: (jw - A)^-1 (z - Phi) b_a (plant.py).
-    gamma_a = _solve2(1j * w[:, None, None] * eye - a, m0 @ b_a)
-    x_open = _solve2(m0, gamma_a)
+    w, m0, x_open = _open_mode(omega, c_over_k, sample_rate_hz, frequencies_hz)
+    gamma_u = _mode_plant(omega, c_over_k, sample_rate_hz)[3]
     g = _solve2(m0, np.broadcast_to(gamma_u, x_open.shape))
     c = np.array([1.0, c_over_k])
     t_open = 1.0 - w ** 2 * x_open[:, 0]           # q = xi + d, d = a / (jw)^2
@@ -172,17 +166,27 @@ def mode_loop_coefficients(omega: float, c_over_k: float, sample_rate_hz: float,
     return t_open, beta, g @ c
 
 
-def _base_ratio(omega: float, c_over_k: float, sample_rate_hz: float, frequencies_hz):
-    """A_m / R_d of one mode at frequencies_hz: the measured base acceleration (the interval
-    mean of a base acceleration linear between samples, (1 + z^-1) / 2 at the sample
-    instants, as simulate.ClosedLoop and the rig's accelerometers read it) per unit of the
-    r/k the base motion drives in the open mode (no command)."""
+def _open_mode(omega: float, c_over_k: float, sample_rate_hz: float, frequencies_hz):
+    """(w, zI - Phi, x_open) of one mode at frequencies_hz: x_open the state [xi, xi_d] at
+    the sample instants per unit base acceleration e^{jwt}, no command (the base motion
+    enters in continuous time, plant.py)."""
     a, b_a, phi, _ = _mode_plant(omega, c_over_k, sample_rate_hz)
     w = 2.0 * np.pi * np.asarray(frequencies_hz, dtype=float)
     z = np.exp(1j * w / sample_rate_hz)
     eye = np.eye(2)
     m0 = z[:, None, None] * eye - phi
-    x_open = _solve2(m0, _solve2(1j * w[:, None, None] * eye - a, m0 @ b_a))
+    # Base acceleration e^{jwt} over one sample: (jw - A)^-1 (z - Phi) b_a (plant.py).
+    gamma_a = _solve2(1j * w[:, None, None] * eye - a, m0 @ b_a)
+    return w, m0, _solve2(m0, gamma_a)
+
+
+def _base_ratio(omega: float, c_over_k: float, sample_rate_hz: float, frequencies_hz):
+    """A_m / R_d of one mode at frequencies_hz: the measured base acceleration (the interval
+    mean of a base acceleration linear between samples, (1 + z^-1) / 2 at the sample
+    instants, as simulate.ClosedLoop and the rig's accelerometers read it) per unit of the
+    r/k the base motion drives in the open mode (no command)."""
+    w, _, x_open = _open_mode(omega, c_over_k, sample_rate_hz, frequencies_hz)
+    z = np.exp(1j * w / sample_rate_hz)
     return 0.5 * (1.0 + 1.0 / z) / (x_open @ np.array([1.0, c_over_k]))
 
 
@@ -255,10 +259,14 @@ class ModeDesign:
     amplification_hz: float = math.nan   # where that maximum is, Hz
     predictor: Predictor | None = None
 
+    def design_part(self, h, z) -> np.ndarray:
+        """E(z) - H_i(z) F(z) given H_i(z) = h at z (K itself without a predictor)."""
+        lags = np.stack([z ** -k for k in range(self.e_taps.size)], 1)
+        return lags @ self.e_taps - h * (lags @ self.f_taps)
+
     def response(self, h, z) -> np.ndarray:
         """K(z) given H_i(z) = h at z."""
-        lags = np.stack([z ** -k for k in range(self.e_taps.size)], 1)
-        k = lags @ self.e_taps - h * (lags @ self.f_taps)
+        k = self.design_part(h, z)
         if self.predictor is None:
             return k
         e_d = self.predictor.extrapolation(z)
@@ -267,16 +275,14 @@ class ModeDesign:
 
     def transmissibility(self, h, z, loop, base_ratio, delay) -> np.ndarray:
         """T of this mode's sampled loop at z (loop: mode_loop_coefficients; base_ratio:
-        _base_ratio). Without base taps T is a function of K (response); with them the
-        feedforward adds beta S G_a A_m / R_d: T = T_open + S (E_d + G_a A_m / R_d),
-        S = beta z^-D K0 / (1 - z^-(D-1) K0 P), K0 the design part."""
-        if self.predictor is None or not self.predictor.uses_base_accel:
-            return _closed(loop, z ** -delay * self.response(h, z))
-        t_open, beta, plant = loop
-        lags = np.stack([z ** -k for k in range(self.e_taps.size)], 1)
-        k0 = lags @ self.e_taps - h * (lags @ self.f_taps)
-        feedback = beta * z ** -delay * k0 / (1.0 - z ** -(delay - 1) * k0 * plant)
-        return t_open + feedback * self.predictor.prediction(z, base_ratio)
+        _base_ratio): without a predictor the Moebius form of K; with one
+        T = T_open + S (E_d + G_a A_m / R_d), S the design part's feedback
+        (_predicted_feedback); the base taps are a feedforward, so T is no function of K
+        alone."""
+        if self.predictor is None:
+            return _closed(loop, z ** -delay * self.design_part(h, z))
+        return loop[0] + _predicted_feedback(loop, self.design_part(h, z), z, delay) \
+            * self.predictor.prediction(z, base_ratio)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -452,18 +458,16 @@ def _mode_radius(h_block, mode: ModeDesign, omega, c_over_k, fs, delay) -> float
     a = np.zeros((n, n))
     # State [xi, xi_d, controller, commands c[n-1] .. c[n-delay]], the loop of ClosedLoop.
     command_row = np.hstack([d_k @ c_r, c_k, np.zeros((1, delay))])
-    if delay:
-        command_row[0, 2 + n_k] += d_sent[0, 0]
-    applied = command_row if delay == 0 else np.eye(1, n, n - 1)
-    a[:2] = gamma_u[:, None] @ applied
-    a[:2, :2] += phi
     a[2:2 + n_k, :2] = b_k @ c_r
     a[2:2 + n_k, 2:2 + n_k] = a_k
     if delay:
+        command_row[0, 2 + n_k] += d_sent[0, 0]          # the sent command is c[n-1]
         a[2:2 + n_k, 2 + n_k] = b_sent[:, 0]
-    if delay:
         a[2 + n_k] = command_row
         a[3 + n_k:, 2 + n_k:n - 1] = np.eye(delay - 1)
+    applied = command_row if delay == 0 else np.eye(1, n, n - 1)
+    a[:2] = gamma_u[:, None] @ applied
+    a[:2, :2] += phi
     return float(np.max(np.abs(np.linalg.eigvals(a))))
 
 
@@ -501,6 +505,13 @@ def _continuous_mode(law: ControlLaw, i: int, omega: float, c_over_k: float, f):
     loop = filter_response(law.filters, s) * (law.gains.g_P[i] + law.gains.g_I[i] / s
                                               + law.gains.g_II[i] / s ** 2)
     return transmissibility_modal(s, [omega], c_over_k, loop[:, None])[:, 0]
+
+
+def _predicted_feedback(loop, k0, z, delay):
+    """S = beta z^-D K0 / (1 - z^-(D-1) K0 P): what the prediction v / r_d multiplies in
+    T = T_open + S v / r_d, for the design part K0 (made for one sample less delay)."""
+    _, beta, plant = loop
+    return beta * z ** -delay * k0 / (1.0 - z ** -(delay - 1) * k0 * plant)
 
 
 def _closed(coefficients, kappa):
@@ -647,8 +658,8 @@ def _predicted_design(h_block, omega, c_over_k, fs, delay, f, z, target, loop, h
             e_fit, f_fit = start.e_taps[1:], start.f_taps[1:]
             previous = math.inf
             for _ in range(_ALTERNATIONS):
-                k0 = _part_response(part_lags, h, e_fit, f_fit)
-                feedback = beta * z ** -delay * k0 / (1.0 - z ** -(delay - 1) * k0 * plant)
+                feedback = _predicted_feedback(
+                    loop, _part_response(part_lags, h, e_fit, f_fit), z, delay)
                 wanted = np.where(band, target, t_open + feedback * z)
                 rows = feedback[:, None] * prediction_lags * scale[:, None]
                 rhs = (wanted - t_open - feedback) * scale
@@ -690,13 +701,13 @@ def _base_predicted_design(h_block, omega, c_over_k, fs, delay, f, z, target, lo
     the band is within AIM. The base acceleration is outside the loop, so the poles are the
     start's loop's and the model copy's."""
     _, _, phi, gamma_u = _mode_plant(omega, c_over_k, fs)
-    t_open, beta, plant = loop
+    t_open = loop[0]
     band = f <= FIT_BAND_HZ[1]
     base_ratio = _base_ratio(omega, c_over_k, fs, f)
     lags = _part_lags(z)
     h = _block_response(h_block, z)
-    k0 = _part_response(lags, h, start.e_taps[1:], start.f_taps[1:])
-    feedback = beta * z ** -delay * k0 / (1.0 - z ** -(delay - 1) * k0 * plant)
+    feedback = _predicted_feedback(
+        loop, _part_response(lags, h, start.e_taps[1:], start.f_taps[1:]), z, delay)
     e_lags = np.stack([z ** -k - 1.0 for k in range(1, BASE_PREDICTION_TAPS)], 1)
     g_lags = np.stack([1.0 - z ** -k for k in range(1, BASE_TAPS)], 1) * base_ratio[:, None]
     basis = np.hstack([e_lags, g_lags])
