@@ -286,11 +286,6 @@ class DiscreteLaw:
         """True when the law takes the previous sample's sent command."""
         return self.b_sent is not None
 
-    @property
-    def inputs(self) -> int:
-        """Width of the law's input u."""
-        return 6 * (1 + self.uses_base_accel + self.uses_sent_command)
-
     def input_matrices(self):
         """(B, D) for the input u = [r, a_b (if used), f_sent[n-1] (if used)]."""
         bs, ds = [self.b], [self.d]

@@ -84,7 +84,6 @@ class DiscreteController:
         self._law = law
         self._n = law.states
         self._step_matrix = law.step_matrix()
-        self._takes_base = law.uses_base_accel
         self._columns = _input_columns(law)
 
     def reset(self) -> None:
@@ -185,7 +184,7 @@ class DiscreteController:
             base_accel = np.asarray(base_accel, dtype=float)
             if not math.isfinite(base_accel.sum()):
                 raise ValueError('base acceleration is NaN or infinite')
-        elif self._takes_base:
+        elif self._law.uses_base_accel:
             raise ValueError('this law feeds the base acceleration forward (the discrete '
                              "design's predictor) and none was given")
         r = applied_force - sensor_force

@@ -333,7 +333,8 @@ class LoopRuntime:
             try:
                 force = controller.step(sample.leg_force, sample.applied_force,
                                         sample.base_accel)
-            except ValueError:               # a non-finite applied force: no r to run on
+            except ValueError:               # a non-finite applied force (no r to run on)
+                # or base acceleration (for a law that feeds it forward)
                 force, action = self._last_command, HOLD
                 supervisor.held_samples += 1
             else:
