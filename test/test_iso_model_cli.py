@@ -35,6 +35,22 @@ def test_iso_model_json_has_the_documented_keys_and_values():
                                [0.572, 0.572, 0.300, 0.295, 0.220, 0.220], atol=0.002)
 
 
+def test_iso_model_says_what_the_stability_gate_says():
+    """The verdict the controller node would give (core/stability.py), in the table and the
+    JSON: the paper's design passes, zeta 0.001 is refused with its growing pole."""
+    table = run('iso_model', '--eta', '0.5', '--corner-hz', '5', '--zeta', '0.001').stdout
+    assert 'isotropic: REFUSED' in table and 'grows at' in table, table
+    assert 'decentralized: passes' in table
+    good = json.loads(run('iso_model', '--eta', '0.5', '--corner-hz', '5', '--zeta', '1',
+                          '--json').stdout)['stability']
+    assert good['isotropic']['passes'] and good['decentralized']['passes']
+    assert good['isotropic']['radius'] < math.exp(-0.2 / 10000.0)
+    bad = json.loads(run('iso_model', '--eta', '0.5', '--corner-hz', '5', '--zeta', '0.001',
+                         '--json').stdout)['stability']
+    assert not bad['isotropic']['passes'] and bad['isotropic']['radius'] > 1.0
+    assert bad['isotropic']['decay_rate_per_s'] < 0
+
+
 def test_iso_model_table_and_errors(tmp_path):
     table = run('iso_model', '--eta', '0.5', '--corner-hz', '5', '--zeta', '1').stdout
     assert 'g_II' in table and '114.648' in table

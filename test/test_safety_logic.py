@@ -13,7 +13,9 @@ import pytest
 from iso_controller.core.excitation import AxisExcitation, BaseExcitation
 from iso_controller.core.mechanism import mechanism_model
 from iso_controller.core.rig import default_rig
-from iso_controller.core.settings import ControllerSettings, build_controller
+from iso_controller.core.control_law import ControlLaw
+from iso_controller.core.settings import (ControllerSettings, UnstableLoop, build_controller,
+                                          build_gains, controller_for)
 from iso_controller.core.simulate import simulate
 from iso_controller.core.plant import DiscretePlant
 from iso_controller.sample_join import DUPLICATE, SampleJoiner
@@ -99,6 +101,25 @@ def test_supervisor_refuses_nan_and_runaway_commands():
     assert 'NaN' in s.reason
     s = Supervisor(SupervisorConfig(fault_force_n=100.0))
     assert not s.check_command(np.full(6, 101.0)) and 'diverging' in s.reason
+
+
+def test_a_command_fault_latches_until_cleared_a_dropout_does_not():
+    s = Supervisor(SupervisorConfig(fault_force_n=100.0, recovery_samples=2))
+    good, bad = np.ones(6, bool), np.array([1, 1, 1, 0, 1, 1], bool)
+    assert not s.check_command(np.full(6, 101.0))
+    assert s.in_fault and s.latched and '~/reset_fault' in s.reason
+    # Whole samples do not end it: a diverging loop does not stop because the sensors work.
+    assert [s.on_sample(good) for _ in range(1000)] == [ZERO] * 1000
+    assert s.in_fault and 'diverging' in s.reason
+    assert s.clear('~/reset_fault') and not s.in_fault and s.reason == ''
+    # It resumes at the next whole sample (a bad one keeps zero), saying why.
+    assert [s.on_sample(bad), s.on_sample(good), s.on_sample(good)] == [ZERO, RESUME, RUN]
+    assert s.resumed_because == '~/reset_fault' and s.faults == 1
+    assert not s.clear('again')                  # nothing to clear
+    # A dropout still ends by itself, and says so.
+    assert [s.on_sample(bad) for _ in range(10)][-1] == ZERO and not s.latched
+    assert [s.on_sample(good), s.on_sample(good)] == [ZERO, RESUME]
+    assert s.resumed_because == 'sensors are back'
 
 
 # -- restart without a jump -------------------------------------------------------------------
@@ -203,7 +224,15 @@ def drift(model, highpass_hz, seconds=30.0, fs=2000.0):
     settings = ControllerSettings(sample_rate_hz=fs, lowpass_hz=300.0, highpass_hz=highpass_hz)
     rig = SimulatedRig(model.rig, fs, BaseExcitation({}, fs),
                        sensor_errors=SensorErrors(force_bias_n=(1e-3, 0, 0, 0, 0, 0)))
-    controller = build_controller(model, settings)
+    if highpass_hz:
+        controller = build_controller(model, settings)
+    else:
+        # The stability gate refuses this law (its pole at z = 1 is the drift shown here):
+        # built past the gate, to show why.
+        with pytest.raises(UnstableLoop, match=r'\|z\| = 1 '):
+            build_controller(model, settings)
+        law = ControlLaw.isotropic(model, build_gains(model, settings), settings.filters())
+        controller = controller_for(law.discretize(fs), settings)
     per_second = []
     for n in range(int(seconds * fs)):
         rig.apply(controller.step(rig.reading().leg_force))

@@ -42,8 +42,9 @@ from .core.modal_identification import (IdentificationError, identification_exci
 from .identification_run import IdentificationRun
 from .core.mechanism import mechanism_model
 from .core.rig import RigError, default_rig_path, load_rig, validate_payload
-from .core.settings import (DESIGNS, MODES, ControllerSettings, SettingsError, build_gains,
-                            build_law, compensates, controller_for, replay_seconds)
+from .core.settings import (DESIGNS, MODES, ControllerSettings, SettingsError, UnstableLoop,
+                            build_gains, build_law, compensates, controller_for,
+                            nearest_stable_setting, replay_seconds)
 from .sample_join import DUPLICATE, JoinedSample, SampleJoiner
 from .core.supervisor import HOLD, RESUME, RUN, Supervisor, SupervisorConfig
 from .loop_publisher import LoopPublisher
@@ -233,6 +234,7 @@ class ControllerNode(Node):
         self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS_TOPIC, 10)
         self.create_service(SetPayload, '~/set_payload', self._on_set_payload)
         self.create_service(Trigger, '~/reload_rig', self._on_reload_rig)
+        self.create_service(Trigger, '~/reset_fault', self._on_reset_fault)
         self.create_service(LoadIdentification, '~/load_identification',
                             self._on_load_identification)
         self._identification = None         # the last IdentificationRun
@@ -348,7 +350,8 @@ class ControllerNode(Node):
             self._refused_samples += 1
         if action == RESUME:
             self._controller.restart()
-            self.get_logger().info('sensors are back: control resumes, fading in')
+            self.get_logger().info(f'{self._supervisor.resumed_because}: control resumes, '
+                                   'fading in')
         if action in (RUN, RESUME):
             force = self._controller.step(sample.values, applied_force, base_accel)
             if not self._supervisor.check_command(force):
@@ -458,7 +461,8 @@ class ControllerNode(Node):
             ('mode', s.mode), ('model_source', self._model_source),
             ('identification', self._identification_state()),
             ('state', rt.supervisor.state), ('fault', rt.supervisor.reason),
-            ('faults', rt.supervisor.faults), *values.items())]
+            ('fault_latched', rt.supervisor.latched), ('faults', rt.supervisor.faults),
+            *values.items())]
         array = DiagnosticArray()
         array.header.stamp = status.header.stamp
         array.status = [diag]
@@ -489,6 +493,14 @@ class ControllerNode(Node):
                 model, source = self._modes_for(rig, changes.get(
                     'identification_file', self.get_parameter('identification_file').value))
             law = self._build_law(model, settings)
+        except UnstableLoop as error:
+            reason = f'{error}; the running law is kept'
+            nearest = None if model_changes else nearest_stable_setting(
+                self._model, self._settings, settings, base_accel=self._input != 'legs')
+            if nearest is not None:
+                reason += f'; the nearest value that passes is {nearest[0]} = {nearest[1]:g}'
+            self.get_logger().warning(f'rejected {changes}: {reason}')
+            return SetParametersResult(successful=False, reason=reason)
         except (SettingsError, RigError, IdentificationFileError, OSError,
                 ValueError) as error:
             self.get_logger().warning(f'rejected {changes}: {error}')
@@ -536,6 +548,8 @@ class ControllerNode(Node):
         if self._runtime is None:
             self._check_rig()
         self._model_source = source
+        # A law that passed the stability gate (build_law) ends a latched fault on purpose.
+        self._clear_fault('a law change that passed the stability gate')
 
     def _hand_to_loop(self, settings, law, restart: bool) -> None:
         runtime = self._runtime
@@ -561,6 +575,32 @@ class ControllerNode(Node):
         runtime.submit(change)
 
     # -- services ---------------------------------------------------------------------------
+    @property
+    def _active_supervisor(self) -> Supervisor:
+        return self._supervisor if self._runtime is None else self._runtime.supervisor
+
+    def _clear_fault(self, because: str) -> str:
+        """End a fault (the supervisor resumes the law, fading in, at the next whole
+        sample); returns the fault that was cleared ('' if there was none)."""
+        supervisor = self._active_supervisor
+        reason = supervisor.reason if supervisor.in_fault else ''
+        if not reason:
+            return ''
+        if self._runtime is not None:
+            self._runtime.submit(lambda rt: rt.supervisor.clear(because))
+        else:
+            supervisor.clear(because)
+        self.get_logger().info(f'fault cleared by {because}: {reason}')
+        return reason
+
+    def _on_reset_fault(self, request, response):
+        """~/reset_fault: end a latched (or any) fault on purpose."""
+        reason = self._clear_fault('~/reset_fault')
+        response.success = bool(reason)
+        response.message = (f'fault cleared, control resumes fading in: {reason}' if reason
+                            else 'no fault to clear')
+        return response
+
     def _on_set_payload(self, request, response):
         try:
             com = np.array([request.center_of_mass.x, request.center_of_mass.y,
@@ -821,7 +861,8 @@ class ControllerNode(Node):
             ('mode', s.mode), ('model_source', self._model_source),
             ('identification', self._identification_state()),
             ('state', self._supervisor.state),
-            ('fault', self._supervisor.reason), ('faults', self._supervisor.faults),
+            ('fault', self._supervisor.reason), ('fault_latched', self._supervisor.latched),
+            ('faults', self._supervisor.faults),
             ('rig_check', rig_check), ('refused_samples', self._refused_samples),
             *now.items(), ('compute_time_median_us', f'{status.compute_time_median_us:.1f}'))]
         array = DiagnosticArray()

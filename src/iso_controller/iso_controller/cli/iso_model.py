@@ -28,6 +28,9 @@ from ..core.discrete_design import (SPREAD_TOLERANCE, TOLERANCE, DesignRefused,
                                     default_filters, design_discrete, limit_point)
 from ..core.mechanism import mechanism_model
 from ..core.rig import RigError, default_rig_path, load_rig
+from ..core.settings import (ControllerSettings, SettingsError, UnstableLoop, build_law,
+                             controller_for)
+from ..core.stability import loop_stability
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -213,6 +216,48 @@ def compute(rig_path, eta, corner_hz, zeta, g_i_decentralized) -> dict:
     }
 
 
+def stability_section(model, eta, corner_hz, zeta, g_i_decentralized, sample_rate_hz,
+                      loop_delay_samples, design, base_accel=True) -> dict:
+    """The stability gate's verdict (core/stability.py) on the isotropic law of this design
+    and on the decentralized baseline, as the controller node would run them at this rate and
+    loop delay (the paper's filters, default_filters; delay compensation on)."""
+    filters = default_filters(sample_rate_hz)
+    settings = ControllerSettings(
+        eta=eta, corner_frequency_hz=corner_hz, damping_ratio=zeta,
+        decentralized_gain_i=g_i_decentralized, sample_rate_hz=sample_rate_hz,
+        loop_delay_samples=loop_delay_samples, design=design,
+        highpass_hz=filters.highpass_hz, highpass_order=filters.highpass_order,
+        lowpass_hz=filters.lowpass_hz, lowpass_order=filters.lowpass_order)
+    section = {'sample_rate_hz': sample_rate_hz, 'loop_delay_samples': loop_delay_samples,
+               'lowpass_hz': filters.lowpass_hz, 'highpass_hz': filters.highpass_hz}
+    for mode in ('isotropic', 'decentralized'):
+        wanted = settings.replace(mode=mode)
+        try:
+            law = build_law(model, wanted, base_accel=base_accel)
+            verdict = loop_stability(model, controller_for(law, wanted))
+        except UnstableLoop as refusal:
+            verdict = refusal.stability
+        except SettingsError as error:
+            section[mode] = {'passes': False, 'verdict': str(error)}
+            continue
+        section[mode] = {'passes': verdict.stable, 'radius': verdict.radius,
+                         'decay_rate_per_s': verdict.decay_rate,
+                         'pole_frequency_hz': verdict.frequency_hz,
+                         'verdict': verdict.describe()}
+    return section
+
+
+def format_stability(section: dict) -> str:
+    lines = ['', f"stability gate at {section['sample_rate_hz']:g} Hz with "
+             f"{section['loop_delay_samples']} extra sample(s) of loop delay (high-pass "
+             f"{section['highpass_hz']:g} Hz, low-pass {section['lowpass_hz']:g} Hz):"]
+    for mode in ('isotropic', 'decentralized'):
+        entry = section[mode]
+        lines.append(f"  {mode}: {'passes' if entry['passes'] else 'REFUSED'}: "
+                     f"{entry['verdict']}")
+    return '\n'.join(lines)
+
+
 def format_table(result: dict) -> str:
     lines = [f"rig: {result['rig']}    c/k = {result['c_over_k']:.4g} s    "
              f"cond(Psi) = {result['psi_condition_number']:.4f}",
@@ -261,8 +306,12 @@ def main(argv=None) -> int:
                      + ', '.join('--' + m.replace('_', '-') for m in missing))
     try:
         result = compute(args.rig, args.eta, args.corner_hz, args.zeta, args.g_i_decentralized)
+        model = mechanism_model(load_rig(args.rig or default_rig_path()))
+        result['stability'] = stability_section(
+            model, args.eta, args.corner_hz, args.zeta, args.g_i_decentralized,
+            args.sample_rate_hz, args.loop_delay_samples, args.design,
+            base_accel=not args.no_base_accel)
         if args.design == 'discrete':
-            model = mechanism_model(load_rig(args.rig or default_rig_path()))
             result['discrete_design'] = discrete_section(
                 model, args.eta, args.corner_hz, args.zeta, args.sample_rate_hz,
                 args.loop_delay_samples, base_accel=not args.no_base_accel)
@@ -273,6 +322,7 @@ def main(argv=None) -> int:
         print(json.dumps(result))
     else:
         print(format_table(result))
+        print(format_stability(result['stability']))
         if 'discrete_design' in result:
             print(format_discrete(result['discrete_design']))
     return 0

@@ -328,7 +328,8 @@ class LoopRuntime:
         safe = False
         if action == RESUME:
             controller.restart()
-            self.events.append(('info', 'sensors are back: control resumes, fading in'))
+            self.events.append(('info', f'{supervisor.resumed_because}: control resumes, '
+                                        'fading in'))
         if action == RUN or action == RESUME:
             try:
                 force = controller.step(sample.leg_force, sample.applied_force,

@@ -14,8 +14,10 @@ from .controller import DEFAULT_REPLAY_S, DiscreteController
 from .design import DesignError, ModalGains, decentralized_gains, isotropic_gains
 from .discrete_design import design_discrete
 from .mechanism import MechanismModel
+from .stability import LoopStability, loop_stability
 
-__all__ = ['DESIGNS', 'MODES', 'ControllerSettings', 'SettingsError', 'build_gains',
+__all__ = ['DESIGNS', 'MODES', 'ControllerSettings', 'SettingsError', 'UnstableLoop',
+           'build_gains', 'nearest_stable_setting',
            'build_law', 'build_controller', 'compensates', 'controller_for', 'replay_seconds',
            'start_controller', 'uses_discrete_design']
 
@@ -28,6 +30,14 @@ DESIGNS = ('continuous', 'discrete')
 
 class SettingsError(ValueError):
     """Settings that cannot make a controller; the message says which value and why."""
+
+
+class UnstableLoop(SettingsError):
+    """A law that can be built but fails the stability gate (stability.py) on its model."""
+
+    def __init__(self, message: str, stability: LoopStability):
+        super().__init__(message)
+        self.stability = stability
 
 
 @dataclasses.dataclass(frozen=True)
@@ -149,9 +159,25 @@ def build_law(model: MechanismModel, settings: ControllerSettings,
     The isotropic gains are checked even in the other modes, so that a later switch to
     'isotropic' cannot fail on values accepted earlier.
 
+    Every law but 'off' then passes the stability gate: the poles of its sampled loop on
+    this model, at the settings' rate and loop delay, decay at STABILITY_DECAY_RATE or faster
+    (stability.py).
+
     Raises:
-        SettingsError: with the reason, for any value that cannot make a stable law.
+        SettingsError: with the reason, for any value that cannot make a stable law
+            (UnstableLoop for one that builds but fails the gate).
     """
+    law = _built_law(model, settings, base_accel)
+    if settings.mode != 'off':
+        verdict = loop_stability(model, controller_for(law, settings))
+        if not verdict.stable:
+            raise UnstableLoop(f'{settings.mode} law refused by the stability gate: '
+                               f'{verdict.describe()}', verdict)
+    return law
+
+
+def _built_law(model: MechanismModel, settings: ControllerSettings,
+               base_accel: bool) -> DiscreteLaw:
     settings.check()
     gains = build_gains(model, settings.replace(mode='isotropic'))
     filters = settings.filters()
@@ -175,6 +201,53 @@ def build_law(model: MechanismModel, settings: ControllerSettings,
         note = '' if base_accel or settings.design != 'discrete' else (
             ' (designed without the base acceleration, which this input does not carry)')
         raise SettingsError(str(error) + note) from None
+
+
+def nearest_stable_setting(model: MechanismModel, current: ControllerSettings,
+                           wanted: ControllerSettings, base_accel: bool = True,
+                           steps: int = 12) -> tuple[str, float] | None:
+    """For a change of one numeric setting that build_law refuses: (name, value), the value
+    closest to the wanted one, between it and the current (passing) one, whose law
+    builds and passes the gate (bisection, `steps` builds at most). None when the change is
+    not one numeric setting or the current settings do not pass either."""
+    changed = [name for name in ControllerSettings.field_names()
+               if getattr(current, name) != getattr(wanted, name)]
+    if len(changed) != 1:
+        return None
+    name = changed[0]
+    old, new = getattr(current, name), getattr(wanted, name)
+    if isinstance(new, bool) or not isinstance(new, (int, float)) \
+            or not math.isfinite(float(new)):
+        return None
+    whole = isinstance(new, int)
+
+    def passes(value) -> bool:
+        try:
+            build_law(model, current.replace(**{name: value}), base_accel)
+        except SettingsError:
+            return False
+        return True
+
+    good, bad = old, new
+    if not passes(good):
+        return None
+    for _ in range(steps):
+        middle = (good + bad) / 2
+        if whole:
+            middle = int(round(middle))
+            if middle in (good, bad):
+                break
+        if passes(middle):
+            good = middle
+        else:
+            bad = middle
+    if not whole and good:
+        # Four significant digits, rounded towards the passing side.
+        step = 10.0 ** (math.floor(math.log10(abs(good))) - 3)
+        rounded = (math.floor if new < good else math.ceil)(good / step) * step
+        if passes(rounded):
+            good = rounded
+    return name, good
 
 
 def uses_discrete_design(settings: ControllerSettings) -> bool:

@@ -9,9 +9,16 @@ States and actions (docs/safety.md has the policy in words):
               or a command that is NaN, infinite or beyond fault_force_n
                                        -> ZERO    and the state becomes `fault`
     fault     any sample               -> ZERO    (safe_state: zero force)
-              recovery_samples complete samples in a row
+              a dropout fault: recovery_samples complete samples in a row
                                        -> RESUME  (restart the law from rest, its output
                                                    fading in from zero) and `running`
+              a command fault (NaN, infinite, beyond fault_force_n: the loop diverged)
+                                       LATCHES: ZERO until clear() (the controller's
+                                       ~/reset_fault, or a law change that passed the
+                                       stability gate), then RESUME and `running`
+
+A diverging loop does not stop diverging because its sensors look fine, so a command fault
+never resumes by itself: a resumed law that diverged once would trip again, forever.
 """
 
 from __future__ import annotations
@@ -45,6 +52,8 @@ class Supervisor:
         self.config = config
         self.state = 'running'
         self.reason = ''
+        self.latched = False                 # the fault in force is cleared only by clear()
+        self.resumed_because = ''            # why the last RESUME came
         self.faults = 0                      # faults since start
         self.held_samples = 0                # samples answered with the previous command
         self._bad_run = np.zeros(legs, dtype=np.int64)
@@ -68,10 +77,19 @@ class Supervisor:
         self._bad_run[valid] = 0
         self._bad_run[~valid] += 1
         self._clean = not self._bad_run.any()
+        if self.state == 'cleared':              # clear(): resume at the next whole sample
+            if not valid.all():
+                return ZERO
+            self.state, self._good_run = 'running', 0
+            self._clean = not self._bad_run.any()
+            return RESUME
         if self.state == 'fault':
+            if self.latched:
+                return ZERO
             self._good_run = self._good_run + 1 if valid.all() else 0
             if self._good_run >= self.config.recovery_samples:
                 self.state, self.reason, self._good_run = 'running', '', 0
+                self.resumed_because = 'sensors are back'
                 return RESUME
             return ZERO
         if valid.all():
@@ -80,7 +98,8 @@ class Supervisor:
         if gone.size:
             legs = ', '.join(str(i + 1) for i in gone)
             self._trip(f'no valid force from leg {legs} for {self.config.dropout_samples} '
-                       'samples')
+                       f'samples (resumes by itself after {self.config.recovery_samples} '
+                       'complete samples)', latch=False)
             return ZERO
         self.held_samples += 1
         return HOLD
@@ -89,15 +108,31 @@ class Supervisor:
         """False (and a fault) if the law's command is not finite or beyond fault_force_n."""
         peak = float(np.abs(np.asarray(command, dtype=float)).max())   # NaN if any is NaN
         if not math.isfinite(peak):
-            self._trip('the control law produced a NaN or infinite command')
+            self._trip('the control law produced a NaN or infinite command' + _LATCHED,
+                       latch=True)
             return False
         limit = self.config.fault_force_n
         if limit and peak > limit:
             self._trip(f'command {peak:.3g} N beyond fault_force_n '
-                       f'{limit:g} N: the loop is diverging')
+                       f'{limit:g} N: the loop is diverging' + _LATCHED, latch=True)
             return False
         return True
 
-    def _trip(self, reason: str) -> None:
+    def clear(self, because: str) -> bool:
+        """End a fault on purpose (`because` says how, for the resume message): the next
+        complete sample resumes the law from rest. Returns whether there was a fault."""
+        if self.state != 'fault':
+            return False
+        self.state, self.reason, self.latched, self._good_run = 'cleared', '', False, 0
+        self._clean = False                  # the next sample takes the counting path
+        self.resumed_because = because
+        return True
+
+    def _trip(self, reason: str, latch: bool) -> None:
         self.state, self.reason, self._good_run = 'fault', reason, 0
+        self.latched = latch
         self.faults += 1
+
+
+_LATCHED = ('; latched: zero force until ~/reset_fault or a law change that passes the '
+            'stability gate')
