@@ -347,12 +347,13 @@ class BridgeEngine:
         return self._awaiting[2] + self.config.command_timeout_s
 
     def safe_outputs(self):
-        """[Output] driving the outputs to zero (SAFE) for the newest frame, at shutdown;
-        [] before any frame."""
+        """[Output] driving the outputs to zero at shutdown: SAFE|FINAL for the newest frame
+        (already answered, most likely: a target applies a SAFE answer whatever its
+        answered_sequence, docs/udp_protocol.md); [] before any frame."""
         if self.newest is None:
             return []
         return [self._answer(self.newest[0], self.newest[1], self.limiter.zero(),
-                             protocol.FLAG_SAFE)]
+                             protocol.FLAG_SAFE | protocol.FLAG_FINAL)]
 
     # -- reporting ------------------------------------------------------------------------
     def status(self) -> dict:

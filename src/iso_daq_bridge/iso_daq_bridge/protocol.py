@@ -43,7 +43,8 @@ import struct
 import numpy as np
 
 __all__ = [
-    'COMMAND_MAGIC', 'FLAG_BIAS', 'FLAG_HOLD', 'FLAG_LOCKSTEP', 'FLAG_SAFE', 'FLAG_WATCHDOG',
+    'COMMAND_MAGIC', 'FLAG_BIAS', 'FLAG_FINAL', 'FLAG_HOLD', 'FLAG_LOCKSTEP', 'FLAG_SAFE',
+    'FLAG_WATCHDOG',
     'HEADER', 'HEADER_SIZE', 'MAX_CHANNELS', 'REJECT_REASONS', 'SENSOR_MAGIC', 'VERSION',
     'VERSIONS',
     'CommandFrame', 'ProtocolError', 'SensorFrame', 'decode_command', 'decode_sensor',
@@ -66,6 +67,7 @@ FLAG_SAFE = 0x0001       # command frame: outputs are zero because of a fault
 FLAG_WATCHDOG = 0x0002   # command frame: no fresh command within the watchdog window
 FLAG_BIAS = 0x0004       # command frame: start-up bias window, outputs held at zero
 FLAG_HOLD = 0x0008       # command frame: no command in time, previous output repeated
+FLAG_FINAL = 0x0010      # command frame: the bridge's last frame (it is stopping); with SAFE
 
 #: Why a datagram was dropped, in the order a receiver checks.
 REJECT_REASONS = ('truncated', 'bad_magic', 'wrong_version', 'wrong_length',

@@ -40,7 +40,8 @@ Protocol (--protocol-version, default 2): version 2 frames carry the read-back o
 output volts held over the interval ending at the sample, so the bridge reports the force
 really applied; version 1 frames do not (the bridge infers it). Either way the target side
 keeps docs/udp_protocol.md's rules: an answer is applied only if it answers a newer sample
-than the last one applied, and a SAFE answer means zero at the outputs.
+than the last one applied, except that a SAFE answer (the bridge's final SAFE|FINAL at
+shutdown among them) is applied whatever sample it answers, and means zero at the outputs.
 
 --log FILE.npz writes every sample (see _Log) so the physics can be compared with the
 offline core loop; --stats-json FILE writes the summary (see Emulator.summary) at exit.
@@ -445,11 +446,14 @@ class Emulator:
                 if self.first_arrival(k, arrival) and k == n - 1:
                     kb, ki = log.at(k)
                     kb['answered'][ki] = True
-                if k <= newest:
+                safe = bool(frame.flags & protocol.FLAG_SAFE)
+                if k <= newest and not safe:
                     stats['stale'] += 1
                     continue
-                newest, newest_v, newest_flags = k, frame.values, frame.flags
-                if newest_flags & protocol.FLAG_SAFE:  # SAFE: zero, whatever it carries
+                # SAFE wins whatever sample it answers (the bridge's final SAFE at shutdown
+                # answers one already answered): zero, whatever it carries.
+                newest, newest_v, newest_flags = max(k, newest), frame.values, frame.flags
+                if safe:
                     newest_v = zero_v
                 newest_f = None
                 fresh = True
