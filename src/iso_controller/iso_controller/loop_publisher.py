@@ -110,6 +110,9 @@ class LoopPublisher:
         every: publish every `every`-th sample on the per-sample topics (0: none).
         standard: also the leg WrenchStamped and plate Imu topics at that decimation.
         max_batch: samples per batch message at most.
+
+    min_batch: a batch waits until this many samples are recorded (1: none; see
+    carry_lead).
     """
 
     def __init__(self, node, records: SampleRecords, every: int = 100, standard: bool = True,
@@ -136,11 +139,21 @@ class LoopPublisher:
         self._command.header.frame_id = topics.RIG_FRAME
         self.published_samples = 0
         self.batches = 0
+        self.min_batch = 1
+
+    def carry_lead(self, lead_samples: int) -> None:
+        """Batch so that `lead_samples` unacknowledged samples (a lockstep source's
+        recorder_lead_samples) fit in half the batch topics' history. That history holds
+        batches, not samples, and a drain racing a lockstep loop publishes batches of a few
+        samples each: 500 batches of 6 to 30 samples held 3 000 to 15 000 samples, not the
+        lead's 20 000, so a frozen recorder lost the rest."""
+        self.min_batch = max(1, -(-int(lead_samples) // (batch_qos().depth // 2)))
 
     def drain(self) -> int:
-        """Publish everything recorded since the last call; returns the samples published."""
+        """Publish everything recorded since the last call, in batches of at least
+        min_batch samples (the rest waits for the next call); returns the samples published."""
         total = 0
-        while True:
+        while self.records.written - self.records.read >= self.min_batch:
             batch = self.records.drain(self.max_batch)
             if batch is None:
                 return total
@@ -149,6 +162,7 @@ class LoopPublisher:
                 self._publish_samples(batch)
             total += batch.count
             self.published_samples += batch.count
+        return total
 
     def _publish_batch(self, b: RecordBatch) -> None:
         first_stamp = int(b.stamp_ns[0])

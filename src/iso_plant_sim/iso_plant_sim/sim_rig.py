@@ -78,9 +78,12 @@ def main(argv=None) -> int:
             sim.submit = lambda change: runtime.submit(lambda rt: change())
             process.add_nodes([controller, sim])
             io.gate = recorder_gate(sim, controller.loop_publisher.frame_batch_pub.topic_name)
+            if io.gate is not None:     # the lead must fit in the batch topics' history
+                controller.loop_publisher.carry_lead(io.gate.lead_samples)
             _wait_for_recorders(controller, process.executor,
                                 sim.get_parameter('wait_for_subscribers').value, io.gate)
             code = process.serve(runtime, options, done=lambda: io.done)
+            controller.loop_publisher.min_batch = 1     # the loop has ended: the rest goes out
             controller.publish_loop_records()
             if io.done:
                 sim.get_logger().info(
