@@ -75,3 +75,48 @@ def test_the_bridge_stopped_with_sigint_zeroes_a_target_that_follows_the_documen
     finally:
         target.stop()
     check_final_safe(target)
+
+
+def test_a_target_that_goes_silent_is_reported_at_warn_then_error_and_ok_again(
+        ros_process, rclpy_context, tmp_path):
+    """The bridge's sensor stream on /diagnostics: OK while frames come, WARN once none came
+    for the watchdog's bound (20 samples, 20 ms at 1 kHz), ERROR after 1 s, OK again when a
+    target sends again (here one restarted: a new session)."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from rclpy.executors import SingleThreadedExecutor
+
+    file = params(tmp_path / 'bridge.yaml', {},
+                  {'sample_rate_hz': RATE, 'bias_window_samples': 100,
+                   'status_rate_hz': 20.0})
+    _, port = start_udp_bridge(ros_process, '--params-file', str(file))
+    node = rclpy.create_node('silence_probe', context=rclpy_context)
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(node)
+    seen = []
+    node.create_subscription(
+        DiagnosticArray, '/diagnostics',
+        lambda m: seen.extend((s.level, s.message) for s in m.status
+                              if s.name == 'iso_daq_bridge: sensor stream'), 50)
+
+    def wait_for(level, words, timeout=30.0):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+            if seen and seen[-1][0] == level and words in seen[-1][1]:
+                return seen[-1][1]
+        raise AssertionError(f'no {level!r} {words!r} on /diagnostics; last: {seen[-3:]}')
+
+    try:
+        target = DocumentTarget(port, RATE).start()
+        wait_for(DiagnosticStatus.OK, 'running')
+        target.stop()
+        wait_for(DiagnosticStatus.WARN, 'the target is silent')
+        message = wait_for(DiagnosticStatus.ERROR, 'the target is silent')
+        assert float(message.split('for ')[1].split(' s')[0]) > 1.0, message
+        target = DocumentTarget(port, RATE, session=8).start()
+        wait_for(DiagnosticStatus.OK, 'running')
+        target.stop()
+    finally:
+        executor.shutdown()
+        node.destroy_node()

@@ -30,7 +30,7 @@ from .safety import CommandRefused, OutputLimiter, StreamMonitor, Watchdog, chec
 __all__ = ['BridgeConfig', 'BridgeEngine', 'Output', 'Sample', 'STATES']
 
 #: Bridge states, as reported on status and diagnostics.
-STATES = ('waiting', 'bias', 'running', 'watchdog')
+STATES = ('waiting', 'bias', 'running', 'watchdog', 'silent')
 
 # Recent stamps kept to map a command's stamp back to its sample (s of samples).
 _STAMP_HISTORY = 4096
@@ -139,6 +139,7 @@ class BridgeEngine:
         for reason in protocol.REJECT_REASONS:
             self.counters['rejected_' + reason] = 0
         self.last_refusal = ''
+        self.last_frame_s = None        # when the newest valid frame came (time.monotonic s)
 
     # -- state ----------------------------------------------------------------------------
     @property
@@ -231,6 +232,7 @@ class BridgeEngine:
             self.limiter.zero()
             c['bias_restarts'] += 1
         c['frames_accepted'] += 1
+        self.last_frame_s = now_s
         self.newest = (frame.session, frame.sequence)
         raw = frame.values
         saturated = self.calibration.saturated(raw)
@@ -356,12 +358,27 @@ class BridgeEngine:
                              protocol.FLAG_SAFE | protocol.FLAG_FINAL)]
 
     # -- reporting ------------------------------------------------------------------------
-    def status(self) -> dict:
-        """Counters and state as plain data (for BridgeStatus and /diagnostics)."""
+    @property
+    def silence_bound_s(self) -> float:
+        """How long without a frame makes the target silent: the watchdog's bound, s."""
+        return self.watchdog.limit / self.config.sample_rate_hz
+
+    def silent_s(self, now_s: float | None) -> float:
+        """Time since the newest valid frame, s (0 before any, or without a time)."""
+        if now_s is None or self.last_frame_s is None:
+            return 0.0
+        return max(0.0, now_s - self.last_frame_s)
+
+    def status(self, now_s: float | None = None) -> dict:
+        """Counters and state as plain data (for BridgeStatus and /diagnostics). With
+        now_s (time.monotonic) a target that sent nothing for longer than the watchdog's
+        bound is 'silent'."""
         c = self.counters
         m = self.monitor
+        silent = self.silent_s(now_s)
         return {
-            'state': self.state,
+            'state': 'silent' if silent > self.silence_bound_s else self.state,
+            'silent_s': round(silent, 3),
             'frames_received': c['frames_received'],
             'frames_accepted': c['frames_accepted'],
             'samples_published': c['samples_published'],

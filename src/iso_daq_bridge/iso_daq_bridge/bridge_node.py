@@ -104,6 +104,11 @@ PARAMETERS = {
 }
 
 
+#: A target silent for longer than this is an ERROR on /diagnostics (a WARN from the
+#: watchdog's bound on), s.
+SILENT_ERROR_S = 1.0
+
+
 def default_calibration_path() -> str:
     from ament_index_python.packages import get_package_share_directory
     return str(Path(get_package_share_directory('iso_daq_bridge')) / 'config'
@@ -329,7 +334,7 @@ class BridgeNode(Node):
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
         with self.lock:
-            s = self.engine.status()
+            s = self.engine.status(time.monotonic())
         now = self.get_clock().now().to_msg()
         msg = self._status_cls()
         msg.header.stamp = now
@@ -363,7 +368,7 @@ class BridgeNode(Node):
             statuses.append(st)
 
         ok, warn, error = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
-        stream_keys = ['state', 'frames_received', 'samples_published', 'rejected',
+        stream_keys = ['state', 'silent_s', 'frames_received', 'samples_published', 'rejected',
                        *[k for k in s if k.startswith('rejected_')], 'duplicate_frames',
                        'out_of_order_frames', 'missing_samples', 'sequence_gaps',
                        'late_frames', 'session_restarts', 'samples_republished',
@@ -376,6 +381,13 @@ class BridgeNode(Node):
         bad = {k: v for k, v in bad.items() if v}
         if s['state'] == 'waiting':
             status('sensor stream', warn, 'no sensor frame yet', stream_keys)
+        elif s['state'] == 'silent':
+            # WARN past the watchdog's bound, ERROR past SILENT_ERROR_S: the outputs are the
+            # target's own business now (its watchdog), and nothing reaches the graph.
+            status('sensor stream', error if s['silent_s'] > SILENT_ERROR_S else warn,
+                   f"the target is silent: no sensor frame for {s['silent_s']:.2f} s "
+                   f"(watchdog bound {self.engine.silence_bound_s * 1e3:.0f} ms)",
+                   stream_keys)
         elif bad:
             status('sensor stream', warn, 'since last report: ' + ', '.join(
                 f'{k} +{v}' for k, v in bad.items()), stream_keys)
