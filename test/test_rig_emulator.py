@@ -45,8 +45,10 @@ def serve(sock, answer, stop, timeout=30.0):
 
 def test_lockstep_equals_the_offline_loop(ros_process, tmp_path):
     fs, count = 2000.0, 600
+    # (A high-pass: without one, g_I / s on the leg force leaves a free integrator, z = 1,
+    # which the stability gate refuses: a sensor bias would ramp the command for ever.)
     settings = ControllerSettings(mode='decentralized', sample_rate_hz=fs,
-                                  highpass_hz=0.0, lowpass_hz=0.0, delay_compensation=False)
+                                  highpass_hz=1.0, lowpass_hz=0.0, delay_compensation=False)
     model = mechanism_model(default_rig())
     controller = build_controller(model, settings)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
