@@ -6,7 +6,9 @@ as the controller node does on every live parameter change and payload update.
 Prints the median over repeats of each case (this machine is shared and noisy; compare
 ratios, not single runs). Target (issue 12): <= 50 ms per law for the discrete design. A
 refused discrete design also searches the lowest corner that passes (up to ten more
-designs); that case is printed too. Also the per-sample cost of the controller that runs
+designs); that case is printed too, and so are the stability gate alone (part of every
+build_law) and a refusal by the gate with its search for the nearest value that passes.
+Also the per-sample cost of the controller that runs
 each law (the discrete law has 48 states against the continuous law's 24, more with an
 accelerometer-aided predictor, whose input is r, the base acceleration and the sent
 command).
@@ -22,7 +24,8 @@ from iso_controller.core.mechanism import mechanism_model
 from iso_controller.core.plant import DiscretePlant
 from iso_controller.core.rig import default_rig
 from iso_controller.core.settings import (ControllerSettings, SettingsError, build_controller,
-                                          build_law)
+                                          build_law, controller_for, nearest_stable_setting)
+from iso_controller.core.stability import loop_stability
 from iso_controller.core.simulated_rig import ArrayExcitation, SimulatedRig
 
 
@@ -82,6 +85,23 @@ def main() -> None:
         raise AssertionError('expected a refusal')
     print(f"  {'refused (1 kHz, 1 sample, legs input) + search':<48} "
           f'{median_ms(refuse, max(3, args.repeats // 5))}')
+    # The stability gate (core/stability.py) is part of every build_law above; alone:
+    for label, settings in (('gate alone: continuous, 10 kHz', cases[0][1]),
+                            ('gate alone: discrete, 1 kHz, 1 extra', cases[4][1])):
+        controller = controller_for(build_law(model, settings), settings)
+        print(f"  {label:<48} "
+              f'{median_ms(lambda c=controller: loop_stability(model, c), args.repeats)}')
+    wanted = ControllerSettings(damping_ratio=0.001)
+
+    def unstable_with_nearest():
+        try:
+            build_law(model, wanted)
+        except SettingsError:
+            nearest_stable_setting(model, ControllerSettings(), wanted)
+            return
+        raise AssertionError('expected a refusal')
+    print(f"  {'refused damping_ratio 0.001 + nearest value':<48} "
+          f'{median_ms(unstable_with_nearest, max(3, args.repeats // 5))}')
     print('controller step (us per sample in a simulated loop, median of 5 runs of 20000 '
           'samples)')
     for label, settings in cases[:2] + cases[4:5]:
