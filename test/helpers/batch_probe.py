@@ -49,18 +49,21 @@ class BatchProbe:
         return sum(m.count for m in self.commands)
 
     def arrays(self):
-        """index, leg_force (N, 6), payload_accel, command (N, 6), action, within_period."""
+        """index, leg_force (N, 6), payload_accel, command (N, 6), action, safe_state."""
         index = np.concatenate([m.first_sample_index + np.arange(m.count)
                                 for m in self.commands]) if self.commands else np.zeros(0)
         command = np.concatenate([np.asarray(m.force).reshape(-1, 6) for m in self.commands])
         action = np.concatenate([np.frombuffer(bytes(m.action), np.uint8)
                                  for m in self.commands])
+        safe_state = np.concatenate([np.asarray(m.safe_state, dtype=bool)
+                                     for m in self.commands])
         frame_index = np.concatenate([m.first_sample_index + np.arange(m.count)
                                       for m in self.frames])
         leg = np.concatenate([np.asarray(m.leg_force).reshape(-1, 6) for m in self.frames])
         payload = np.concatenate([np.asarray(m.payload_accel).reshape(-1, 6)
                                   for m in self.frames])
         return dict(index=index.astype(np.int64), command=command, action=action,
+                    safe_state=safe_state,
                     frame_index=frame_index.astype(np.int64), leg_force=leg,
                     payload_accel=payload)
 

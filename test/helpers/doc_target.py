@@ -28,7 +28,8 @@ class DocumentTarget:
     rest; keeps per tick the outputs it holds and the flags of the answer applied."""
 
     def __init__(self, port: int, rate_hz: float, inputs: int = 18, outputs: int = 6,
-                 force_amplitude_v: float = 0.2, force_hz: float = 20.0, session: int = 7):
+                 force_amplitude_v: float = 0.2, force_hz: float = 20.0, session: int = 7,
+                 jump_at: int | None = None, jump_by: int = 0):
         self.address = ('127.0.0.1', int(port))
         self.rate_hz, self.inputs, self.outputs = float(rate_hz), int(inputs), int(outputs)
         self.amplitude, self.force_hz, self.session = force_amplitude_v, force_hz, session
@@ -38,6 +39,9 @@ class DocumentTarget:
         self.held = []            # per tick: the outputs held, V
         self.flags = []           # per tick: flags of the newest answer applied
         self.finals = []          # ticks at which a SAFE|FINAL answer was applied
+        self.answers = {}         # sequence -> (flags, values) of the first answer to it
+        # From tick jump_at on the sequence runs jump_by ahead (a target that jumped).
+        self.jump_at, self.jump_by = jump_at, int(jump_by)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
 
@@ -50,8 +54,13 @@ class DocumentTarget:
         self._thread.join(timeout=10)
         self.sock.close()
 
+    def sequence(self, n: int) -> int:
+        """The sequence sent at tick n."""
+        return n + (self.jump_by if self.jump_at is not None and n >= self.jump_at else 0)
+
     def _frame(self, n: int) -> bytes:
         t = n / self.rate_hz
+        n = self.sequence(n)
         values = [self.amplitude * math.sin(2 * math.pi * self.force_hz * t)] * 6 \
             + [0.0] * (self.inputs - 6)
         return SENSOR_HEADER.pack(b'ISOS', 1, 0, self.session, self.inputs, 0, n,
@@ -82,6 +91,8 @@ class DocumentTarget:
             if delay > 0:
                 time.sleep(delay)
             for answer_flags, answered, values in self._answers():
+                if not answer_flags & FINAL:
+                    self.answers.setdefault(answered, (answer_flags, values))
                 if answer_flags & SAFE:                 # SAFE wins, whatever it answers
                     held, flags = [0.0] * self.outputs, answer_flags
                     newest = max(newest, answered)

@@ -16,6 +16,7 @@ the suite's samples map onto the standard messages.
 from __future__ import annotations
 
 import array
+import dataclasses
 
 import numpy as np
 from geometry_msgs.msg import WrenchStamped
@@ -157,7 +158,10 @@ class LoopPublisher:
             batch = self.records.drain(self.max_batch)
             if batch is None:
                 return total
-            self._publish_batch(batch)
+            # A batch message's rows are consecutive samples (row k answers
+            # first_sample_index + k): a sequence jump at the target starts a new message.
+            for run in _consecutive_runs(batch):
+                self._publish_batch(run)
             if self.every:
                 self._publish_samples(batch)
             total += batch.count
@@ -211,3 +215,14 @@ class LoopPublisher:
             if self.standard is not None:
                 self.standard.publish(stamp, b.leg_force[k], b.base_accel[k],
                                       b.payload_accel[k])
+
+
+def _consecutive_runs(batch: RecordBatch):
+    """The batch cut where its sample indices are not consecutive."""
+    cuts = np.flatnonzero(np.diff(batch.index) != 1) + 1
+    if not cuts.size:
+        yield batch
+        return
+    for rows in np.split(np.arange(batch.count), cuts):
+        yield RecordBatch(**{f.name: getattr(batch, f.name)[rows]
+                             for f in dataclasses.fields(RecordBatch)})

@@ -342,6 +342,15 @@ class BridgeEngine:
         self.counters['commands_sent'] += 1
         return out
 
+    def answer_to(self, session: int, sequence: int):
+        """The Output sent for sample (session, sequence), if it is still in the answer
+        cache (the last 64), else None."""
+        return self._answers.get((session, sequence))
+
+    def held_output(self):
+        """The newest Output sent: what a free-running target holds now (None before any)."""
+        return None if self.last_answered is None else self._answers.get(self.last_answered)
+
     def hold_deadline(self) -> float | None:
         """When (time.monotonic s) the unanswered lockstep frame gets its HOLD, or None."""
         if self._awaiting is None or self.config.command_timeout_s <= 0:

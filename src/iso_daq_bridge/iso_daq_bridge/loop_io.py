@@ -13,10 +13,14 @@ import time
 
 import numpy as np
 
-from iso_controller.core.loop import LoopSample
+from iso_controller.core.loop import LoopSample, Written
 
+from . import protocol
 from .backends import OutputSender
 from .bridge_core import BridgeEngine
+
+#: Answers that put zero at the outputs (docs/udp_protocol.md).
+_ZEROING = protocol.FLAG_SAFE | protocol.FLAG_WATCHDOG | protocol.FLAG_BIAS
 
 __all__ = ['BridgeLoopIO']
 
@@ -48,9 +52,29 @@ class BridgeLoopIO:
                     key=(sample.session, sample.sequence)))
         return samples
 
-    def write(self, sample: LoopSample, force: np.ndarray, safe_state: bool) -> int:
+    def write(self, sample: LoopSample, force: np.ndarray, safe_state: bool) -> Written:
+        """Answer the frame `sample` came from; the Written says what the wire carries for
+        it: this command after the output limits, or the engine's own answer sent earlier
+        (WATCHDOG or BIAS zeros), or, where the sample got no answer at all (a newer one
+        was answered first), the output the target still holds."""
         session, sequence = sample.key
         outputs = self.engine.answer(session, sequence, force, safe_state)
-        if outputs and self.sender.send(outputs):
-            return time.time_ns()
-        return 0
+        if outputs:
+            sent_ns = time.time_ns() if self.sender.send(outputs) else 0
+            return self._on_wire(outputs[-1], sent_ns, answered=True)
+        return self.on_wire(sample)
+
+    def on_wire(self, sample: LoopSample) -> Written:
+        """What the wire carries for `sample` when the loop sent nothing for it: the engine's
+        own answer (WATCHDOG or BIAS zeros), or else the output the target still holds."""
+        own = self.engine.answer_to(*sample.key)
+        if own is not None:
+            return self._on_wire(own, 0, answered=True)
+        return self._on_wire(self.engine.held_output(), 0, answered=False)
+
+    def _on_wire(self, output, sent_ns: int, answered: bool) -> Written:
+        if output is None:                  # nothing sent yet: the target holds zero
+            return Written(sent_ns, np.zeros(6), True, answered)
+        zeroed = bool(output.flags & _ZEROING)
+        return Written(sent_ns, self.engine.calibration.volts_to_newtons(output.volts),
+                       zeroed, answered)

@@ -33,7 +33,7 @@ from __future__ import annotations
 import collections
 import dataclasses
 import time
-from typing import Callable, Protocol
+from typing import Callable, NamedTuple, Protocol
 
 import numpy as np
 
@@ -41,7 +41,7 @@ from ..timing import RecentTimes
 from .controller import DiscreteController
 from .supervisor import HOLD, RESUME, RUN, ZERO, Supervisor
 
-__all__ = ['MISSED_POLICIES', 'LoopIO', 'LoopRuntime', 'LoopSample', 'RecordBatch',
+__all__ = ['MISSED_POLICIES', 'LoopIO', 'LoopRuntime', 'LoopSample', 'RecordBatch', 'Written',
            'SampleRecords', 'ACTION_RUN', 'ACTION_HOLD', 'ACTION_ZERO', 'ACTION_MISSED']
 
 #: Per-sample actions, as in iso_interfaces/ActuatorCommandBatch.
@@ -79,6 +79,22 @@ class LoopSample:
         self.key = key
 
 
+class Written(NamedTuple):
+    """What an IO's write put on the wire for a sample, where that differs from what it was
+    given (the bridge's own WATCHDOG, BIAS or SAFE answer, its output limits).
+
+    sent_ns: when this write's answer left, CLOCK_REALTIME ns (0: it sent none);
+    force: what the answer on the wire for this sample commands, N (None: as given);
+    safe_state: whether that answer drives zero (SAFE, WATCHDOG, BIAS);
+    answered: False when no answer for this sample left at all (the target holds its
+    previous output: recorded as missed)."""
+
+    sent_ns: int
+    force: np.ndarray | None = None
+    safe_state: bool = False
+    answered: bool = True
+
+
 class LoopIO(Protocol):
     """The hardware side of the loop."""
 
@@ -87,11 +103,14 @@ class LoopIO(Protocol):
     def wait(self, timeout_s: float) -> list[LoopSample]:
         """The samples that arrived (oldest first), waiting at most timeout_s for one."""
 
-    def write(self, sample: LoopSample, force: np.ndarray, safe_state: bool) -> int:
+    def write(self, sample: LoopSample, force: np.ndarray, safe_state: bool) -> int | Written:
         """Send the command answering `sample`; returns the time it left, CLOCK_REALTIME ns
-        (0 if it could not be sent)."""
+        (0 if it could not be sent), or a Written where what went on the wire is not what
+        was given: the records then say what went on the wire."""
 
-    # Optional: `done`, true once a source with an end (a timed simulation) has no more.
+    # Optional: `done`, true once a source with an end (a timed simulation) has no more;
+    # `on_wire(sample) -> Written`, what the wire carries for a sample the loop skipped
+    # (an IO that answers some samples itself: the bridge's watchdog), for the records.
 
 
 @dataclasses.dataclass(frozen=True)
@@ -316,7 +335,13 @@ class LoopRuntime:
                                      sample.base_accel)
             except ValueError:
                 pass                          # not finite: as a held sample
-        self.records.add(sample, self._last_command, self._last_safe, ACTION_MISSED, False, 0)
+        force, safe = self._last_command, self._last_safe
+        on_wire = getattr(self.io, 'on_wire', None)
+        if on_wire is not None:          # record what the target got, not what we last sent
+            written = on_wire(sample)
+            if written.force is not None:
+                force, safe = written.force, written.safe_state
+        self.records.add(sample, force, safe, ACTION_MISSED, False, 0)
 
     def _handle(self, sample: LoopSample) -> None:
         c = self.counters
@@ -349,7 +374,18 @@ class LoopRuntime:
             if not self._last_safe:
                 self._announce_fault()
             force, safe = np.zeros(6), True
-        sent_ns = self.io.write(sample, force, safe)
+        written = self.io.write(sample, force, safe)
+        wire_force, wire_safe = force, safe
+        recorded = ACTION_ZERO if safe else _ACTION_OF[action]
+        if isinstance(written, Written):        # the wire says otherwise: record the wire
+            sent_ns = written.sent_ns
+            if written.force is not None:
+                wire_force, wire_safe = written.force, written.safe_state
+                recorded = ACTION_ZERO if wire_safe else recorded
+            if not written.answered:
+                recorded = ACTION_MISSED
+        else:
+            sent_ns = written
         if sent_ns:
             latency = sent_ns - sample.arrival_ns
             within = latency < self.period_ns
@@ -364,8 +400,7 @@ class LoopRuntime:
         elif action == ZERO or safe:
             c.zeroed += 1
         self._last_command, self._last_safe = force, safe
-        self.records.add(sample, force, safe,
-                         ACTION_ZERO if safe else _ACTION_OF[action], within, latency)
+        self.records.add(sample, wire_force, wire_safe, recorded, within, latency)
 
     def _announce_fault(self) -> None:
         self.events.append(('error', f'fault: {self.supervisor.reason}; '

@@ -1,8 +1,13 @@
-"""The stop that every target applies (docs/udp_protocol.md, "A final SAFE when the bridge
-stops"): iso_rig, and iso_daq_bridge with a controller, stopped with SIGINT while a target
-written from the protocol page alone (helpers/doc_target.py, no watchdog of its own) holds
-their commands: its outputs go to zero at the bridge's SAFE|FINAL frame, which answers a
-sample already answered.
+"""What a target sees, with a target written from docs/udp_protocol.md alone
+(helpers/doc_target.py, no watchdog of its own):
+
+  * the stop every target applies ("A final SAFE when the bridge stops"): iso_rig, and
+    iso_daq_bridge with a controller, stopped with SIGINT: the target's outputs go to zero
+    at the bridge's SAFE|FINAL frame, which answers a sample already answered;
+  * records that are the truth on the wire: what iso_rig's batch topics say was sent for
+    each sample is what the target received, WATCHDOG answers after a sequence jump and
+    unanswered samples included;
+  * a target that goes silent is reported on /diagnostics.
 """
 from __future__ import annotations
 
@@ -10,8 +15,12 @@ import time
 
 import numpy as np
 
+from batch_probe import BatchProbe
 from conftest import installed_executable, start_udp_bridge
-from doc_target import FINAL, SAFE, DocumentTarget
+from doc_target import BIAS, FINAL, SAFE, WATCHDOG, DocumentTarget
+
+from iso_daq_bridge.bridge_node import default_calibration_path
+from iso_daq_bridge.calibration import load_calibration
 
 RATE = 1000.0
 CONTROLLER = {'sample_rate_hz': RATE, 'loop_delay_samples': 1, 'lowpass_hz': 300.0,
@@ -120,3 +129,58 @@ def test_a_target_that_goes_silent_is_reported_at_warn_then_error_and_ok_again(
     finally:
         executor.shutdown()
         node.destroy_node()
+
+
+def test_iso_rig_records_what_the_wire_carried_watchdog_and_unanswered_samples_included(
+        ros_process, rclpy_context, tmp_path):
+    """A target whose sequence jumps by 20 000 (a corrupt-looking jump, then resynchronised:
+    the watchdog answers the first new samples with WATCHDOG|SAFE before the loop's command,
+    docs/udp_protocol.md). For every sample of the batch topics: the recorded command is the
+    volts the target got, converted by the calibration, and safe_state is set exactly where
+    the answer zeroed; a sample the target got no answer for is recorded as missed."""
+    file = params(tmp_path / 'rig.yaml', CONTROLLER,
+                  {'sample_rate_hz': RATE, 'bias_window_samples': 100})
+    probe = BatchProbe(rclpy_context)
+    try:
+        rig, port = start_udp_bridge(ros_process, '--params-file', str(file),
+                                     executable=('iso_daq_bridge', 'iso_rig'))
+        probe.wait_for_publisher()
+        target = DocumentTarget(port, RATE, jump_at=1500, jump_by=20000).start()
+        try:
+            probe.spin_until(lambda: len(target.held) > 3000, 60.0, '3 s of samples')
+        finally:
+            target.stop()
+        assert rig.stop(timeout=10) == 0
+        probe.spin(0.5)
+        got = probe.arrays()
+    finally:
+        probe.close()
+    calibration = load_calibration(default_calibration_path())
+    answers = target.answers
+    compared = zeroed = unanswered = 0
+    # The answers to the target's last ticks may have arrived after it stopped listening.
+    listened = target.sequence(len(target.held) - 50)
+    for k, index in enumerate(got['index']):
+        if index >= listened:
+            continue
+        action = int(got['action'][k])
+        answer = answers.get(int(index))
+        if answer is None:
+            assert action == 3, (index, action)            # ACTION_MISSED: no answer left
+            unanswered += 1
+            continue
+        flags, volts = answer
+        wire = calibration.volts_to_newtons(np.asarray(volts, dtype=float))
+        np.testing.assert_allclose(got['command'][k], wire, rtol=1e-5, atol=1e-4,
+                                   err_msg=f'sample {index}')
+        zeroing = bool(flags & (SAFE | WATCHDOG | BIAS))
+        assert bool(got['safe_state'][k]) == zeroing, (index, flags, got['safe_state'][k])
+        compared += 1
+        zeroed += zeroing
+    jumped = got['index'] >= 20000
+    assert compared > 1000 and jumped.sum() > 500, (compared, jumped.sum())
+    # the scenario happened: the watchdog answered samples after the jump
+    assert any(answers[i][0] & WATCHDOG for i in answers if i >= 20000), 'no WATCHDOG answer'
+    assert zeroed >= 1
+    print(f'{compared} samples compared with the wire, {zeroed} zeroed on it, '
+          f'{unanswered} without an answer')
