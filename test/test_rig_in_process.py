@@ -271,9 +271,45 @@ def test_rates_that_disagree_and_a_missing_driver_are_refused_in_one_line(ros_pr
                           {'sample_rate_hz': 5000.0, 'udp_port': 0})
     rig = ros_process([installed_executable(*RIG), '--ros-args', '--params-file', str(params)])
     assert rig.popen.wait(timeout=30) == 2
-    assert 'cannot start' in rig.output() and 'must agree' in rig.output()
+    assert 'cannot start' in rig.output() and \
+        'samples at 5000 Hz but the controller runs at 10000 Hz' in rig.output()
     assert 'Traceback' not in rig.output()
     ni = ros_process([installed_executable(*RIG), '--ros-args', '-p', 'backend:=nidaqmx'])
     assert ni.popen.wait(timeout=30) == 2
     assert 'cannot start' in ni.output() and 'nidaqmx' in ni.output().lower()
     assert 'Traceback' not in ni.output()
+
+
+def test_a_live_rig_file_of_another_rig_is_refused_as_at_start(ros_process, rclpy_context,
+                                                              tmp_path):
+    """iso_rig's bridge says which rig it drives (rig_name); a live rig_file change to a file
+    of another rig is refused with the reason start-up gives, and the law's rig stays."""
+    import yaml
+
+    from iso_controller.core.rig import default_rig_path
+
+    data = yaml.safe_load(default_rig_path().read_text())
+    data['name'] = 'heavier_6ups'
+    other = tmp_path / 'heavier.yaml'
+    other.write_text(yaml.safe_dump(data))
+    rig, _ = start_rig(ros_process, tmp_path, 1000.0,
+                       controller={'loop_delay_samples': 1, 'lowpass_hz': 300.0},
+                       bridge={'rig_name': 'default_6ups'})
+    probe = BatchProbe(rclpy_context)
+    try:
+        (result,) = probe.set_parameters('iso_controller', rig_file=str(other))
+        assert not result.successful
+        assert "runs rig 'default_6ups'" in result.reason and 'heavier_6ups' in result.reason
+        (result,) = probe.set_parameters('iso_controller', rig_file=str(default_rig_path()))
+        assert result.successful, result.reason
+    finally:
+        probe.close()
+    assert rig.poll() is None, rig.tail()
+    params = write_params(tmp_path / 'start.yaml',
+                          {'sample_rate_hz': 1000.0, 'loop_delay_samples': 1,
+                           'lowpass_hz': 300.0, 'rig_file': str(other)},
+                          {'sample_rate_hz': 1000.0, 'udp_port': 0, 'rig_name': 'default_6ups'})
+    refused = ros_process([installed_executable(*RIG), '--ros-args', '--params-file',
+                           str(params)])
+    assert refused.popen.wait(timeout=30) == 2
+    assert "runs rig 'default_6ups'" in refused.output() and 'Traceback' not in refused.output()

@@ -166,8 +166,13 @@ class ControllerNode(Node):
     keeps its whole interface (parameters, services, status, diagnostics) and hands every
     change to the loop at a sample boundary, and publishes the loop's records."""
 
-    def __init__(self, runtime_factory=None, **kwargs):
+    def __init__(self, runtime_factory=None, announced_rig=None, **kwargs):
+        """announced_rig: in a rig process, the RigInfo of the hardware it drives (iso_rig:
+        the bridge's rig name and rate); the law's rig must agree with it at start and on
+        every live rig_file change (rig_info.rig_disagreement). Over topics the rig's
+        announcement on rig_info does that instead."""
         super().__init__('iso_controller', **kwargs)
+        self._announced_rig = announced_rig
         node_parameters = dict(NODE_PARAMETERS)
         if runtime_factory is not None:
             node_parameters['input'] = NODE_PARAMETERS['input'].with_default('in_process')
@@ -179,6 +184,7 @@ class ControllerNode(Node):
         self._model, self._model_source = self._modes_for(
             self._rig, self.get_parameter('identification_file').value)
         self._input = self.get_parameter('input').value
+        self._check_announced(self._rig)                  # SettingsError: refuse to start
         law = self._build_law(self._model, self._settings)   # SettingsError: refuse to start
         self._controller = controller_for(law, self._settings)
         self._pending = None        # (settings, rig, model, law, source) validated, not applied
@@ -317,6 +323,15 @@ class ControllerNode(Node):
                 self._command_pub.publish(self._last_command)
             else:
                 self._run_sample(event, applied_force, base_accel)
+
+    def _check_announced(self, rig) -> None:
+        """SettingsError if the rig process announced another rig (or rate) than `rig`."""
+        if self._announced_rig is None:
+            return
+        reason = rig_disagreement(self._announced_rig, rig.name,
+                                  self._settings.sample_rate_hz)
+        if reason:
+            raise SettingsError(reason)
 
     def _build_law(self, model, settings):
         """build_law for this node's input: the legs input carries no base acceleration,
@@ -489,6 +504,7 @@ class ControllerNode(Node):
             rig, model, source = self._rig, self._model, self._model_source
             if 'rig_file' in changes:
                 rig = self._load_rig(changes['rig_file'])
+                self._check_announced(rig)
             if model_changes:
                 model, source = self._modes_for(rig, changes.get(
                     'identification_file', self.get_parameter('identification_file').value))

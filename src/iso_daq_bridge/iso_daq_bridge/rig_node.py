@@ -31,7 +31,6 @@ def main(argv=None) -> int:
     from iso_controller.core.loop import LoopRuntime
     from iso_controller.core.rig import RigError
     from iso_controller.core.settings import SettingsError
-    from iso_controller.rig_info import rig_disagreement
     from iso_interfaces.msg import RigInfo
     from iso_controller.loop_host import (LoopProcess, declare_loop_parameters,
                                           realtime_options, write_summary)
@@ -54,16 +53,14 @@ def main(argv=None) -> int:
                 if hasattr(bridge.backend, 'busy_poll_s'):
                     bridge.backend.busy_poll_s = busy_poll
                 io = BridgeLoopIO(bridge.engine, bridge.backend, bridge.sender)
+                # The rig's name is the bridge's to state: the law's rig must agree with it
+                # at start and on every live rig_file change (rig_info.rig_disagreement).
                 controller = ControllerNode(
                     context=process.context,
-                    runtime_factory=lambda law, supervisor: LoopRuntime(io, law, supervisor))
-                # The loop checked the rate; the rig's name is the bridge's to state.
-                reason = rig_disagreement(
-                    RigInfo(source='iso_daq_bridge', rig_name=bridge.params['rig_name'],
-                            sample_rate_hz=io.sample_rate_hz),
-                    controller.rig_name, io.sample_rate_hz)
-                if reason:
-                    raise ValueError(reason)
+                    runtime_factory=lambda law, supervisor: LoopRuntime(io, law, supervisor),
+                    announced_rig=RigInfo(source='iso_daq_bridge',
+                                          rig_name=bridge.params['rig_name'],
+                                          sample_rate_hz=io.sample_rate_hz))
             except (BackendError, CalibrationError, SettingsError, RigError, ValueError,
                     rclpy.exceptions.InvalidParameterValueException,
                     rclpy.exceptions.InvalidParameterTypeException) as error:
