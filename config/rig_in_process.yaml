@@ -12,7 +12,8 @@ iso_controller:
     damping_ratio: 1.0
     sample_rate_hz: 10000.0
     highpass_hz: 1.0
-    lowpass_hz: 600.0
+    # lowpass_hz left out: 600 Hz, or 0.3 x sample_rate_hz where that is lower (300 Hz at
+    # 1 kHz), so a change of the rate alone starts (the paper: 600 Hz at 10 kHz).
     delay_compensation: true
     loop_delay_samples: 1           # a free-running target applies a command one sample on
     # N: your actuators' limit. 50 N bounds the loop when samples are missed (a busy rig

@@ -21,7 +21,8 @@ iso_controller:
     corner_frequency_hz: 5.0
     damping_ratio: 1.0
     sample_rate_hz: 10000.0
-    lowpass_hz: 600.0
+    # lowpass_hz left out: 600 Hz, or 0.3 x sample_rate_hz where that is lower (300 Hz at
+    # 1 kHz), so a change of the rate alone starts (the paper: 600 Hz at 10 kHz).
     loop_delay_samples: 1           # realtime: a command acts from the next sample on
     # On a busy machine the loop misses samples; the limit keeps the design bounded then.
     force_limit_n: 50.0

@@ -40,6 +40,7 @@ from .core.identified_model import (IdentificationFileError, identification_docu
 from .core.modal_identification import (IdentificationError, identification_excitation,
                                         required_duration_s)
 from .identification_run import IdentificationRun
+from .core.discrete_design import default_filters
 from .core.mechanism import mechanism_model
 from .core.rig import RigError, default_rig_path, load_rig, validate_payload
 from .core.settings import (DESIGNS, MODES, ControllerSettings, SettingsError, UnstableLoop,
@@ -48,7 +49,7 @@ from .core.settings import (DESIGNS, MODES, ControllerSettings, SettingsError, U
 from .sample_join import DUPLICATE, JoinedSample, SampleJoiner
 from .core.supervisor import HOLD, RESUME, RUN, Supervisor, SupervisorConfig
 from .loop_publisher import LoopPublisher
-from .node_main import node_main, spin_until_stopped
+from .node_main import help_text, node_main, spin_until_stopped
 from .parameters import ParameterSpec, declare_parameters
 from .rig_info import RIG_INFO_QOS, rig_disagreement
 from .timing import RecentTimes
@@ -80,7 +81,8 @@ SETTING_PARAMETERS = {
                             (0.0, 1.0e4)),
     'highpass_order': _setting('highpass_order', 'loop high-pass order (2 removes bias drift)',
                                (1, 8)),
-    'lowpass_hz': _setting('lowpass_hz', 'loop low-pass corner, Hz (0 disables)', (0.0, 5.0e4)),
+    'lowpass_hz': _setting('lowpass_hz', 'loop low-pass corner, Hz (0 disables; left out: 600 '
+                           'Hz, or 0.3 x sample_rate_hz where that is lower)', (0.0, 5.0e4)),
     'lowpass_order': _setting('lowpass_order', 'loop low-pass order', (1, 8)),
     'delay_compensation': _setting('delay_compensation', 'extrapolate the passive force over '
                                    'hold and delay'),
@@ -169,15 +171,23 @@ class ControllerNode(Node):
     def __init__(self, runtime_factory=None, announced_rig=None, **kwargs):
         """announced_rig: in a rig process, the RigInfo of the hardware it drives (iso_rig:
         the bridge's rig name and rate); the law's rig must agree with it at start and on
-        every live rig_file change (rig_info.rig_disagreement). Over topics the rig's
-        announcement on rig_info does that instead."""
+        every live rig_file change (rig_info.rig_disagreement), and its rate is the default
+        of sample_rate_hz. Over topics the rig's announcement on rig_info does the check."""
         super().__init__('iso_controller', **kwargs)
         self._announced_rig = announced_rig
         node_parameters = dict(NODE_PARAMETERS)
         if runtime_factory is not None:
             node_parameters['input'] = NODE_PARAMETERS['input'].with_default('in_process')
-        declare_parameters(self, {**SETTING_PARAMETERS, **node_parameters,
-                                  **SUPERVISOR_PARAMETERS})
+        settings = dict(SETTING_PARAMETERS)
+        rate = settings.pop('sample_rate_hz')
+        if announced_rig is not None:     # the rig's rate, unless the file says otherwise
+            rate = rate.with_default(float(announced_rig.sample_rate_hz))
+        declare_parameters(self, {'sample_rate_hz': rate})
+        # lowpass_hz left out: 600 Hz, or 0.3 x the rate where that is lower (300 Hz at
+        # 1 kHz), as the CLIs' default_filters.
+        settings['lowpass_hz'] = settings['lowpass_hz'].with_default(
+            default_filters(self.get_parameter('sample_rate_hz').value).lowpass_hz)
+        declare_parameters(self, {**settings, **node_parameters, **SUPERVISOR_PARAMETERS})
 
         self._settings = self._settings_from_parameters()
         self._rig = self._load_rig(self.get_parameter('rig_file').value)
@@ -754,7 +764,9 @@ class ControllerNode(Node):
             if run.state == 'refused':
                 self.get_logger().warning(f'identify_payload refused: {run.message}')
             else:
-                self.get_logger().info(f'identify_payload {run.state}: {run.message}')
+                said = run.message if run.message.startswith(run.state) else \
+                    f'{run.state}: {run.message}'          # no 'applied: applied: ...'
+                self.get_logger().info(f'identify_payload {said}')
 
     def _apply_identified_payload(self, run) -> None:
         payload = run.payload
@@ -893,9 +905,16 @@ START_ERRORS = (SettingsError, RigError, IdentificationFileError, OSError,
                 rclpy.exceptions.InvalidParameterTypeException)
 
 
+#: Every parameter a controller node declares, for --help: on topics, and in a rig process.
+PARAMETER_TABLES = (SETTING_PARAMETERS, NODE_PARAMETERS, SUPERVISOR_PARAMETERS)
+IN_PROCESS_TABLES = PARAMETER_TABLES + (IN_PROCESS_PARAMETERS,)
+
+
 def main(args=None) -> int:
     return node_main('iso_controller', lambda context: ControllerNode(context=context),
-                     spin_until_stopped, START_ERRORS, args)
+                     spin_until_stopped, START_ERRORS, args,
+                     help=help_text('iso_controller_node', __doc__.split('\n\n')[0],
+                                    *PARAMETER_TABLES))
 
 
 if __name__ == '__main__':

@@ -10,7 +10,7 @@ import sys
 import threading
 
 from .core.realtime import RealtimeOptions, apply_realtime_options, release_realtime_options
-from .node_main import StopSignals
+from .node_main import StopSignals, help_requested, init_or_refuse, start_error_text
 from .parameters import ParameterSpec, declare_parameters
 
 __all__ = ['LOOP_PARAMETERS', 'LoopProcess', 'LoopThread', 'declare_loop_parameters',
@@ -109,13 +109,16 @@ class LoopProcess:
             code = process.serve(runtime, options, nodes, tick=..., done=...)
     """
 
-    def __init__(self, name: str, argv=None):
-        import rclpy
+    def __init__(self, name: str, argv=None, help: str = ''):
+        """help: printed for -h / --help (node_main.help_text), then SystemExit(0); a bad
+        params file: one line and SystemExit(2) (node_main.init_or_refuse)."""
         from rclpy.context import Context
+        if help and help_requested(argv):
+            print(help)
+            raise SystemExit(0)
         self.name = name
         self.context = Context()
-        rclpy.init(args=sys.argv if argv is None else argv, context=self.context,
-                   signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+        init_or_refuse(name, argv, self.context)
         self.stopping = StopSignals()       # the suite's one stop rule (node_main.py)
         self.thread = None
         self.executor = None
@@ -143,7 +146,8 @@ class LoopProcess:
 
     def refuse(self, error) -> int:
         """Say in one line why the process cannot start; the exit code for that (2)."""
-        print(f'{self.name}: cannot start: {error}', file=sys.stderr, flush=True)
+        print(f'{self.name}: cannot start: {start_error_text(error)}', file=sys.stderr,
+              flush=True)
         return 2
 
     def serve(self, runtime, options: RealtimeOptions, nodes=(), tick=None,

@@ -35,7 +35,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from iso_controller import topics
 from iso_controller.loop_publisher import StandardTopics
-from iso_controller.node_main import node_main
+from iso_controller.node_main import help_text, node_main
 
 from .backends import BACKENDS, BackendError, OutputSender
 from .bridge_core import BridgeConfig, BridgeEngine
@@ -498,7 +498,8 @@ START_ERRORS = (BackendError, CalibrationError, ValueError,
 
 def main(argv=None):
     return node_main('iso_daq_bridge', lambda context: BridgeNode(context),
-                     serve, START_ERRORS, argv)
+                     serve, START_ERRORS, argv,
+                     help=help_text('iso_daq_bridge', __doc__.split('\n\n')[0], PARAMETERS))
 
 
 class Acquisition(threading.Thread):

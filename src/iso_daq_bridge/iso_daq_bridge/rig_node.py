@@ -41,7 +41,7 @@ def main(argv=None) -> int:
     from .loop_io import BridgeLoopIO
 
     bridge = controller = None
-    with LoopProcess('iso_rig', argv) as process:
+    with LoopProcess('iso_rig', argv, help=_help()) as process:
         try:
             try:
                 bridge = BridgeNode(process.context, in_process=True)
@@ -90,6 +90,17 @@ def main(argv=None) -> int:
                 bridge.destroy_node()       # outputs to zero (SAFE) if there is a target
             if controller is not None:
                 controller.destroy_node()
+
+
+def _help() -> str:
+    from iso_controller.controller_node import IN_PROCESS_TABLES
+    from iso_controller.loop_host import LOOP_PARAMETERS
+    from iso_controller.node_main import help_text
+
+    from .bridge_node import PARAMETERS
+    return help_text('iso_rig', __doc__.split('\n\n')[0] + '\n\nnode iso_daq_bridge:',
+                     PARAMETERS, LOOP_PARAMETERS) + '\n\nnode iso_controller:\n' + \
+        help_text('iso_rig', '', *IN_PROCESS_TABLES).split('docs/nodes.md):\n', 1)[1]
 
 
 if __name__ == '__main__':

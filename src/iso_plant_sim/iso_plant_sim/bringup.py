@@ -15,10 +15,10 @@ from __future__ import annotations
 import sys
 
 from iso_controller.controller_node import START_ERRORS as CONTROLLER_START_ERRORS
-from iso_controller.controller_node import ControllerNode
-from iso_controller.node_main import node_main
+from iso_controller.controller_node import PARAMETER_TABLES, ControllerNode
+from iso_controller.node_main import help_text, node_main
 
-from .sim_node import START_ERRORS, PlantSimNode, serve_until_stopped
+from .sim_node import SIM_PARAMETERS, START_ERRORS, PlantSimNode, serve_until_stopped
 
 
 def main(args=None) -> int:
@@ -31,7 +31,9 @@ def main(args=None) -> int:
             raise
 
     return node_main('iso_sim_bringup', build, serve_until_stopped,
-                     START_ERRORS + CONTROLLER_START_ERRORS, args)
+                     START_ERRORS + CONTROLLER_START_ERRORS, args,
+                     help=help_text('iso_sim_bringup', __doc__.split('\n\n')[0],
+                                    SIM_PARAMETERS, *PARAMETER_TABLES))
 
 
 if __name__ == '__main__':

@@ -43,7 +43,7 @@ from rosgraph_msgs.msg import Clock
 
 from iso_controller.core.mechanism import mechanism_model
 from iso_controller.loop_publisher import StandardTopics
-from iso_controller.node_main import node_main
+from iso_controller.node_main import help_text, node_main
 from iso_controller.parameters import ParameterSpec, declare_parameters
 from iso_controller.rig_info import announce_rig
 
@@ -569,7 +569,9 @@ def serve_until_stopped(nodes, stop) -> None:
 
 def main(args=None) -> int:
     return node_main('iso_plant_sim', lambda context: PlantSimNode(context=context),
-                     serve_until_stopped, START_ERRORS, args)
+                     serve_until_stopped, START_ERRORS, args,
+                     help=help_text('iso_plant_sim', __doc__.split('\n\n')[0],
+                                    SIM_PARAMETERS))
 
 
 if __name__ == '__main__':

@@ -47,6 +47,7 @@ def main(argv=None) -> int:
     from iso_controller.core.excitation import ExcitationError
     from iso_controller.core.loop import LoopRuntime
     from iso_controller.core.rig import RigError
+    from iso_interfaces.msg import RigInfo
     from iso_controller.core.settings import SettingsError
     from iso_controller.loop_host import (LoopProcess, declare_loop_parameters,
                                           realtime_options, write_summary)
@@ -55,7 +56,7 @@ def main(argv=None) -> int:
     from .sim_node import PlantSimNode
 
     sim = controller = None
-    with LoopProcess('iso_sim_rig', argv) as process:
+    with LoopProcess('iso_sim_rig', argv, help=_help()) as process:
         try:
             try:
                 sim = PlantSimNode(in_process=True, context=process.context)
@@ -67,9 +68,14 @@ def main(argv=None) -> int:
                                max_samples=sim.max_samples)
                 io.dropped_legs = sim.dropped_legs
                 sim.sim_io = io
+                # The simulator's rate is the controller's default. No rig name: the
+                # simulated rig may differ from the controller's belief on purpose (that is
+                # how a payload change untold is simulated).
                 controller = ControllerNode(
                     context=process.context,
-                    runtime_factory=lambda law, supervisor: LoopRuntime(io, law, supervisor))
+                    runtime_factory=lambda law, supervisor: LoopRuntime(io, law, supervisor),
+                    announced_rig=RigInfo(source='iso_plant_sim', rig_name='',
+                                          sample_rate_hz=io.sample_rate_hz))
             except (SettingsError, RigError, ExcitationError, ValueError,
                     rclpy.exceptions.InvalidParameterValueException,
                     rclpy.exceptions.InvalidParameterTypeException) as error:
@@ -104,6 +110,17 @@ def main(argv=None) -> int:
             for node in (controller, sim):
                 if node is not None:
                     node.destroy_node()
+
+
+def _help() -> str:
+    from iso_controller.controller_node import IN_PROCESS_TABLES
+    from iso_controller.loop_host import LOOP_PARAMETERS
+    from iso_controller.node_main import help_text
+
+    from .sim_node import SIM_PARAMETERS
+    return help_text('iso_sim_rig', __doc__.split('\n\n')[0] + '\n\nnode iso_plant_sim:',
+                     SIM_PARAMETERS, LOOP_PARAMETERS) + '\n\nnode iso_controller:\n' + \
+        help_text('iso_sim_rig', '', *IN_PROCESS_TABLES).split('docs/nodes.md):\n', 1)[1]
 
 
 if __name__ == '__main__':
