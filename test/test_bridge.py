@@ -171,7 +171,9 @@ def test_malformed_frames_are_counted_and_dropped(bridge):
     assert s.rejected_frames == 7
     assert (s.duplicate_frames, s.out_of_order_frames, s.missing_samples) == (1, 1, 2)
     assert s.samples_published == w + 8 and s.last_sequence == w + 9
-    assert s.state == 'running' and s.backend == 'udp'
+    # the test's target stopped sending after its last frame: past the watchdog's bound the
+    # bridge calls it silent (test_target_side.py has the levels)
+    assert s.state in ('running', 'silent') and s.backend == 'udp'
     warned = [st for d in h.diags for st in d.status
               if st.name == 'iso_daq_bridge: sensor stream' and st.level == DiagnosticStatus.WARN
               and 'rejected +' in st.message]

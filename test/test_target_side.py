@@ -88,7 +88,7 @@ def test_the_bridge_stopped_with_sigint_zeroes_a_target_that_follows_the_documen
 
 def test_a_target_that_goes_silent_is_reported_at_warn_then_error_and_ok_again(
         ros_process, rclpy_context, tmp_path):
-    """The bridge's sensor stream on /diagnostics: OK while frames come, WARN once none came
+    """The bridge's `target` status on /diagnostics: OK while frames come, WARN once none came
     for the watchdog's bound (20 samples, 20 ms at 1 kHz), ERROR after 1 s, OK again when a
     target sends again (here one restarted: a new session)."""
     import rclpy
@@ -106,7 +106,7 @@ def test_a_target_that_goes_silent_is_reported_at_warn_then_error_and_ok_again(
     node.create_subscription(
         DiagnosticArray, '/diagnostics',
         lambda m: seen.extend((s.level, s.message) for s in m.status
-                              if s.name == 'iso_daq_bridge: sensor stream'), 50)
+                              if s.name == 'iso_daq_bridge: target'), 50)
 
     def wait_for(level, words, timeout=30.0):
         deadline = time.monotonic() + timeout
@@ -118,13 +118,13 @@ def test_a_target_that_goes_silent_is_reported_at_warn_then_error_and_ok_again(
 
     try:
         target = DocumentTarget(port, RATE).start()
-        wait_for(DiagnosticStatus.OK, 'running')
+        wait_for(DiagnosticStatus.OK, 'sending')
         target.stop()
         wait_for(DiagnosticStatus.WARN, 'the target is silent')
         message = wait_for(DiagnosticStatus.ERROR, 'the target is silent')
         assert float(message.split('for ')[1].split(' s')[0]) > 1.0, message
         target = DocumentTarget(port, RATE, session=8).start()
-        wait_for(DiagnosticStatus.OK, 'running')
+        wait_for(DiagnosticStatus.OK, 'sending')
         target.stop()
     finally:
         executor.shutdown()

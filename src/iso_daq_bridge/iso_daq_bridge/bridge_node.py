@@ -381,19 +381,23 @@ class BridgeNode(Node):
         bad = {k: v for k, v in bad.items() if v}
         if s['state'] == 'waiting':
             status('sensor stream', warn, 'no sensor frame yet', stream_keys)
-        elif s['state'] == 'silent':
-            # WARN past the watchdog's bound, ERROR past SILENT_ERROR_S: the outputs are the
-            # target's own business now (its watchdog), and nothing reaches the graph.
-            status('sensor stream', error if s['silent_s'] > SILENT_ERROR_S else warn,
-                   f"the target is silent: no sensor frame for {s['silent_s']:.2f} s "
-                   f"(watchdog bound {self.engine.silence_bound_s * 1e3:.0f} ms)",
-                   stream_keys)
         elif bad:
             status('sensor stream', warn, 'since last report: ' + ', '.join(
                 f'{k} +{v}' for k, v in bad.items()), stream_keys)
         else:
             status('sensor stream', ok, f"{s['state']}, {s['samples_published']} samples",
                    stream_keys)
+        # The target itself: WARN once silent past the watchdog's bound, ERROR past
+        # SILENT_ERROR_S (the outputs are then its own watchdog's business, and nothing
+        # reaches the graph), OK while frames come.
+        if s['state'] == 'silent':
+            status('target', error if s['silent_s'] > SILENT_ERROR_S else warn,
+                   f"the target is silent: no sensor frame for {s['silent_s']:.2f} s "
+                   f"(watchdog bound {self.engine.silence_bound_s * 1e3:.0f} ms)",
+                   ['state', 'silent_s', 'last_sequence'])
+        elif s['state'] != 'waiting':
+            status('target', ok, f"sending: the last frame {s['silent_s'] * 1e3:.0f} ms ago",
+                   ['state', 'silent_s', 'last_sequence'])
         sat = delta.get('saturated_samples', 0)
         status('sensors', warn if sat else ok,
                f"saturated: {', '.join(s['saturated_channels'])}" if sat else 'no saturation',
