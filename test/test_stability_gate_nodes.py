@@ -33,6 +33,14 @@ def samples_after(probe, count, what):
     return probe.status
 
 
+def resumes_without_a_new_fault(probe, sim):
+    """The fault ends, and 2 s of the loop later there is none."""
+    probe.spin_until(lambda: not probe.status.safe_state, 30.0, 'the resume')
+    status = samples_after(probe, 20000, '2 s after the fault was cleared')
+    assert not status.safe_state and status.fault == ''
+    assert sim.poll() is None, sim.tail()
+
+
 def test_an_unstable_damping_ratio_is_refused_with_the_nearest_value_that_passes(
         ros_process, rclpy_context, tmp_path):
     sim = sim_rig(ros_process, tmp_path)
@@ -86,10 +94,7 @@ def test_a_command_fault_stays_latched_until_reset(ros_process, rclpy_context, t
         assert status.safe_state, 'a supervisor parameter must not clear the fault'
         reply = probe.call(reset, Trigger.Request())
         assert reply.success and 'fault_force_n' in reply.message, reply.message
-        probe.spin_until(lambda: not probe.status.safe_state, 30.0, 'the resume')
-        status = samples_after(probe, 20000, '2 s after the reset')
-        assert not status.safe_state and status.fault == ''
-        assert sim.poll() is None, sim.tail()
+        resumes_without_a_new_fault(probe, sim)
     finally:
         probe.close()
 
@@ -106,9 +111,6 @@ def test_a_law_change_that_passes_the_gate_clears_a_latched_fault(
         assert samples_after(probe, 5000, 'the fault to stay').safe_state
         (result,) = probe.set_parameters('iso_controller', corner_frequency_hz=6.0)
         assert result.successful, result.reason
-        probe.spin_until(lambda: not probe.status.safe_state, 30.0, 'the resume')
-        status = samples_after(probe, 20000, '2 s after the change')
-        assert not status.safe_state and status.fault == ''
-        assert sim.poll() is None, sim.tail()
+        resumes_without_a_new_fault(probe, sim)
     finally:
         probe.close()

@@ -47,6 +47,17 @@ def run_until_commanding_then_stop(target: DocumentTarget, stop) -> None:
     target.stop()
 
 
+def stop_beside_a_document_target(port: int, stop) -> None:
+    """A document target on `port` until it holds a command, then stop() (the SIGINT), then
+    the check that the final SAFE zeroed it."""
+    target = DocumentTarget(port, RATE).start()
+    try:
+        run_until_commanding_then_stop(target, stop)
+    finally:
+        target.stop()
+    check_final_safe(target)
+
+
 def check_final_safe(target: DocumentTarget) -> None:
     held = np.asarray(target.held)
     assert target.finals, 'no SAFE|FINAL frame reached the target'
@@ -63,12 +74,7 @@ def test_iso_rig_stopped_with_sigint_zeroes_a_target_that_follows_the_document(
                   {'sample_rate_hz': RATE, 'bias_window_samples': 100})
     rig, port = start_udp_bridge(ros_process, '--params-file', str(file),
                                  executable=('iso_daq_bridge', 'iso_rig'))
-    target = DocumentTarget(port, RATE).start()
-    try:
-        run_until_commanding_then_stop(target, lambda: rig.stop(timeout=10))
-    finally:
-        target.stop()
-    check_final_safe(target)
+    stop_beside_a_document_target(port, lambda: rig.stop(timeout=10))
 
 
 def test_the_bridge_stopped_with_sigint_zeroes_a_target_that_follows_the_document(
@@ -78,12 +84,7 @@ def test_the_bridge_stopped_with_sigint_zeroes_a_target_that_follows_the_documen
     ros_process([installed_executable('iso_controller', 'iso_controller_node'), '--ros-args',
                  '--params-file', str(file)]).wait_for_output('control of rig', timeout=60)
     bridge, port = start_udp_bridge(ros_process, '--params-file', str(file))
-    target = DocumentTarget(port, RATE).start()
-    try:
-        run_until_commanding_then_stop(target, lambda: bridge.stop(timeout=10))
-    finally:
-        target.stop()
-    check_final_safe(target)
+    stop_beside_a_document_target(port, lambda: bridge.stop(timeout=10))
 
 
 def test_a_target_that_goes_silent_is_reported_at_warn_then_error_and_ok_again(
