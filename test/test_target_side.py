@@ -109,12 +109,17 @@ def test_a_target_that_goes_silent_is_reported_at_warn_then_error_and_ok_again(
         lambda m: seen.extend((s.level, s.message) for s in m.status
                               if s.name == 'iso_daq_bridge: target'), 50)
 
+    read = [0]
+
     def wait_for(level, words, timeout=30.0):
+        """The first report at `level` saying `words` after those already read."""
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
-            if seen and seen[-1][0] == level and words in seen[-1][1]:
-                return seen[-1][1]
+            for k in range(read[0], len(seen)):
+                if seen[k][0] == level and words in seen[k][1]:
+                    read[0] = k + 1
+                    return seen[k][1]
         raise AssertionError(f'no {level!r} {words!r} on /diagnostics; last: {seen[-3:]}')
 
     try:
