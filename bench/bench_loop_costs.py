@@ -1,0 +1,91 @@
+"""What one sample costs on the in-process loop's path (iso_rig), piece by piece, no ROS.
+
+    python bench/bench_loop_costs.py [--repeats 7] [--samples 20000]
+
+At 10 kHz a sample has 100 us. The loop's path per sample: the sensor frame decoded
+(protocol.decode_sensor), run through the bridge's engine (stream checks, calibration,
+watchdog: BridgeEngine.on_sensor), the law stepped (DiscreteController.step), the answer
+checked and limited (BridgeEngine.answer) and encoded (protocol.encode_command), and the
+sample recorded (SampleRecords.add). A sample the loop skips (a newer one was waiting) still
+costs the decode, the engine and the record. Prints the median over repeats of each piece,
+us per sample, and their sum: what the loop's thread needs per sample before any waiting,
+the answer's checks (BridgeEngine.answer, not timed here), the socket calls or the ROS
+thread; compare it with the period.
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+
+from iso_controller.core.loop import LoopSample, SampleRecords
+from iso_controller.core.mechanism import mechanism_model
+from iso_controller.core.rig import default_rig
+from iso_controller.core.settings import ControllerSettings, start_controller
+from iso_daq_bridge import protocol
+from iso_daq_bridge.bridge_core import BridgeConfig, BridgeEngine
+from iso_daq_bridge.bridge_node import default_calibration_path
+from iso_daq_bridge.calibration import load_calibration
+
+
+def per_sample_us(work, samples: int, repeats: int) -> float:
+    """Median over repeats of the time per call of work(n), n = 0 .. samples - 1, us."""
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        for n in range(samples):
+            work(n)
+        times.append((time.perf_counter() - start) / samples)
+    return 1e6 * statistics.median(times)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    parser.add_argument('--repeats', type=int, default=7)
+    parser.add_argument('--samples', type=int, default=20000)
+    args = parser.parse_args()
+    rate = 10000.0
+    calibration = load_calibration(default_calibration_path())
+    channels = calibration.channel_count
+    data = [protocol.encode_sensor(n, round(n * 1e9 / rate), np.zeros(channels), 1)
+            for n in range(args.samples)]
+    # The engine sees one continuous stream over every repeat (fresh sequences, no gaps);
+    # its watchdog never trips, its first calibration-bias window of frames is included.
+    template = protocol.decode_sensor(data[0], channels)
+    stream = iter([protocol.SensorFrame(n, round(n * 1e9 / rate), template.values, 1)
+                   for n in range(args.samples * args.repeats)])
+    engine = BridgeEngine(calibration, BridgeConfig(sample_rate_hz=rate,
+                                                    watchdog_samples=1 << 30))
+
+    def on_sensor(_n):
+        engine.on_sensor(next(stream), time.time_ns(), time.monotonic())
+
+    controller = start_controller(mechanism_model(default_rig()),
+                                  ControllerSettings(sample_rate_hz=rate, loop_delay_samples=1))
+    force = np.zeros(6)
+    records = SampleRecords()
+    sample = LoopSample(0, 0, force, force, force, force, 0)
+    volts = np.zeros(calibration.output_count)
+    rows = [
+        ('decode_sensor', lambda n: protocol.decode_sensor(data[n], channels)),
+        ('engine.on_sensor', on_sensor),
+        ('controller.step (continuous, 10 kHz)', lambda n: controller.step(force)),
+        ('encode_command', lambda n: protocol.encode_command(n, volts, 1)),
+        ('records.add', lambda n: records.add(sample, force, False, 0, True, 0)),
+    ]
+    print(f'us per sample, median of {args.repeats} runs of {args.samples} samples')
+    figures = {}
+    for label, work in rows:
+        figures[label] = per_sample_us(work, args.samples, args.repeats)
+        print(f'  {label:<40} {figures[label]:8.2f}')
+    answered = sum(figures.values())
+    skipped = figures['decode_sensor'] + figures['engine.on_sensor'] + figures['records.add']
+    print(f"  {'sum, an answered sample':<40} {answered:8.2f}")
+    print(f"  {'sum, a skipped sample':<40} {skipped:8.2f}")
+    print(f'  period at {rate:g} Hz: {1e6 / rate:.0f} us')
+
+
+if __name__ == '__main__':
+    main()
