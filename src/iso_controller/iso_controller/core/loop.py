@@ -238,6 +238,7 @@ class LoopRuntime:
         self.missed_policy = missed_policy
         self.max_catch_up = int(max_catch_up)
         self.io = io
+        self._on_wire = getattr(io, 'on_wire', None)     # LoopIO's optional on_wire
         self._check_rate(controller)
         self.controller = controller
         self.supervisor = supervisor
@@ -336,9 +337,8 @@ class LoopRuntime:
             except ValueError:
                 pass                          # not finite: as a held sample
         force, safe = self._last_command, self._last_safe
-        on_wire = getattr(self.io, 'on_wire', None)
-        if on_wire is not None:          # record what the target got, not what we last sent
-            written = on_wire(sample)
+        if self._on_wire is not None:    # record what the target got, not what we last sent
+            written = self._on_wire(sample)
             if written.force is not None:
                 force, safe = written.force, written.safe_state
         self.records.add(sample, force, safe, ACTION_MISSED, False, 0)
