@@ -26,6 +26,7 @@ def test_killed_controller_on_the_rig_path(ros_process, private_domain, tmp_path
                       # g_I = 10 1/s: at 500 Hz with a sample of delay the paper's 300 (and
                       # 30) make the sampled loop unstable, which the stability gate refuses
                       '-p', 'mode:=decentralized', '-p', 'decentralized_gain_i:=10.0',
+                      '-p', 'force_limit_n:=50.0',
                       # r from its own command: the kill and the resume, not the passive
                       # force's source, are what is under test here
                       '-p', 'use_applied_force:=false']

@@ -245,9 +245,12 @@ def test_killed_controller_zeroes_the_actuators_and_a_restart_resumes(
     probe.node.create_subscription(
         SensorFrame, topics.SENSOR_FRAME_TOPIC,
         lambda m: applied.append((m.sample_index, np.array(m.applied_force))), QOS)
+    # A force limit, as config/sim_realtime.yaml has: free-running over DDS a loaded
+    # machine delays and drops commands, the loop then gets more delay than designed and
+    # can run past fault_force_n, whose fault latches (zero until reset): bounded instead.
     controller_args = ['--ros-args', '-p', 'sample_rate_hz:=1000.0', '-p', 'lowpass_hz:=300.0',
                        '-p', 'loop_delay_samples:=1', '-p', 'input:=frame',
-                       '-p', 'mode:=decentralized']
+                       '-p', 'mode:=decentralized', '-p', 'force_limit_n:=50.0']
     exe = installed_executable('iso_controller', 'iso_controller_node')
     ctl = ros_process([exe, *controller_args], env=env)
     probe.wait_for_publisher(topics.ACTUATOR_COMMAND_TOPIC)
