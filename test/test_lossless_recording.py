@@ -112,7 +112,13 @@ def test_the_two_process_lockstep_path_waits_for_a_frozen_recorder_too(ros_proce
     with open_bag(bag) as session:
         frames, commands = read_sensor_frames(session), read_actuator_commands(session)
         custom = session.info.custom_data
-    for got in (frames, commands):
-        np.testing.assert_array_equal(np.asarray(got.sample_index, dtype=np.int64),
-                                      np.arange(samples))
+    # Every sample, in order. A lockstep frame the controller did not answer in time is
+    # resent (docs/nodes.md) and answered again if it was answered before: the bag holds
+    # what went over the topics, so each resend is one repeated frame index (as many as the
+    # simulator counted) and at most one repeated command.
+    for got, extra in ((frames, (done['resent'],)), (commands, range(done['resent'] + 1))):
+        index = np.asarray(got.sample_index, dtype=np.int64)
+        assert np.all(np.diff(index) >= 0), 'samples out of order'
+        np.testing.assert_array_equal(np.unique(index), np.arange(samples))
+        assert index.size - samples in extra, (index.size, done['resent'])
     assert custom['iso_record.complete'] == 'true'
