@@ -103,6 +103,21 @@ def test_supervisor_refuses_nan_and_runaway_commands():
     assert not s.check_command(np.full(6, 101.0)) and 'diverging' in s.reason
 
 
+def test_the_nearest_stable_value_passes_and_just_beyond_it_does_not(model):
+    """nearest_stable_setting, as the controller's refusal names it: four significant
+    digits, on the passing side of the gate's boundary."""
+    from iso_controller.core.settings import build_law, nearest_stable_setting
+    current = ControllerSettings()
+    for name, wanted in (('damping_ratio', 0.001), ('corner_frequency_hz', 1.0)):
+        found_name, value = nearest_stable_setting(model, current,
+                                                   current.replace(**{name: wanted}))
+        assert found_name == name and wanted < value < getattr(current, name)
+        assert float(f'{value:.4g}') == value
+        build_law(model, current.replace(**{name: value}))             # passes
+        with pytest.raises(UnstableLoop):
+            build_law(model, current.replace(**{name: 0.99 * value}))  # just beyond: not
+
+
 def test_a_command_fault_latches_until_cleared_a_dropout_does_not():
     s = Supervisor(SupervisorConfig(fault_force_n=100.0, recovery_samples=2))
     good, bad = np.ones(6, bool), np.array([1, 1, 1, 0, 1, 1], bool)

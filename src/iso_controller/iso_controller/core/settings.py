@@ -242,9 +242,9 @@ def nearest_stable_setting(model: MechanismModel, current: ControllerSettings,
         else:
             bad = middle
     if not whole and good:
-        # Four significant digits, rounded towards the passing side.
+        # Four significant digits, rounded away from the refused value (the passing side).
         step = 10.0 ** (math.floor(math.log10(abs(good))) - 3)
-        rounded = (math.floor if new < good else math.ceil)(good / step) * step
+        rounded = float(f'{(math.ceil if new < good else math.floor)(good / step) * step:.4g}')
         if passes(rounded):
             good = rounded
     return name, good
