@@ -913,7 +913,7 @@ IN_PROCESS_TABLES = PARAMETER_TABLES + (IN_PROCESS_PARAMETERS,)
 def main(args=None) -> int:
     return node_main('iso_controller', lambda context: ControllerNode(context=context),
                      spin_until_stopped, START_ERRORS, args,
-                     help=help_text('iso_controller_node', __doc__.split('\n\n')[0],
+                     help=lambda: help_text('iso_controller_node', __doc__.split('\n\n')[0],
                                     *PARAMETER_TABLES))
 
 

@@ -109,12 +109,13 @@ class LoopProcess:
             code = process.serve(runtime, options, nodes, tick=..., done=...)
     """
 
-    def __init__(self, name: str, argv=None, help: str = ''):
-        """help: printed for -h / --help (node_main.help_text), then SystemExit(0); a bad
-        params file: one line and SystemExit(2) (node_main.init_or_refuse)."""
+    def __init__(self, name: str, argv=None, help=None):
+        """help(): the text printed for -h / --help (node_main.help_text, built only then),
+        then SystemExit(0); a bad params file: one line and SystemExit(2)
+        (node_main.init_or_refuse)."""
         from rclpy.context import Context
-        if help and help_requested(argv):
-            print(help)
+        if help is not None and help_requested(argv):
+            print(help())
             raise SystemExit(0)
         self.name = name
         self.context = Context()

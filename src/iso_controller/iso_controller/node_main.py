@@ -53,11 +53,15 @@ def help_requested(argv) -> bool:
 
 def help_text(prog: str, summary: str, *parameter_tables) -> str:
     """What an executable prints for --help: its usage, what it is, and every parameter it
-    declares (name, default, range, description) from its ParameterSpec tables."""
+    declares (name, default, range, description) from its ParameterSpec tables; a string
+    among the tables is a heading (the node the next tables belong to)."""
     lines = [f'usage: {prog} [-h] [--ros-args [--params-file FILE] [-p NAME:=VALUE] ...]', '',
              summary.strip(), '', 'parameters (ros__parameters of its node in a params file; '
              'see docs/nodes.md):']
     for table in parameter_tables:
+        if isinstance(table, str):
+            lines += ['', table]
+            continue
         for name, spec in table.items():
             bounds = '' if spec.bounds is None else f', {spec.bounds[0]:g} to {spec.bounds[1]:g}'
             fixed = ', read-only' if spec.read_only else ''
@@ -103,18 +107,18 @@ class StopSignals:
         return self.requested
 
 
-def node_main(name: str, build, serve, errors=(), argv=None, help: str = '') -> int:
+def node_main(name: str, build, serve, errors=(), argv=None, help=None) -> int:
     """Run one executable: build(context) -> a node or a list of nodes (or raises one of
     `errors`, reported as 'NAME: cannot start: ...', exit 2); serve(nodes, stop) runs them
     until stop is true or they are done and returns an exit code (None: 0); each node's
-    destroy_node() and the context's shutdown follow in every case. `help` is printed for
-    -h / --help (help_text), and nothing starts."""
+    destroy_node() and the context's shutdown follow in every case. help() gives the text
+    printed for -h / --help (help_text; built only then), and nothing starts."""
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import ExternalShutdownException
 
-    if help and help_requested(argv):
-        print(help)
+    if help is not None and help_requested(argv):
+        print(help())
         return 0
     context = Context()
     try:

@@ -503,7 +503,7 @@ START_ERRORS = (BackendError, CalibrationError, ValueError,
 def main(argv=None):
     return node_main('iso_daq_bridge', lambda context: BridgeNode(context),
                      serve, START_ERRORS, argv,
-                     help=help_text('iso_daq_bridge', __doc__.split('\n\n')[0], PARAMETERS))
+                     help=lambda: help_text('iso_daq_bridge', __doc__.split('\n\n')[0], PARAMETERS))
 
 
 class Acquisition(threading.Thread):

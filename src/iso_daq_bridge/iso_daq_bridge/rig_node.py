@@ -41,7 +41,7 @@ def main(argv=None) -> int:
     from .loop_io import BridgeLoopIO
 
     bridge = controller = None
-    with LoopProcess('iso_rig', argv, help=_help()) as process:
+    with LoopProcess('iso_rig', argv, help=_help) as process:
         try:
             try:
                 bridge = BridgeNode(process.context, in_process=True)
@@ -98,9 +98,8 @@ def _help() -> str:
     from iso_controller.node_main import help_text
 
     from .bridge_node import PARAMETERS
-    return help_text('iso_rig', __doc__.split('\n\n')[0] + '\n\nnode iso_daq_bridge:',
-                     PARAMETERS, LOOP_PARAMETERS) + '\n\nnode iso_controller:\n' + \
-        help_text('iso_rig', '', *IN_PROCESS_TABLES).split('docs/nodes.md):\n', 1)[1]
+    return help_text('iso_rig', __doc__.split('\n\n')[0], 'node iso_daq_bridge:', PARAMETERS,
+                     LOOP_PARAMETERS, 'node iso_controller:', *IN_PROCESS_TABLES)
 
 
 if __name__ == '__main__':

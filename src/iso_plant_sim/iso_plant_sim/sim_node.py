@@ -570,7 +570,7 @@ def serve_until_stopped(nodes, stop) -> None:
 def main(args=None) -> int:
     return node_main('iso_plant_sim', lambda context: PlantSimNode(context=context),
                      serve_until_stopped, START_ERRORS, args,
-                     help=help_text('iso_plant_sim', __doc__.split('\n\n')[0],
+                     help=lambda: help_text('iso_plant_sim', __doc__.split('\n\n')[0],
                                     SIM_PARAMETERS))
 
 

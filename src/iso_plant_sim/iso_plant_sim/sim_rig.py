@@ -56,7 +56,7 @@ def main(argv=None) -> int:
     from .sim_node import PlantSimNode
 
     sim = controller = None
-    with LoopProcess('iso_sim_rig', argv, help=_help()) as process:
+    with LoopProcess('iso_sim_rig', argv, help=_help) as process:
         try:
             try:
                 sim = PlantSimNode(in_process=True, context=process.context)
@@ -118,9 +118,8 @@ def _help() -> str:
     from iso_controller.node_main import help_text
 
     from .sim_node import SIM_PARAMETERS
-    return help_text('iso_sim_rig', __doc__.split('\n\n')[0] + '\n\nnode iso_plant_sim:',
-                     SIM_PARAMETERS, LOOP_PARAMETERS) + '\n\nnode iso_controller:\n' + \
-        help_text('iso_sim_rig', '', *IN_PROCESS_TABLES).split('docs/nodes.md):\n', 1)[1]
+    return help_text('iso_sim_rig', __doc__.split('\n\n')[0], 'node iso_plant_sim:', SIM_PARAMETERS,
+                     LOOP_PARAMETERS, 'node iso_controller:', *IN_PROCESS_TABLES)
 
 
 if __name__ == '__main__':

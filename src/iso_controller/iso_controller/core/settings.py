@@ -159,9 +159,9 @@ def build_law(model: MechanismModel, settings: ControllerSettings,
     The isotropic gains are checked even in the other modes, so that a later switch to
     'isotropic' cannot fail on values accepted earlier.
 
-    Every law but 'off' then passes the stability gate: the poles of its sampled loop on
-    this model, at the settings' rate and loop delay, decay at STABILITY_DECAY_RATE or faster
-    (stability.py).
+    Every law but 'off' then passes the stability gate (stability.py): the poles of its
+    sampled loop on this model, at the settings' rate and loop delay, decay at
+    GATE_DECAY_RATE (0.2/s) or faster.
 
     Raises:
         SettingsError: with the reason, for any value that cannot make a stable law
