@@ -46,14 +46,15 @@ FORCE_LIMIT_N = 50.0
 DURATION_S = 12.0
 
 
-def record(true_model, duration_s=DURATION_S, noise_n=0.0, band_hz=(10.0, 300.0), seed=1):
+def record(true_model, duration_s=DURATION_S, noise_n=0.0, band_hz=(10.0, 300.0), seed=1,
+           rate=RATE):
     """Open-loop injection on the simulated rig: (applied force, leg force), (N, 6) each."""
-    force = identification_excitation(RATE, duration_s, FORCE_LIMIT_N, band_hz, seed=seed)
+    force = identification_excitation(rate, duration_s, FORCE_LIMIT_N, band_hz, seed=seed)
     count = force.shape[0]
-    rig = SimulatedRig(true_model.rig, RATE, ArrayExcitation(np.zeros((count, 6)), RATE),
+    rig = SimulatedRig(true_model.rig, rate, ArrayExcitation(np.zeros((count, 6)), rate),
                        force_limit_n=FORCE_LIMIT_N,
                        sensor_errors=SensorErrors(force_noise_std_n=noise_n, seed=seed + 7),
-                       plant=DiscretePlant(true_model, RATE))
+                       plant=DiscretePlant(true_model, rate))
     applied, sensed = np.empty((count, 6)), np.empty((count, 6))
     for n in range(count):
         reading = rig.reading()
@@ -217,6 +218,25 @@ def test_a_mode_outside_the_band_is_reported_missing(model):
     applied, sensed = record(model, band_hz=band)
     with pytest.raises(IdentificationError, match='a mode missing: found 4 of 6'):
         identify_leg_modes(applied, sensed, RATE, model, band_hz=band)
+
+
+def test_a_band_below_a_heavier_payloads_modes_is_reported_missing(model):
+    """The node test's payload case (+50 % mass, modes 34-95 Hz) with a 20-60 Hz band, at
+    2 kHz with seed 6: the tails of the 67 and 95 Hz modes once fitted as two poles of
+    "three modes" each at 33.7 and 33.8 Hz, six in the band, and the run was refused for a
+    reason that misled (segments disagree; in a node run "9 modes found, ... leg
+    resonances?"). No mode of a 6-UPS rig repeats more than twice, so a pole carries at most
+    two and the band is reported for what it is: it misses modes."""
+    rig = model.rig
+    heavier = mechanism_model(rig.with_payload(
+        rig.mass * 1.5, rig.center_of_mass + np.array([0.01, 0.0, 0.01]),
+        np.asarray(rig.inertia) * 1.5))
+    band, rate = (20.0, 60.0), 2000.0
+    applied, sensed = record(heavier, duration_s=5.2, noise_n=0.01, band_hz=band, seed=6,
+                             rate=rate)
+    with pytest.raises(IdentificationError, match=r'a mode missing: found 2 of 6 modes '
+                       r'\(33\.7, 33\.8 Hz\)'):
+        identify_leg_modes(applied, sensed, rate, model, band_hz=band)
 
 
 def test_a_non_physical_mass_matrix_is_refused(model, noiseless):

@@ -10,7 +10,7 @@ import pytest
 import rclpy
 from geometry_msgs.msg import WrenchStamped
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from iso_controller import topics as contract
 from iso_interfaces.msg import SensorFrame
@@ -21,8 +21,12 @@ from iso_bags.monitor import raw_sample_index
 
 RATE_HZ = 1000.0
 COUNT = 2000
+# Transient-local: the replay's side can match before ours (or count a subscriber of an
+# earlier test still in discovery) and start; a volatile reader then lost the first 134
+# messages in a CI run. A late transient-local reader gets them from the replay's history.
 QOS = QoSProfile(depth=contract.SAMPLE_QUEUE_DEPTH, history=HistoryPolicy.KEEP_LAST,
-                 reliability=ReliabilityPolicy.RELIABLE)
+                 reliability=ReliabilityPolicy.RELIABLE,
+                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 @pytest.fixture(scope='module')

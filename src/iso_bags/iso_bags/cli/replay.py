@@ -4,7 +4,10 @@ Node ``iso_replay``. Message n is published at start + (t_n - t_0) / rate, t_n b
 time (receive time at recording); each wait is a sleep to --spin-wait-s before the
 deadline, then a busy wait, so the publish instant is within tens of microseconds of the
 deadline on an idle machine. Messages are published as the recorded bytes (no
-deserialization), on the recorded topic names, QoS reliable, depth topics.SAMPLE_QUEUE_DEPTH.
+deserialization), on the recorded topic names, QoS reliable, depth topics.SAMPLE_QUEUE_DEPTH,
+transient-local: discovery is not symmetric, and a subscriber whose side matches after the
+replay has started loses the first messages if volatile; one that asks for transient-local
+gets them (up to the depth) when it matches. A volatile subscriber is served as before.
 """
 
 from __future__ import annotations
@@ -76,7 +79,8 @@ def main(argv=None) -> int:
             print(f'warning: no message package for {bag.info.topics[topic]}; {topic} skipped',
                   file=sys.stderr)
             continue
-        publishers[topic] = node.create_publisher(cls, topic, sample_qos())
+        publishers[topic] = node.create_publisher(cls, topic,
+                                                  sample_qos(keep_for_late_joiners=True))
     total = sum(bag.info.counts[t] for t in publishers)
     print(f'{PROG}: {args.bag}: {total} messages on {len(publishers)} topics, '
           f'{bag.info.duration_s:.3f} s, rate {args.rate:g}', flush=True)

@@ -21,12 +21,15 @@ def message_class(msgtype: str):
         return None
 
 
-def sample_qos(reliable: bool = True) -> QoSProfile:
-    """Keep-last, depth topics.SAMPLE_QUEUE_DEPTH, volatile; reliable unless told."""
+def sample_qos(reliable: bool = True, keep_for_late_joiners: bool = False) -> QoSProfile:
+    """Keep-last, depth topics.SAMPLE_QUEUE_DEPTH; reliable unless told; volatile, or
+    transient-local when keep_for_late_joiners: a subscriber that asks for transient-local
+    and matches late then still gets the last depth messages (a volatile one is unaffected)."""
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=contract.SAMPLE_QUEUE_DEPTH,
                       reliability=ReliabilityPolicy.RELIABLE if reliable
                       else ReliabilityPolicy.BEST_EFFORT,
-                      durability=DurabilityPolicy.VOLATILE)
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if keep_for_late_joiners
+                      else DurabilityPolicy.VOLATILE)
 
 
 class StopFlag:

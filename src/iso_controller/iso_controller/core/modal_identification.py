@@ -27,7 +27,8 @@ The fit (docs/identification.md):
 3. Poles are added one at a time at the peak of what the model does not yet explain,
    refining all of them each time, until the residues account for six modes. A residue's
    singular values, scaled by k / w^2, count the modes at that pole: 1 for each mode
-   (psi_i^T psi_i = w_i^2 / k, since Psi^T Psi = Omega^2 / k), so a repeated pair shows as 2.
+   (psi_i^T psi_i = w_i^2 / k, since Psi^T Psi = Omega^2 / k), so a repeated pair shows as 2;
+   never more than 2 (MAX_MODES_PER_POLE: no mode of a 6-UPS mechanism repeats more).
 4. Each residue is taken back to continuous time and to psi psi^T = A 2 j w_d / (k + c lambda);
    its singular vectors give the mass-normalised mode shapes. If the legs' stiffnesses
    differ, the residue is diag(k_legs) psi psi^T / k, not symmetric; the output-side vector
@@ -69,6 +70,12 @@ MODES = 6
 MODE_SHARE = 0.25
 #: Poles are refined on the bins within this fraction of their frequency (or 20 bandwidths).
 NEAR_POLE_FRACTION = 0.08
+#: Modes one pole can carry. A 6-UPS mechanism is at most three-fold symmetric, and the
+#: symmetry groups that allows (C3, C3v) have no irreducible representation larger than
+#: two, so no mode is more than doubly repeated. A residue of apparent rank 3 or more is
+#: the tail of modes outside the band leaking in, not three modes (seen with a 20-60 Hz
+#: band on a rig whose modes are 34-95 Hz: two poles of "3 modes" each passed as six).
+MAX_MODES_PER_POLE = 2
 
 
 class IdentificationError(ValueError):
@@ -361,7 +368,7 @@ def _counts_of(lam, shapes, stiffness: float) -> list:
     counts = []
     for lam_i, shape in zip(lam, shapes):
         share = np.linalg.svd(shape, compute_uv=False) * stiffness / abs(lam_i) ** 2
-        counts.append(int(np.count_nonzero(share > MODE_SHARE)))
+        counts.append(min(int(np.count_nonzero(share > MODE_SHARE)), MAX_MODES_PER_POLE))
     return counts
 
 
@@ -401,6 +408,8 @@ def _split_merged(data: _BandData, parameters, counts, stiffness: float, c_over_
     for i in np.flatnonzero(np.asarray(counts) >= 2):
         f, zeta = pairs[i]
         near = np.abs(data.frequencies_hz - f) <= max(NEAR_POLE_FRACTION, 20 * zeta) * f
+        if not near.any():
+            continue                # a pole beyond the band: no data to split it on
         before = _misfit(data, pairs.ravel(), near)
         spread = max(zeta, 0.002)
         trial = np.vstack([np.delete(pairs, i, axis=0),
