@@ -234,6 +234,16 @@ def test_parameter_and_service_abuse_is_refused_and_the_loop_runs_on(
     probe.close()
 
 
+def _zero_run(applied) -> int:
+    """Samples at the end of `applied` (index, force) with zero force on every leg."""
+    run = 0
+    for _, force in reversed(applied):
+        if np.any(force != 0.0):
+            break
+        run += 1
+    return run
+
+
 def test_killed_controller_zeroes_the_actuators_and_a_restart_resumes(
         ros_process, private_domain):
     """Free-running at 1 kHz: SIGKILL the controller, the simulator's watchdog holds zero
@@ -269,22 +279,21 @@ def test_killed_controller_zeroes_the_actuators_and_a_restart_resumes(
     os.killpg(ctl.pid, signal.SIGKILL)
     killed_at = applied[-1][0]
     probe.spin_until(lambda: applied[-1][0] > killed_at + 1000, 30.0, '1 s more')
-    zero = [i for i, f in applied if i > killed_at and np.all(f == 0.0)]
-    assert zero, 'the actuators were never zeroed after the kill'
-    # Counted in the simulator's samples, so whatever this probe lags behind it on a
-    # loaded machine: the last command is held for the watchdog's 50 samples at most
-    # (+ 1: the sample it arrived for), then zero.
+    # The probe lags the simulator, so samples after killed_at can predate the kill, and a
+    # loaded machine can stall the controller past the watchdog before the kill, zero, then
+    # command again (a CI run saw 8.53 N after such an early zero). What the kill must give
+    # is: the last command held for the watchdog's 50 samples at most (+ 1: the sample it
+    # arrived for), then zero from there on (a command in flight at the kill may land once,
+    # and is then that last command). Counted in the simulator's samples.
+    probe.spin_until(lambda: _zero_run(applied) >= 500, 30.0,
+                     '500 zero samples in a row (the commands stop, the watchdog zeroes)')
     by_index = dict(applied)
-    first_zero = zero[0]
-    last = by_index[first_zero - 1]
+    last_command = [i for i, f in applied if np.any(f != 0.0)][-1]     # >= killed_at
     held = 0
-    while first_zero - 1 - held in by_index and \
-            np.array_equal(by_index[first_zero - 1 - held], last):
+    while last_command - held in by_index and \
+            np.array_equal(by_index[last_command - held], by_index[last_command]):
         held += 1
-    assert 1 <= held <= 50 + 1, (killed_at, first_zero, held)
-    # held at zero from then on (a command still in flight at the kill may land once)
-    last_second = [f for i, f in applied if i > first_zero + 200]
-    assert last_second and all(np.all(f == 0.0) for f in last_second)
+    assert 1 <= held <= 50 + 1, (killed_at, last_command, held)
     ros_process([exe, *controller_args], env=env)
     restarted_at = applied[-1][0]
     probe.spin_until(lambda: any(i > restarted_at and np.any(f != 0.0) for i, f in applied),
