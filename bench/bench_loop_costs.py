@@ -10,7 +10,8 @@ sample recorded (SampleRecords.add). A sample the loop skips (a newer one was wa
 costs the decode, the engine and the record. Prints the median over repeats of each piece,
 us per sample, and their sum: what the loop's thread needs per sample before any waiting,
 the answer's checks (BridgeEngine.answer, not timed here), the socket calls or the ROS
-thread; compare it with the period.
+thread; compare it with the period. A second table: the law's work for a wake-up that finds
+N missed samples, stepped one by one against DiscreteController.catch_up.
 """
 from __future__ import annotations
 
@@ -85,6 +86,32 @@ def main() -> None:
     print(f"  {'sum, an answered sample':<40} {answered:8.2f}")
     print(f"  {'sum, a skipped sample':<40} {skipped:8.2f}")
     print(f'  period at {rate:g} Hz: {1e6 / rate:.0f} us')
+    catch_up_table(controller, args.repeats)
+
+
+def catch_up_table(controller, repeats: int) -> None:
+    """The law's work for a wake-up that finds N missed samples: N steps (the old policy,
+    which stopped at 10) against one DiscreteController.catch_up, inputs stacked from the
+    LoopSamples as LoopRuntime does, us per wake-up."""
+    rng = np.random.default_rng(0)
+    print('law over N missed samples, us per wake-up (median of '
+          f'{repeats} runs of 200 wake-ups)')
+    print(f"  {'N':>5} {'N steps':>10} {'catch_up':>10}")
+    for count in (1, 10, 64, 1000):
+        missed = [LoopSample(k, 0, rng.normal(size=6), rng.normal(size=6), np.zeros(6),
+                             np.zeros(6), 0) for k in range(count)]
+
+        def steps(_n, missed=missed):
+            for m in missed:
+                controller.step(m.leg_force, m.applied_force, m.base_accel)
+
+        def caught(_n, missed=missed):
+            controller.catch_up(np.array([m.leg_force for m in missed]),
+                                np.array([m.applied_force for m in missed]),
+                                np.array([m.base_accel for m in missed]))
+        wakeups = 200 if count < 1000 else 20
+        print(f'  {count:5d} {per_sample_us(steps, wakeups, repeats):10.1f} '
+              f'{per_sample_us(caught, wakeups, repeats):10.1f}')
 
 
 if __name__ == '__main__':

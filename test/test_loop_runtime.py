@@ -102,6 +102,9 @@ def test_every_sample_is_answered_or_counted_as_missed(model, policy):
     assert answered.isdisjoint(missed) and answered | missed == set(range(3000))
     assert len(answered) == c.answered
     assert np.all(np.isfinite(records.command))
+    # 'step': the law ran over every sample, the missed ones in one propagation per wake-up
+    # (catch_up); 'hold': only over the answered ones
+    assert runtime.controller.samples == (3000 if policy == 'step' else c.answered)
 
 
 def test_a_law_change_prepared_off_the_loop_equals_one_made_in_it(model):

@@ -80,11 +80,13 @@ class DiscreteController:
         """Samples of extrapolation applied to r: 0.5 + loop delay when compensating, else 0."""
         return 0.5 + self.loop_delay_samples if self.delay_compensation else 0.0
 
-    def _set_law(self, law: DiscreteLaw) -> None:
+    def _set_law(self, law: DiscreteLaw, propagation: '_Propagation | None' = None) -> None:
         self._law = law
         self._n = law.states
         self._step_matrix = law.step_matrix()
         self._columns = _input_columns(law)
+        # Built where the law is built (the constructor, prepare_swap: not the loop thread)
+        self._propagation = propagation if propagation is not None else _Propagation(law)
 
     def reset(self) -> None:
         """Forget all state: zero filter states, no command history, no fade in progress.
@@ -192,20 +194,8 @@ class DiscreteController:
         if injection is not None and not injection.done:
             slot = injection.index
             injection.record(applied_force, sensor_force)
-        r_prev = r if self._r_prev is None else self._r_prev
-        self._r_prev = r
-        r_hat = r + self.extrapolation * (r - r_prev)
-        row = self._history[self._samples % self._history.shape[0]]
-        row[:6] = r_hat
-        row[6:12] = 0.0 if base_accel is None else base_accel
-        row[12:] = self._commands[0]                 # what was sent at the last sample
-        self._samples += 1
-        if self._ramp == 0.0 and not r_hat.any():
-            self._ramp = None        # starting at rest: the law's output is 0, nothing to ramp
-        out = self._step_matrix @ np.concatenate([self._x, row[self._columns]])
-        self._x = out[:self._n]
-        command = out[self._n:]
-        self._last_output = command
+        # the command sent at the last sample is the law's sent-command input
+        command = self._law_step(r, base_accel, self._commands[0])
         if self._offset is not None:
             command = command + self._offset
             self._offset *= self._fade
@@ -222,6 +212,109 @@ class DiscreteController:
             command = np.clip(command, -self.force_limit, self.force_limit)
         self._commands.appendleft(command)
         return command
+
+    def _law_step(self, r, base_accel, sent) -> np.ndarray:
+        """One sample of the law on r (N), recorded in the input history; its output."""
+        r_prev = r if self._r_prev is None else self._r_prev
+        self._r_prev = r
+        r_hat = r + self.extrapolation * (r - r_prev)
+        row = self._history[self._samples % self._history.shape[0]]
+        row[:6] = r_hat
+        row[6:12] = 0.0 if base_accel is None else base_accel
+        row[12:] = sent
+        self._samples += 1
+        if self._ramp == 0.0 and not r_hat.any():
+            self._ramp = None        # starting at rest: the law's output is 0, nothing to ramp
+        out = self._step_matrix @ np.concatenate([self._x, row[self._columns]])
+        self._x = out[:self._n]
+        self._last_output = out[self._n:]
+        return self._last_output
+
+    def catch_up(self, sensor_force, applied_force=None, base_accel=None) -> int:
+        """Run the law over N samples whose commands were not sent (the loop fell behind:
+        the target held the last command it got), in a bounded number of products instead
+        of N steps: x[k+N] = a^N x[k] + [a^(N-1) B ... a B, B] [u[k]; ...; u[k+N-1]], with
+        the powers precomputed for up to CATCH_UP_CHUNK samples at a time.
+
+        sensor_force, applied_force, base_accel: (N, 6) per sample as step() takes them
+        (applied_force None: the rig does not report it, so it is this controller's own
+        command pipeline, which the missed samples fill with the held command). The sent
+        command the law takes at each of them is the held one: what the actuators kept.
+        Filters, fades, the ramp and the input history advance as N steps would; the
+        commands are not returned (none is sent). An injection in progress is stepped
+        sample by sample instead (its record needs every row).
+
+        Returns N. Raises ValueError (nothing changed) as step() does.
+        """
+        sensor_force = np.asarray(sensor_force, dtype=float).reshape(-1, 6)
+        count = sensor_force.shape[0]
+        if count == 0:
+            return 0
+        if self.injecting:
+            for k in range(count):
+                self.step(sensor_force[k], None if applied_force is None else applied_force[k],
+                          None if base_accel is None else base_accel[k])
+            return count
+        if not math.isfinite(sensor_force.sum()):
+            raise ValueError('sensor force is NaN or infinite')
+        held = self._commands[0]
+        if applied_force is None:
+            pipeline = list(self._commands)[::-1] + [held] * count      # oldest first
+            applied_force = np.array(pipeline[:count])
+        else:
+            applied_force = np.asarray(applied_force, dtype=float).reshape(-1, 6)
+            if not math.isfinite(applied_force.sum()):
+                raise ValueError('applied force is NaN or infinite')
+        if base_accel is not None:
+            base_accel = np.asarray(base_accel, dtype=float).reshape(-1, 6)
+            if not math.isfinite(base_accel.sum()):
+                raise ValueError('base acceleration is NaN or infinite')
+        elif self._law.uses_base_accel:
+            raise ValueError('this law feeds the base acceleration forward (the discrete '
+                             "design's predictor) and none was given")
+        r = applied_force - sensor_force
+        if count <= _STEPWISE_CATCH_UP:
+            for k in range(count):            # cheaper than the products for one or two
+                self._law_step(r[k], None if base_accel is None else base_accel[k], held)
+            self._advance_blends(count)
+            for _ in range(min(count, len(self._commands))):
+                self._commands.appendleft(held)
+            return count
+        previous = np.vstack([r[:1] if self._r_prev is None else self._r_prev[None], r[:-1]])
+        rows = np.zeros((count, 18))
+        rows[:, :6] = r + self.extrapolation * (r - previous)
+        if base_accel is not None:
+            rows[:, 6:12] = base_accel
+        rows[:, 12:] = held
+        size = self._history.shape[0]
+        self._history[(self._samples + np.arange(max(0, count - size), count)) % size] = \
+            rows[-size:]
+        self._samples += count
+        self._r_prev = r[-1].copy()
+        if self._ramp == 0.0 and not rows[:, :6].any():
+            self._ramp = None
+        if self._n:
+            inputs = rows[:, self._columns]
+            x = self._propagation.advance(self._x, inputs[:-1])
+            out = self._step_matrix @ np.concatenate([x, inputs[-1]])
+            self._x, self._last_output = out[:self._n], out[self._n:]
+        else:
+            self._last_output = self._step_matrix @ rows[-1, self._columns]
+        self._advance_blends(count)
+        for _ in range(min(count, len(self._commands))):
+            self._commands.appendleft(held)
+        return count
+
+    def _advance_blends(self, count: int) -> None:
+        """A law change's fade and a restart's ramp, advanced by `count` samples."""
+        if self._offset is not None:
+            self._offset = self._offset * self._fade ** count
+            if np.abs(self._offset).max() < 1e-9:
+                self._offset = None
+        if self._ramp is not None:
+            self._ramp = 1.0 - (1.0 - self._ramp) * self._ramp_decay ** count
+            if self._ramp > 1.0 - 1e-9:
+                self._ramp = None
 
     # -- state, for the lifted simulator and checkpoints ----------------------------------
     @property
@@ -330,7 +423,8 @@ class DiscreteController:
         b, _ = law.input_matrices()
         state = final_state(law.a, b, history[:-1, _input_columns(law)],
                             np.zeros(law.states))
-        return PreparedSwap(law, state, max(0, end - 1), delay_compensation)
+        return PreparedSwap(law, state, max(0, end - 1), delay_compensation,
+                            _Propagation(law))
 
     def commit_swap(self, prepared: 'PreparedSwap') -> None:
         """Install a prepared law without a bump: replay the samples run since it was
@@ -359,7 +453,7 @@ class DiscreteController:
             state = law.a @ state + b @ row
         old_output = self._last_output + (0.0 if self._offset is None else self._offset
                                           / self._fade)
-        self._set_law(law)
+        self._set_law(law, prepared.propagation)
         self._x = state
         self._last_output = new_output
         offset = old_output - new_output
@@ -448,6 +542,40 @@ class PreparedSwap:
     state: np.ndarray
     end_sample: int
     delay_compensation: bool | None = None
+    propagation: '_Propagation | None' = None
+
+
+#: Samples one product of catch_up covers; longer backlogs take one product per chunk.
+CATCH_UP_CHUNK = 64
+#: Backlogs up to this many samples are stepped one by one (fewer numpy calls than the
+#: products: bench/bench_loop_costs.py).
+_STEPWISE_CATCH_UP = 2
+
+
+class _Propagation:
+    """a^k (k <= CATCH_UP_CHUNK) and [a^(K-1) B, ..., a B, B] of a law: catch_up's
+    k-sample propagation as two products. Built once per law (about a millisecond for the
+    discrete design's states), outside the loop thread."""
+
+    def __init__(self, law: DiscreteLaw):
+        b, _ = law.input_matrices()
+        n, m, chunk = law.states, b.shape[1], CATCH_UP_CHUNK
+        self.inputs = m
+        self.powers = np.empty((chunk + 1, n, n))
+        self.powers[0] = np.eye(n)
+        for k in range(1, chunk + 1):
+            self.powers[k] = law.a @ self.powers[k - 1]
+        self.tail = np.hstack([self.powers[chunk - 1 - j] @ b for j in range(chunk)]) \
+            if n else np.zeros((0, chunk * m))
+
+    def advance(self, x: np.ndarray, inputs: np.ndarray) -> np.ndarray:
+        """The state after the rows of `inputs` ((k, m), oldest first), from state x."""
+        m, chunk = self.inputs, CATCH_UP_CHUNK
+        for start in range(0, inputs.shape[0], chunk):
+            block = inputs[start:start + chunk]
+            k = block.shape[0]
+            x = self.powers[k] @ x + self.tail[:, (chunk - k) * m:] @ block.ravel()
+        return x
 
 
 @dataclasses.dataclass(frozen=True)

@@ -16,10 +16,14 @@ newest has missed its deadline. Policy for those: no command is written for them
 target holds its previous output, a zero-order hold), the law does not step on them (like
 a held sample, so its filters stay consistent), and each is recorded as MISSED. The newest
 is handled as usual. What the law does with a missed sample is `missed_policy`:
-  'step' (default)  the law steps on it (its command is not sent), so its filters stay in
-                    time with the rig; a backlog of more than max_catch_up samples is held
-                    instead, so a long stall does not turn into a longer one;
-  'hold'            the law does not step on it, as on a bad sample.
+  'step' (default)  the law runs over them (no command is sent), so its filters stay in
+                    time with the rig: all of them in one propagation
+                    (DiscreteController.catch_up: two matrix products per 64 samples, not
+                    a step each, so a wake-up that finds a backlog costs little more than
+                    one that does not and the loop catches up); at most max_catch_up,
+                    older ones are held;
+  'hold'            the law does not step on them, as on a bad sample.
+Their records are written after the newest sample is answered: off the answer's path.
 A command written later than one period after its sample's arrival is counted as late (not
 within_period).
 
@@ -226,12 +230,12 @@ class LoopRuntime:
         latency_window: recent latencies kept for percentiles.
         max_samples: stop after this many samples (0: run until stop()).
         missed_policy: 'step' or 'hold' (module docstring).
-        max_catch_up: missed samples per wake-up the law steps on at most ('step').
+        max_catch_up: missed samples per wake-up the law runs over at most ('step').
     """
 
     def __init__(self, io: LoopIO, controller: DiscreteController, supervisor: Supervisor,
                  records: SampleRecords | None = None, latency_window: int = 20000,
-                 max_samples: int = 0, missed_policy: str = 'step', max_catch_up: int = 10):
+                 max_samples: int = 0, missed_policy: str = 'step', max_catch_up: int = 1000):
         if missed_policy not in MISSED_POLICIES:
             raise ValueError(f'missed_policy must be one of {list(MISSED_POLICIES)}, got '
                              f'{missed_policy!r}')
@@ -304,13 +308,13 @@ class LoopRuntime:
                 self.last_sample_s = time.perf_counter()
                 if self.first_sample_s is None:
                     self.first_sample_s = self.last_sample_s
+                missed = ()
                 if len(samples) > 1:
                     self.counters.overrun_wakeups += 1
-                    step_from = len(samples) - 1 - self.max_catch_up \
-                        if self.missed_policy == 'step' else len(samples)
-                    for k, sample in enumerate(samples[:-1]):
-                        self._miss(sample, step=k >= step_from)
-                self._handle(samples[-1])
+                    missed = [self._miss(sample) for sample in samples[:-1]]
+                    if self.missed_policy == 'step':
+                        self._catch_up(samples[-1 - self.max_catch_up:-1])
+                self._handle(samples[-1], missed)
                 if self.max_samples and self.counters.samples >= self.max_samples:
                     break
         finally:
@@ -325,25 +329,47 @@ class LoopRuntime:
         else:
             self.counters.changes_applied += 1
 
-    def _miss(self, sample: LoopSample, step: bool) -> None:
+    def _miss(self, sample: LoopSample) -> tuple:
+        """Count a missed sample; its record (what the target held for it, asked of the IO
+        before the newest is answered), written once the newest is."""
         c = self.counters
         c.samples += 1
         c.missed += 1
-        if step and not self._last_safe and self.supervisor.state == 'running' \
-                and (sample.valid is _ALL_VALID or sample.valid.all()):
-            try:
-                self.controller.step(sample.leg_force, sample.applied_force,
-                                     sample.base_accel)
-            except ValueError:
-                pass                          # not finite: as a held sample
         force, safe = self._last_command, self._last_safe
         if self._on_wire is not None:    # record what the target got, not what we last sent
             written = self._on_wire(sample)
             if written.force is not None:
                 force, safe = written.force, written.safe_state
-        self.records.add(sample, force, safe, ACTION_MISSED, False, 0)
+        return sample, force, safe
 
-    def _handle(self, sample: LoopSample) -> None:
+    def _catch_up(self, missed: list[LoopSample]) -> None:
+        """Run the law over the missed samples since the last bad one (a bad sample is
+        held, as when answered), in one propagation; not while faulted or zeroed."""
+        if self._last_safe or self.supervisor.state != 'running':
+            return
+        start = len(missed)
+        while start > 0 and (missed[start - 1].valid is _ALL_VALID
+                             or missed[start - 1].valid.all()):
+            start -= 1
+        run = missed[start:]
+        if not run:
+            return
+        first = run[0]
+        try:
+            if len(run) == 1:                  # the common case: one behind, no stacking
+                self.controller.catch_up(first.leg_force, first.applied_force,
+                                         first.base_accel)
+            else:
+                self.controller.catch_up(
+                    np.array([m.leg_force for m in run]),
+                    None if first.applied_force is None
+                    else np.array([m.applied_force for m in run]),
+                    None if first.base_accel is None
+                    else np.array([m.base_accel for m in run]))
+        except ValueError:
+            pass                              # not finite: as held samples
+
+    def _handle(self, sample: LoopSample, missed=()) -> None:
         c = self.counters
         c.samples += 1
         supervisor, controller = self.supervisor, self.controller
@@ -400,7 +426,10 @@ class LoopRuntime:
         elif action == ZERO or safe:
             c.zeroed += 1
         self._last_command, self._last_safe = force, safe
-        self.records.add(sample, wire_force, wire_safe, recorded, within, latency)
+        records = self.records
+        for old, held, held_safe in missed:          # in index order, before the newest
+            records.add(old, held, held_safe, ACTION_MISSED, False, 0)
+        records.add(sample, wire_force, wire_safe, recorded, within, latency)
 
     def _announce_fault(self) -> None:
         self.events.append(('error', f'fault: {self.supervisor.reason}; '
