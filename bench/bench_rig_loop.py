@@ -3,13 +3,20 @@
     source env.sh && export ROS_DOMAIN_ID=<a free domain>
     python bench/bench_rig_loop.py --rates 1000 2000 5000 10000 --seconds 20 --json FILE
 
-Per rate and path, iso_rig_emulator plays a free-running target at that rate on
-127.0.0.1 (its own absolute schedule, the exact plant, a watchdog of 20 samples) with the
-paper's design (eta 0.5, corner 5 Hz, zeta 1, loop_delay_samples 1):
+Per rate and path, a free-running target at that rate on 127.0.0.1 and the paper's design
+(eta 0.5, corner 5 Hz, zeta 1, loop_delay_samples 1):
 
-  in_process  iso_rig (bridge and controller in one process, the loop in its own thread)
-  topics      iso_daq_bridge (no standard topics) + iso_controller_node (input frame), two
-              processes over DDS, as before the in-process loop
+  in_process        iso_rig (bridge and controller in one process, the loop in its own
+                    thread) against iso_rig_emulator (its own absolute schedule, the exact
+                    plant, a watchdog of 20 samples)
+  in_process_light  iso_rig against bench/timing_target.py: constant frames, no plant, so
+                    the figures are the loop's; stopped (SIGSTOP) for 100 ms half-way, and
+                    recovery_samples counts the ticks from SIGCONT to the first answer
+                    within the period again
+  reference         bench/reference_loop.py (UDP in, a 30-state law step, UDP out, no ROS)
+                    against the same light target: this machine's limit, in the same run
+  topics            iso_daq_bridge (no standard topics) + iso_controller_node (input frame),
+                    two processes over DDS, against the emulator
 
 Figures (the first second, start-up and bias window, excluded):
   within_period  fraction of the target's samples whose command arrived before its next
@@ -18,9 +25,11 @@ Figures (the first second, start-up and bias window, excluded):
                  that answers it (iso_rig's loop; the bridge's latency log for topics)
   missed         the target's samples with no answer by the next tick
   watchdog_trips the target's watchdog trips (20 samples without a fresh command)
-The in-process 10 kHz run is recorded with iso_record and its per-mode eta, corner and
-zeta are identified from the bag (a repeating modal sweep of period --period-s). A lockstep
-row (path in_process_lockstep) gives iso_sim_rig's lockstep steps per second at 10 kHz.
+The light target's rows add its own send lateness (target_schedule_p50_us, _p99_us) and
+`answered` (any answer at all, on time or not). The in-process 10 kHz run is recorded with
+iso_record and its per-mode eta, corner and zeta are identified from the bag (a repeating
+modal sweep of period --period-s). A lockstep row (path in_process_lockstep) gives
+iso_sim_rig's lockstep steps per second at 10 kHz.
 
 Prints a table and, with --json, writes {"load_average": [...], "runs": [...]}.
 """
@@ -30,6 +39,7 @@ import argparse
 import json
 import os
 import shutil
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -130,6 +140,75 @@ def run_in_process(work, rate, seconds, excitation, record, period_s, busy_poll_
     return row
 
 
+BENCH = Path(__file__).resolve().parent
+
+
+def run_light_target(work, port, rate, seconds, stop_pid=None):
+    """bench/timing_target.py against the loop on `port`; its figures, or None."""
+    out = work / 'target.json'
+    cmd = [sys.executable, str(BENCH / 'timing_target.py'), '--port', str(port), '--rate-hz',
+           str(rate), '--seconds', str(seconds), '--json', str(out)]
+    if stop_pid is not None:
+        cmd += ['--stop-pid', str(stop_pid), '--stop-at-s', str(seconds / 2), '--stop-ms', '100']
+    target = NodeProcess(cmd, work / 'target.log', name='timing_target')
+    try:
+        target.popen.wait(timeout=2 * seconds + 30)
+    except Exception:  # noqa: BLE001 - a target that cannot finish: stop it
+        target.stop(timeout=10)
+    return json.loads(out.read_text()) if out.exists() else None
+
+
+def light_figures(stats):
+    if stats is None:
+        return {'within_period': float('nan'), 'missed': -1, 'watchdog_trips': -1,
+                'completed': False}
+    return {'within_period': stats['within_period'], 'answered': stats['answered'],
+            'missed': stats['missed'], 'watchdog_trips': stats['watchdog'],
+            'p50_us': stats['p50_us'], 'p99_us': stats['p99_us'],
+            'target_schedule_p50_us': stats['schedule_p50_us'],
+            'target_schedule_p99_us': stats['schedule_p99_us'],
+            'recovery_samples': stats.get('recovery_samples')}
+
+
+def run_in_process_light(work, rate, seconds, busy_poll_s=None):
+    summary = work / 'rig.json'
+    params = work / 'rig.yaml'
+    params.write_text(yaml.safe_dump({
+        'iso_controller': {'ros__parameters': controller_parameters(rate)},
+        'iso_daq_bridge': {'ros__parameters': {
+            'sample_rate_hz': float(rate), 'udp_port': 0, 'bias_window_samples': int(rate / 10),
+            'watchdog_samples': 20,
+            'loop.busy_poll_s': busy_poll_s if busy_poll_s is not None else 1.0 / rate,
+            'loop.summary_file': str(summary)}}}))
+    rig = NodeProcess([executable('iso_daq_bridge', 'iso_rig'), '--ros-args', '--params-file',
+                       str(params)], work / 'rig.log', name='iso_rig')
+    try:
+        port = wait_port(rig)
+        time.sleep(1.0)
+        stats = run_light_target(work, port, rate, seconds, stop_pid=rig.popen.pid)
+    finally:
+        rig.stop()
+    row = {'path': 'in_process_light', 'rate_hz': rate, **light_figures(stats)}
+    if summary.exists():
+        loop = json.loads(summary.read_text())
+        row['loop'] = {k: loop[k] for k in ('samples', 'answered', 'within_period', 'missed',
+                                            'faults', 'records_lost')}
+    return row
+
+
+def run_reference(work, rate, seconds, busy_poll_s=None):
+    loop = NodeProcess([sys.executable, str(BENCH / 'reference_loop.py'), '--busy-poll-s',
+                        str(busy_poll_s if busy_poll_s is not None else 1.0 / rate)],
+                       work / 'reference.log', name='reference_loop')
+    try:
+        loop.wait_for_output('reference_loop ready', 20)
+        port = int(loop.output().split('port ')[1].split()[0])
+        stats = run_light_target(work, port, rate, seconds)
+    finally:
+        loop.stop()
+    return {'path': 'reference', 'rate_hz': rate, **light_figures(stats)}
+
+
 def identify_from_bag(bag, rate, period_s):
     from iso_bags import open_bag, read_sensor_frames
     from iso_controller.core.identify import identify_modes, periodic_modal_transmissibility
@@ -214,7 +293,9 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     p.add_argument('--rates', type=float, nargs='+', default=[1000, 2000, 5000, 10000])
     p.add_argument('--seconds', type=float, default=20.0)
-    p.add_argument('--paths', nargs='+', default=['in_process', 'topics'])
+    p.add_argument('--paths', nargs='+', default=['in_process', 'in_process_light', 'reference',
+                                                  'topics'],
+                   choices=['in_process', 'in_process_light', 'reference', 'topics'])
     p.add_argument('--period-s', type=float, default=1.0, help='modal sweep period')
     p.add_argument('--lockstep-seconds', type=float, default=5.0)
     p.add_argument('--json', help='write the figures here')
@@ -227,7 +308,7 @@ def main(argv=None):
     excitation = excitation_file(root / 'excitation.yaml', args.period_s)
     result = {'load_average': [list(os.getloadavg())], 'runs': []}
     print(f"{'path':<20} {'rate':>6} {'within':>8} {'p50 us':>8} {'p99 us':>8} "
-          f"{'missed':>7} {'wdog':>5}  load")
+          f"{'missed':>7} {'wdog':>5} {'recover':>7} {'tgt p99':>7}  load")
     for rate in args.rates:
         for path in args.paths:
             work = root / f'{path}_{int(rate)}'
@@ -236,14 +317,20 @@ def main(argv=None):
                 row = run_in_process(work, rate, args.seconds, excitation,
                                      record=rate >= 10000, period_s=args.period_s,
                                      busy_poll_s=args.busy_poll_s)
+            elif path == 'in_process_light':
+                row = run_in_process_light(work, rate, args.seconds, args.busy_poll_s)
+            elif path == 'reference':
+                row = run_reference(work, rate, args.seconds, args.busy_poll_s)
             else:
                 row = run_topics(work, rate, args.seconds, excitation)
             row['load_average'] = list(os.getloadavg())
             result['runs'].append(row)
             fmt = (lambda v: f'{v:8.0f}' if v is not None else '       -')
+            fmt7 = (lambda v: f'{v:7.0f}' if v is not None else '      -')
             print(f"{path:<20} {rate:6.0f} {row['within_period']:8.4f} {fmt(row.get('p50_us'))} "
-                  f"{fmt(row.get('p99_us'))} {row['missed']:7d} {row['watchdog_trips']:5d}  "
-                  f"{row['load_average'][0]:.2f}", flush=True)
+                  f"{fmt(row.get('p99_us'))} {row['missed']:7d} {row['watchdog_trips']:5d} "
+                  f"{fmt7(row.get('recovery_samples'))} {fmt7(row.get('target_schedule_p99_us'))}"
+                  f"  {row['load_average'][0]:.2f}", flush=True)
             if row.get('modes'):
                 for i, m in enumerate(row['modes']):
                     print(f"    mode {i + 1}: eta {m['eta']:.3f} corner {m['corner_hz']:.3f} Hz "

@@ -190,6 +190,46 @@ def test_free_running_in_process_accounts_for_every_sample(ros_process, tmp_path
     assert np.max(np.abs(frames.payload_accel[:, :3])) < 100.0      # m/s^2: no divergence
 
 
+#: Samples from SIGCONT after a 100 ms stop of iso_rig (200 frames waiting at 2 kHz) to the
+#: first answer within the period again. Quiet: a few; the bound leaves room for two CPU hogs
+#: (the loop drains the socket, runs the law over the backlog in one propagation and
+#: answers the newest: it must not stay behind).
+RECOVERY_BOUND_SAMPLES = 200
+
+
+def test_a_stopped_loop_catches_up_within_a_bound_in_samples(ros_process, tmp_path):
+    summary_file = tmp_path / 'rig_summary.json'
+    rig, port = start_rig(
+        ros_process, tmp_path, FREE_RATE,
+        controller={'loop_delay_samples': 1, 'force_limit_n': FORCE_LIMIT},
+        bridge={'bias_window_samples': 200, 'loop.summary_file': str(summary_file)})
+    log = tmp_path / 'emulator.npz'
+    emulator = start_emulator(ros_process, port, '--mode', 'realtime', '--rate-hz',
+                              str(FREE_RATE), '--samples', str(FREE_SAMPLES),
+                              '--excitation', 'sine', '--frequency-hz', '10', '--log', str(log))
+    time.sleep(2.0)                                   # half-way through the 4 s run
+    assert rig.signal_group(signal.SIGSTOP)
+    time.sleep(0.1)
+    assert rig.signal_group(signal.SIGCONT)
+    continued_ns = time.perf_counter_ns()             # the emulator's send_ns clock
+    assert emulator.popen.wait(timeout=60) == 0, emulator.tail()
+    time.sleep(0.5)
+    assert rig.stop() == 0, rig.tail()
+    summary = json.loads(summary_file.read_text())
+    assert summary['samples'] == (summary['answered'] + summary['missed']
+                                  + summary['write_failures'])
+    record = np.load(log)
+    sent, answered = record['send_ns'], record['answered']
+    first_after = int(np.flatnonzero(sent >= continued_ns)[0])
+    assert not answered[first_after - 150:first_after - 10].any(), 'the loop was not stopped'
+    again = np.flatnonzero(answered[first_after:])
+    assert again.size, 'the loop never answered within the period again'
+    recovery = int(again[0])
+    print(f'recovery: {recovery} samples after SIGCONT; the last 1000 samples '
+          f'{answered[-1000:].mean():.3f} within the period')
+    assert recovery <= RECOVERY_BOUND_SAMPLES
+
+
 # -- live changes ----------------------------------------------------------------------------
 def test_live_changes_reach_the_loop_without_a_bump(ros_process, rclpy_context, tmp_path):
     rate, samples = 5000.0, 25000

@@ -31,10 +31,11 @@ LOOP_PARAMETERS = {
                                             '5 ms)', (0.0, 1.0), read_only=True),
     'loop.summary_file': ParameterSpec('', 'write a JSON run summary here at shutdown (empty: '
                                        'none)', read_only=True),
-    'loop.busy_poll_s': ParameterSpec(0.0, 'iso_rig, udp backend: poll the socket without '
-                                      'sleeping for up to this long before blocking, s (0: '
-                                      'block at once); wakes the loop in microseconds instead '
-                                      'of tens, at the cost of a core', (0.0, 1.0),
+    'loop.busy_poll_s': ParameterSpec(0.0, 'iso_rig, udp backend: spin on the socket from '
+                                      'this long before the next frame is due to this long '
+                                      'after, s, sleeping in select() otherwise (0: never '
+                                      'spin); wakes the loop in microseconds instead of tens, '
+                                      'at the cost of a core while it spins', (0.0, 1.0),
                                       read_only=True),
 }
 

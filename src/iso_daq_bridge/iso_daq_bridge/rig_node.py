@@ -52,6 +52,12 @@ def main(argv=None) -> int:
                     raise ValueError(f'loop.busy_poll_s must be in [0, 1] s, got {busy_poll}')
                 if hasattr(bridge.backend, 'busy_poll_s'):
                     bridge.backend.busy_poll_s = busy_poll
+                    # spin only around the next frame's due time, sleep otherwise
+                    bridge.backend.period_s = 1.0 / float(bridge.params['sample_rate_hz'])
+                if hasattr(bridge.backend, 'max_batch'):
+                    # the loop drains every frame waiting and answers the newest: a backlog
+                    # is never worked off a batch per wake-up
+                    bridge.backend.max_batch = 1 << 16
                 io = BridgeLoopIO(bridge.engine, bridge.backend, bridge.sender)
                 # The rig's name is the bridge's to state: the law's rig must agree with it
                 # at start and on every live rig_file change (rig_info.rig_disagreement).

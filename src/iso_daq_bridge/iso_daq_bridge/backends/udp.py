@@ -36,6 +36,9 @@ class UdpBackend:
         self.sock = None
         self._timestamps = False
         self.busy_poll_s = 0.0        # see poll()
+        self.period_s = 0.0           # the sample period, where known: see poll()
+        self.max_batch = _MAX_BATCH   # datagrams read per poll at most
+        self._last_arrival_ns = 0     # the newest frame's arrival, CLOCK_REALTIME ns
 
     def open(self) -> None:
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -76,10 +79,23 @@ class UdpBackend:
 
     def poll(self, timeout_s: float):
         """Frames that arrived, waiting up to timeout_s for the first. With busy_poll_s set,
-        the first busy_poll_s of the wait poll the socket without sleeping: a thread that
-        sleeps in select() takes tens of microseconds to wake when the datagram comes,
-        a spinning one a few (at the cost of a busy core while it spins)."""
+        the socket is polled without sleeping for up to busy_poll_s: a thread that sleeps
+        in select() takes tens of microseconds to wake when the datagram comes, a spinning
+        one a few, at the cost of a busy core while it spins. Where the period is known
+        (period_s), the spin waits for the next frame's due time (the newest frame's
+        arrival + one period): the loop sleeps in select() until busy_poll_s before it and
+        spins from there to busy_poll_s after it: at 1 kHz with 100 us it spins about a
+        tenth of the time (a frame on time ends the spin); at 10 kHz the window covers the
+        whole wait. A frame that comes before the window still wakes select()."""
         spin = min(self.busy_poll_s, timeout_s)
+        if spin > 0 and self.period_s > 0 and self._last_arrival_ns:
+            opens_s = (self._last_arrival_ns - time.time_ns()) / 1e9 + self.period_s - spin
+            if opens_s > 0:
+                sleep = min(opens_s, timeout_s)
+                if select.select([self.sock], [], [], sleep)[0]:
+                    return self._read_all()
+                timeout_s -= sleep
+            spin = min(2 * spin, timeout_s)
         if spin > 0:
             end = time.perf_counter() + spin
             items = self._read_all()
@@ -95,7 +111,7 @@ class UdpBackend:
 
     def _read_all(self):
         items = []
-        for _ in range(_MAX_BATCH):
+        for _ in range(self.max_batch):
             try:
                 data, address, arrival_ns = self._recv()
             except BlockingIOError:
@@ -110,6 +126,7 @@ class UdpBackend:
             if self.target is None:
                 self.reply_to = address
             items.append((frame, arrival_ns))
+            self._last_arrival_ns = arrival_ns
         return items
 
     def write(self, output, counter: int) -> bool:
