@@ -46,3 +46,15 @@ def test_when_the_last_recorder_has_gone_the_source_runs_free():
     assert not gate.allows(100)
     assert gate.keep_only([]) == ['/a']
     assert gate.allows(10**6)
+
+
+def test_a_recorder_not_yet_seen_subscribed_is_not_taken_for_gone():
+    """Its progress can come before the graph shows its subscription (a loaded machine):
+    only a recorder seen subscribed and then not is forgotten."""
+    gate = RecorderGate(1, 10)
+    gate.update('/a', ['/sensor_frame_batch'], [5])
+    assert gate.forget_unsubscribed([]) == []              # not in the graph yet: kept
+    assert not gate.allows(100)
+    assert gate.forget_unsubscribed(['/a']) == []          # seen subscribed
+    assert gate.forget_unsubscribed([]) == ['/a']          # and now gone
+    assert gate.allows(10**6)

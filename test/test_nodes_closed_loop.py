@@ -32,7 +32,10 @@ from iso_interfaces.srv import SetPayload
 
 SETTLE = 10_000          # samples after a change before a window starts (1 s)
 WINDOW = 5_000           # one sweep period (0.5 s)
-CAPACITY = 90_000
+# Samples the probe keeps (20 s at 10 kHz): the lockstep loop runs on while the test
+# computes and calls services; beside two CPU hogs the last window started past 85 000,
+# and 90 000 cut it short.
+CAPACITY = 200_000
 
 
 def payload_request(rig):
@@ -63,6 +66,7 @@ def loop(ros_process, rclpy_context, tmp_path):
 
 
 def window(probe, start):
+    assert start + WINDOW <= probe.capacity, f'window at {start} beyond the probe\'s capacity'
     probe.wait_for_sample(start + WINDOW - 1, timeout=180.0)
     sl = slice(start, start + WINDOW)
     assert not np.isnan(probe.payload_accel[sl]).any(), 'samples lost in the window'

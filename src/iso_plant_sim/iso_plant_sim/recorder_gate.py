@@ -40,7 +40,7 @@ def recorder_gate(node, watched_topic: str, max_lead: int | None = None):
     def forget_the_gone():        # a recorder that stopped must not hold the loop forever
         present = [f"{i.node_namespace.rstrip('/')}/{i.node_name}"
                    for i in node.get_subscriptions_info_by_topic(watched_topic)]
-        for name in gate.keep_only(present):
+        for name in gate.forget_unsubscribed(present):
             node.get_logger().info(f'recorder {name} has gone: no longer waited for')
 
     node.create_timer(0.5, forget_the_gone)

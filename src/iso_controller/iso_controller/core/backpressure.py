@@ -29,6 +29,7 @@ class RecorderGate:
         self._written: dict[str, int] = {}      # recorder -> newest sample index written
         self._topics: dict[str, set] = {}       # recorder -> the topics it has matched
         self.refusals = 0                       # times the source was held back
+        self._seen: set[str] = set()            # recorders seen subscribed at some point
 
     def update(self, recorder: str, topics, last_sample_index) -> None:
         """A recorder's progress: the newest sample index written per topic (-1: none). The
@@ -48,6 +49,16 @@ class RecorderGate:
     def listing(self, topic: str) -> int:
         """Recorders that have matched `topic` (list it in their progress)."""
         return sum(topic in topics for topics in self._topics.values())
+
+    def forget_unsubscribed(self, present) -> list[str]:
+        """Forget the recorders that were seen subscribed and are no longer (`present`:
+        names of the nodes subscribed now); returns the forgotten. One not seen subscribed
+        yet is kept: its progress can arrive before the graph shows its subscription (a
+        loaded machine forgot a recorder 0.5 s into a run that way, and the source then ran
+        without backpressure)."""
+        present = set(present)
+        self._seen |= present
+        return self.keep_only(present | (set(self._written) - self._seen))
 
     def keep_only(self, present) -> list[str]:
         """Forget the recorders not in `present` (names of the nodes still subscribed: one
