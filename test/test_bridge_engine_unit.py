@@ -310,6 +310,26 @@ def test_engine_watchdog_zeroes_the_outputs_after_n_samples_and_a_command_resume
     np.testing.assert_allclose(out.volts, np.full(6, 24.0 * V_PER_N))
 
 
+def test_a_loop_back_from_a_stall_longer_than_the_watchdog_commands_its_newest_frame():
+    """The in-process loop drains a backlog of frames at one wake-up and answers the newest
+    (answer_follows): the older ones beyond the watchdog are answered zero, the newest is
+    left to the loop, whose command goes out and re-arms the watchdog. (Without it every
+    frame of a backlog longer than the watchdog had its zero answer, the loop's own was
+    refused as a second one, and the loop never commanded again while behind.)"""
+    eng = engine(watchdog_samples=3)
+    for seq in range(5):
+        feed(eng, seq)
+    eng.answer(1, 4, forces(24.0), False)
+    backlog = [eng.on_sensor(frame(seq), seq * PERIOD_NS, 0.0, answer_follows=seq == 19)
+               for seq in range(5, 20)]
+    zeroed = [out.answered_sequence for _, outputs in backlog for out in outputs]
+    assert zeroed == list(range(8, 19))               # more than 3 after sample 4, not 19
+    (out,) = eng.answer(1, 19, forces(24.0), False)
+    assert out.flags == 0 and out.answered_sequence == 19
+    np.testing.assert_allclose(out.volts, np.full(6, 24.0 * V_PER_N))
+    assert eng.state == 'running'
+
+
 # -- BridgeEngine: target restart ---------------------------------------------------------
 
 def test_session_restart_forgets_the_old_session():

@@ -11,6 +11,7 @@
 """
 from __future__ import annotations
 
+import signal
 import time
 
 import numpy as np
@@ -139,9 +140,9 @@ def test_a_target_that_goes_silent_is_reported_at_warn_then_error_and_ok_again(
 
 def test_iso_rig_records_what_the_wire_carried_watchdog_and_unanswered_samples_included(
         ros_process, rclpy_context, tmp_path):
-    """A target whose sequence jumps by 20 000 (a corrupt-looking jump, then resynchronised:
-    the watchdog answers the first new samples with WATCHDOG|SAFE before the loop's command,
-    docs/udp_protocol.md). For every sample of the batch topics: the recorded command is the
+    """A target whose sequence jumps by 20 000 (a corrupt-looking jump, then resynchronised,
+    docs/udp_protocol.md: in iso_rig the loop commands the first new sample at once). For
+    every sample of the batch topics: the recorded command is the
     volts the target got, converted by the calibration, and safe_state is set exactly where
     the answer zeroed; a sample the target got no answer for is recorded as missed."""
     file = params(tmp_path / 'rig.yaml', CONTROLLER,
@@ -153,7 +154,13 @@ def test_iso_rig_records_what_the_wire_carried_watchdog_and_unanswered_samples_i
         probe.wait_for_publisher()
         target = DocumentTarget(port, RATE, jump_at=1500, jump_by=20000).start()
         try:
-            probe.spin_until(lambda: len(target.held) > 3000, 60.0, '3 s of samples')
+            # A stall of the loop longer than the watchdog: the older frames of the backlog
+            # it finds are answered with WATCHDOG|SAFE zeros, the newest by its command.
+            probe.spin_until(lambda: len(target.held) > 2200, 60.0, '2.2 s of samples')
+            assert rig.signal_group(signal.SIGSTOP)
+            time.sleep(0.2)
+            assert rig.signal_group(signal.SIGCONT)
+            probe.spin_until(lambda: len(target.held) > 3200, 60.0, '3.2 s of samples')
         finally:
             target.stop()
         assert rig.stop(timeout=10) == 0
@@ -185,8 +192,12 @@ def test_iso_rig_records_what_the_wire_carried_watchdog_and_unanswered_samples_i
         zeroed += zeroing
     jumped = got['index'] >= 20000
     assert compared > 1000 and jumped.sum() > 500, (compared, jumped.sum())
-    # the scenario happened: the watchdog answered samples after the jump
-    assert any(answers[i][0] & WATCHDOG for i in answers if i >= 20000), 'no WATCHDOG answer'
+    # the scenario happened: the loop commands the new samples after the jump, and after its
+    # stall the watchdog zeroed the older frames of the backlog while the loop answered the
+    # newest (BridgeEngine.on_sensor's answer_follows)
+    after = sorted(i for i in answers if i >= 20000)
+    assert any(not answers[i][0] & (SAFE | WATCHDOG) for i in after[:20]), 'no command'
+    assert any(answers[i][0] & WATCHDOG for i in after), 'no WATCHDOG answer after the stall'
     assert zeroed >= 1
     print(f'{compared} samples compared with the wire, {zeroed} zeroed on it, '
           f'{unanswered} without an answer')

@@ -167,8 +167,18 @@ class BridgeEngine:
             return int(frame.timestamp_ns) + int(cfg.stamp_offset_ns)
         return sample_stamp_ns(frame.sequence, cfg.sample_rate_hz, cfg.stamp_offset_ns)
 
-    def on_sensor(self, frame: protocol.SensorFrame, arrival_ns: int, now_s: float):
-        """A decoded sensor frame -> (Sample to publish or None, [Output])."""
+    def on_sensor(self, frame: protocol.SensorFrame, arrival_ns: int, now_s: float,
+                  answer_follows: bool = False):
+        """A decoded sensor frame -> (Sample to publish or None, [Output]).
+
+        answer_follows: the caller answers this frame itself, at once (the in-process loop,
+        for the newest frame of a wake-up): a tripped watchdog then leaves the answer to it
+        instead of answering zero first. Otherwise a loop back from a stall longer than the
+        watchdog finds every frame of its backlog answered, the newest too, its own answer
+        refused as a second one, and never commands again while it is behind by more than
+        the watchdog (what kept 10 kHz at zero answers in a 1 s standing queue). The older
+        frames of the backlog are still answered zero; the target's own watchdog covers a
+        loop that does not come back."""
         c = self.counters
         c['frames_received'] += 1
         # What the target held over the interval that ended with this frame, as leg forces
@@ -253,7 +263,7 @@ class BridgeEngine:
             if len(self._stamps) > _STAMP_HISTORY:
                 self._stamps.popitem(last=False)
         outputs = []
-        if self.watchdog.sample(frame.sequence):
+        if self.watchdog.sample(frame.sequence) and not answer_follows:
             # No fresh command for watchdog_samples samples: zero, answered at once.
             outputs.append(self._answer(frame.session, frame.sequence, self.limiter.zero(),
                                         protocol.FLAG_WATCHDOG | protocol.FLAG_SAFE))

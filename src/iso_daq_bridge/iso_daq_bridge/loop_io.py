@@ -38,11 +38,15 @@ class BridgeLoopIO:
             return []
         engine, samples = self.engine, []
         now = time.monotonic()
-        for item, arrival_ns in items:
+        # The loop answers the newest frame at once: the engine's watchdog must not answer
+        # it first (BridgeEngine.on_sensor's answer_follows).
+        newest = max((k for k, (item, _) in enumerate(items) if not isinstance(item, str)),
+                     default=-1)
+        for k, (item, arrival_ns) in enumerate(items):
             if isinstance(item, str):
                 engine.reject(item)
                 continue
-            sample, outputs = engine.on_sensor(item, arrival_ns, now)
+            sample, outputs = engine.on_sensor(item, arrival_ns, now, answer_follows=k == newest)
             if outputs:
                 self.sender.send(outputs)
             if sample is not None:
