@@ -105,7 +105,9 @@ def run_emulator(work, port, rate, seconds, excitation):
     return json.loads(stats.read_text())
 
 
-def run_in_process(work, rate, seconds, excitation, record, period_s, busy_poll_s=None):
+def rig_params(work, rate, busy_poll_s=None, **bridge):
+    """iso_rig's parameter file in `work` (loop.busy_poll_s one period by default);
+    returns (params file, the loop summary file it asks for)."""
     summary = work / 'rig.json'
     params = work / 'rig.yaml'
     params.write_text(yaml.safe_dump({
@@ -113,7 +115,12 @@ def run_in_process(work, rate, seconds, excitation, record, period_s, busy_poll_
         'iso_daq_bridge': {'ros__parameters': {
             'sample_rate_hz': float(rate), 'udp_port': 0, 'bias_window_samples': int(rate / 10),
             'loop.busy_poll_s': busy_poll_s if busy_poll_s is not None else 1.0 / rate,
-            'loop.summary_file': str(summary)}}}))
+            'loop.summary_file': str(summary), **bridge}}}))
+    return params, summary
+
+
+def run_in_process(work, rate, seconds, excitation, record, period_s, busy_poll_s=None):
+    params, summary = rig_params(work, rate, busy_poll_s)
     rig = NodeProcess([executable('iso_daq_bridge', 'iso_rig'), '--ros-args', '--params-file',
                        str(params)], work / 'rig.log', name='iso_rig')
     recorder = None
@@ -171,15 +178,7 @@ def light_figures(stats):
 
 
 def run_in_process_light(work, rate, seconds, busy_poll_s=None):
-    summary = work / 'rig.json'
-    params = work / 'rig.yaml'
-    params.write_text(yaml.safe_dump({
-        'iso_controller': {'ros__parameters': controller_parameters(rate)},
-        'iso_daq_bridge': {'ros__parameters': {
-            'sample_rate_hz': float(rate), 'udp_port': 0, 'bias_window_samples': int(rate / 10),
-            'watchdog_samples': 20,
-            'loop.busy_poll_s': busy_poll_s if busy_poll_s is not None else 1.0 / rate,
-            'loop.summary_file': str(summary)}}}))
+    params, summary = rig_params(work, rate, busy_poll_s, watchdog_samples=20)
     rig = NodeProcess([executable('iso_daq_bridge', 'iso_rig'), '--ros-args', '--params-file',
                        str(params)], work / 'rig.log', name='iso_rig')
     try:

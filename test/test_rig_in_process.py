@@ -142,12 +142,19 @@ FREE_SAMPLES = 8000          # 4 s
 FORCE_LIMIT = 50.0
 
 
-def test_free_running_in_process_accounts_for_every_sample(ros_process, tmp_path):
+def start_free_running_rig(ros_process, tmp_path):
+    """iso_rig at FREE_RATE, the paper's design with one sample of delay and FORCE_LIMIT,
+    a 200-sample bias window; (process, port, its loop summary file)."""
     summary_file = tmp_path / 'rig_summary.json'
     rig, port = start_rig(
         ros_process, tmp_path, FREE_RATE,
         controller={'loop_delay_samples': 1, 'force_limit_n': FORCE_LIMIT},
         bridge={'bias_window_samples': 200, 'loop.summary_file': str(summary_file)})
+    return rig, port, summary_file
+
+
+def test_free_running_in_process_accounts_for_every_sample(ros_process, tmp_path):
+    rig, port, summary_file = start_free_running_rig(ros_process, tmp_path)
     bag = tmp_path / 'session'
     recorder = ros_process([installed_executable('iso_bags', 'iso_record'), str(bag),
                             '--rescan-s', '0.2'])
@@ -198,11 +205,7 @@ RECOVERY_BOUND_SAMPLES = 200
 
 
 def test_a_stopped_loop_catches_up_within_a_bound_in_samples(ros_process, tmp_path):
-    summary_file = tmp_path / 'rig_summary.json'
-    rig, port = start_rig(
-        ros_process, tmp_path, FREE_RATE,
-        controller={'loop_delay_samples': 1, 'force_limit_n': FORCE_LIMIT},
-        bridge={'bias_window_samples': 200, 'loop.summary_file': str(summary_file)})
+    rig, port, summary_file = start_free_running_rig(ros_process, tmp_path)
     log = tmp_path / 'emulator.npz'
     emulator = start_emulator(ros_process, port, '--mode', 'realtime', '--rate-hz',
                               str(FREE_RATE), '--samples', str(FREE_SAMPLES),

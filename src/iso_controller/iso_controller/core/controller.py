@@ -172,23 +172,11 @@ class DiscreteController:
                 (nothing is changed).
         """
         sensor_force = np.asarray(sensor_force, dtype=float)
-        # One reduction per check: a sum is NaN or infinite exactly when an entry is (or in
-        # the practically impossible case of finite values overflowing, which is refused too).
-        if not math.isfinite(sensor_force.sum()):
+        if not math.isfinite(sensor_force.sum()):          # one reduction: see _checked
             raise ValueError('sensor force is NaN or infinite')
+        applied_force, base_accel = self._checked(applied_force, base_accel, (6,))
         if applied_force is None:
             applied_force = self._commands[-1]
-        else:
-            applied_force = np.asarray(applied_force, dtype=float)
-            if not math.isfinite(applied_force.sum()):
-                raise ValueError('applied force is NaN or infinite')
-        if base_accel is not None:
-            base_accel = np.asarray(base_accel, dtype=float)
-            if not math.isfinite(base_accel.sum()):
-                raise ValueError('base acceleration is NaN or infinite')
-        elif self._law.uses_base_accel:
-            raise ValueError('this law feeds the base acceleration forward (the discrete '
-                             "design's predictor) and none was given")
         r = applied_force - sensor_force
         injection, slot = self._injection, -1
         if injection is not None and not injection.done:
@@ -212,6 +200,28 @@ class DiscreteController:
             command = np.clip(command, -self.force_limit, self.force_limit)
         self._commands.appendleft(command)
         return command
+
+    def _checked(self, applied_force, base_accel, shape):
+        """applied_force and base_accel as float arrays of `shape` (None stays None).
+
+        Raises:
+            ValueError: one is NaN or infinite, or the law needs the base acceleration and
+                none is given.
+        """
+        # One reduction per check: a sum is NaN or infinite exactly when an entry is (or in
+        # the practically impossible case of finite values overflowing, refused too).
+        if applied_force is not None:
+            applied_force = np.asarray(applied_force, dtype=float).reshape(shape)
+            if not math.isfinite(applied_force.sum()):
+                raise ValueError('applied force is NaN or infinite')
+        if base_accel is not None:
+            base_accel = np.asarray(base_accel, dtype=float).reshape(shape)
+            if not math.isfinite(base_accel.sum()):
+                raise ValueError('base acceleration is NaN or infinite')
+        elif self._law.uses_base_accel:
+            raise ValueError('this law feeds the base acceleration forward (the discrete '
+                             "design's predictor) and none was given")
+        return applied_force, base_accel
 
     def _law_step(self, r, base_accel, sent) -> np.ndarray:
         """One sample of the law on r (N), recorded in the input history; its output."""
@@ -258,20 +268,10 @@ class DiscreteController:
         if not math.isfinite(sensor_force.sum()):
             raise ValueError('sensor force is NaN or infinite')
         held = self._commands[0]
+        applied_force, base_accel = self._checked(applied_force, base_accel, (-1, 6))
         if applied_force is None:
             pipeline = list(self._commands)[::-1] + [held] * count      # oldest first
             applied_force = np.array(pipeline[:count])
-        else:
-            applied_force = np.asarray(applied_force, dtype=float).reshape(-1, 6)
-            if not math.isfinite(applied_force.sum()):
-                raise ValueError('applied force is NaN or infinite')
-        if base_accel is not None:
-            base_accel = np.asarray(base_accel, dtype=float).reshape(-1, 6)
-            if not math.isfinite(base_accel.sum()):
-                raise ValueError('base acceleration is NaN or infinite')
-        elif self._law.uses_base_accel:
-            raise ValueError('this law feeds the base acceleration forward (the discrete '
-                             "design's predictor) and none was given")
         r = applied_force - sensor_force
         if count <= _STEPWISE_CATCH_UP:
             for k in range(count):            # cheaper than the products for one or two
