@@ -129,7 +129,9 @@ def test_a_target_that_goes_silent_is_reported_at_warn_then_error_and_ok_again(
         target.stop()
         wait_for(DiagnosticStatus.WARN, 'the target is silent')
         message = wait_for(DiagnosticStatus.ERROR, 'the target is silent')
-        assert float(message.split('for ')[1].split(' s')[0]) > 1.0, message
+        # ERROR once silent beyond SILENT_ERROR_S (1 s); the message rounds to 10 ms, so a
+        # silence of 1.004 s reads "1.00 s"
+        assert float(message.split('for ')[1].split(' s')[0]) >= 1.0, message
         target = DocumentTarget(port, RATE, session=8).start()
         wait_for(DiagnosticStatus.OK, 'sending')
         target.stop()
