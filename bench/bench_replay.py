@@ -30,6 +30,7 @@ import numpy as np
 from iso_bags import SENSOR_FRAME_TYPE, BagWriter, encode_sensor_frame
 from iso_bags.monitor import raw_sample_index
 from iso_controller import topics as contract
+from iso_controller.timing import schedule_pace
 
 RATE_HZ = 1000.0
 
@@ -82,11 +83,7 @@ def one_run(bag: Path, count: int, rate: float) -> dict:
     times = np.array([t for t, _ in arrivals], dtype=float) / 1e6
     k = np.array([i for _, i in arrivals])
     nominal = 1e3 / RATE_HZ / rate
-    offsets = times - k * nominal
-    earliest = np.array([w[np.argmin(offsets[w])] for w in np.array_split(np.arange(k.size), 40)])
-    first, second = np.triu_indices(earliest.size, 1)
-    slope = np.median((times[earliest[second]] - times[earliest[first]])
-                      / (k[earliest[second]] - k[earliest[first]]))
+    slope, earliest = schedule_pace(times, k, nominal)
     lateness = times - k * slope
     lateness -= np.min(lateness[earliest])
     return {'pace': slope / nominal, 'late_p50': float(np.percentile(lateness, 50)),

@@ -13,6 +13,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from iso_controller import topics as contract
+from iso_controller.timing import schedule_pace
 from iso_interfaces.msg import SensorFrame
 
 from conftest import installed_executable
@@ -94,17 +95,8 @@ def _replay_and_receive(ros_process, context, bag, expected, *options, timeout=3
 
 
 def _pace_ms(times_ms, nominal_ms):
-    """The replay's pace, ms per message: the slope of the earliest arrival in each of 40
-    windows over the index (the schedule plus the transport's latency floor; lateness only
-    adds to it), the median of the pairwise slopes, so a stall that spans a few windows does
-    not move it (a straight-line fit through all arrivals read 0.4936 and 0.5085 ms for 0.5
-    beside two CPU hogs, with stalls of 50 ms on either side)."""
-    k = np.arange(times_ms.size)
-    offsets = times_ms - k * nominal_ms
-    earliest = np.array([w[np.argmin(offsets[w])] for w in np.array_split(k, 40)])
-    first, second = np.triu_indices(earliest.size, 1)
-    return float(np.median((times_ms[earliest[second]] - times_ms[earliest[first]])
-                           / (earliest[second] - earliest[first])))
+    """The replay's pace, ms per message (timing.schedule_pace over the message order)."""
+    return schedule_pace(times_ms, np.arange(times_ms.size), nominal_ms)[0]
 
 
 @pytest.mark.parametrize('rate', [1.0, 2.0])

@@ -914,7 +914,7 @@ def main(args=None) -> int:
     return node_main('iso_controller', lambda context: ControllerNode(context=context),
                      spin_until_stopped, START_ERRORS, args,
                      help=lambda: help_text('iso_controller_node', __doc__.split('\n\n')[0],
-                                    *PARAMETER_TABLES))
+                                           *PARAMETER_TABLES))
 
 
 if __name__ == '__main__':

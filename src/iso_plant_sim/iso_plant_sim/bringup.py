@@ -33,7 +33,7 @@ def main(args=None) -> int:
     return node_main('iso_sim_bringup', build, serve_until_stopped,
                      START_ERRORS + CONTROLLER_START_ERRORS, args,
                      help=lambda: help_text('iso_sim_bringup', __doc__.split('\n\n')[0],
-                                    SIM_PARAMETERS, *PARAMETER_TABLES))
+                                           SIM_PARAMETERS, *PARAMETER_TABLES))
 
 
 if __name__ == '__main__':

@@ -571,7 +571,7 @@ def main(args=None) -> int:
     return node_main('iso_plant_sim', lambda context: PlantSimNode(context=context),
                      serve_until_stopped, START_ERRORS, args,
                      help=lambda: help_text('iso_plant_sim', __doc__.split('\n\n')[0],
-                                    SIM_PARAMETERS))
+                                           SIM_PARAMETERS))
 
 
 if __name__ == '__main__':

@@ -276,10 +276,17 @@ class DiscreteController:
         if count <= _STEPWISE_CATCH_UP:
             for k in range(count):            # cheaper than the products for one or two
                 self._law_step(r[k], None if base_accel is None else base_accel[k], held)
-            self._advance_blends(count)
-            for _ in range(min(count, len(self._commands))):
-                self._commands.appendleft(held)
-            return count
+        else:
+            self._propagate(r, base_accel, held)
+        self._advance_blends(count)
+        for _ in range(min(count, len(self._commands))):
+            self._commands.appendleft(held)
+        return count
+
+    def _propagate(self, r, base_accel, held) -> None:
+        """catch_up's law over the rows of r (N, 6) in products (_Propagation), the input
+        history and r_prev kept as N _law_step calls would keep them."""
+        count = r.shape[0]
         previous = np.vstack([r[:1] if self._r_prev is None else self._r_prev[None], r[:-1]])
         rows = np.zeros((count, 18))
         rows[:, :6] = r + self.extrapolation * (r - previous)
@@ -300,10 +307,6 @@ class DiscreteController:
             self._x, self._last_output = out[:self._n], out[self._n:]
         else:
             self._last_output = self._step_matrix @ rows[-1, self._columns]
-        self._advance_blends(count)
-        for _ in range(min(count, len(self._commands))):
-            self._commands.appendleft(held)
-        return count
 
     def _advance_blends(self, count: int) -> None:
         """A law change's fade and a restart's ramp, advanced by `count` samples."""

@@ -13,15 +13,13 @@ thread of its own. ROS (parameters, services, publishers) stays around it, never
 Deadlines. A sample must be answered before the next one arrives (one period). The loop
 never queues: when it finds several samples waiting (it fell behind), every one but the
 newest has missed its deadline. Policy for those: no command is written for them (the
-target holds its previous output, a zero-order hold), the law does not step on them (like
-a held sample, so its filters stay consistent), and each is recorded as MISSED. The newest
-is handled as usual. What the law does with a missed sample is `missed_policy`:
+target holds its previous output, a zero-order hold), and each is recorded as MISSED. The
+newest is handled as usual. What the law does with a missed sample is `missed_policy`:
   'step' (default)  the law runs over them (no command is sent), so its filters stay in
                     time with the rig: all of them in one propagation
                     (DiscreteController.catch_up: two matrix products per 64 samples, not
-                    a step each, so a wake-up that finds a backlog costs little more than
-                    one that does not and the loop catches up); at most max_catch_up,
-                    older ones are held;
+                    a step each, so the law's share of a backlog stays small); at most
+                    max_catch_up, older ones are held;
   'hold'            the law does not step on them, as on a bad sample.
 Their records are written after the newest sample is answered: off the answer's path.
 A command written later than one period after its sample's arrival is counted as late (not
