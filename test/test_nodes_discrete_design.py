@@ -9,6 +9,10 @@ lockstep over topics at 1 kHz, the controller switched live between designs.
 * Without the extra sample the discrete design passes: switched on live it does not jump,
   and the identified eta, corner and damping of every mode over topics equal the offline
   run's to 1 %; the exact sampled loop of that design is the design within 5 %.
+* Either way the live switch is the offline loop switched at the same sample, command for
+  command (to 1e-9): the sample is found where the live commands depart from the loop that
+  never switched, so the no-jump bound is taken at the switch itself, whatever the phase of
+  the sweep the switch fell on (a busy machine moves it).
 
 Offline is the core's SimulatedRig (the stepper the simulator node runs) with the same
 sweep and the same controller, identified from the same readings. At 1 kHz the readings
@@ -33,7 +37,8 @@ from iso_controller.core.identify import (identify_modes, modal_sweep,
 from iso_controller.core.mechanism import mechanism_model
 from iso_controller.core.plant import DiscretePlant
 from iso_controller.core.rig import default_rig
-from iso_controller.core.settings import ControllerSettings, build_controller
+from iso_controller.core.settings import (ControllerSettings, build_controller, build_law,
+                                          compensates, replay_seconds)
 from iso_controller.core.simulated_rig import SimulatedRig
 
 RATE_HZ = 1000.0
@@ -57,6 +62,37 @@ def offline_readings(model, settings):
         base[n], payload[n] = reading.base_accel, reading.payload_accel
         rig.apply(controller.step(reading.leg_force, base_accel=reading.base_accel))
     return base[-2 * PERIOD:], payload[-2 * PERIOD:]
+
+
+def offline_commands(model, settings, samples, switch_to=None, switch_at=None):
+    """The commands of the same lockstep loop offline, switched to the law of `switch_to`
+    (swap_law, as the node does) before sample `switch_at`: (samples, 6) N."""
+    rig = SimulatedRig(default_rig(), RATE_HZ,
+                       BaseExcitation(modal_sweep(model, PERIOD / RATE_HZ), RATE_HZ),
+                       extra_delay_samples=settings.loop_delay_samples)
+    controller = build_controller(model, settings)
+    commands = np.empty((samples, 6))
+    for n in range(samples):
+        if n == switch_at:
+            controller.swap_law(build_law(model, switch_to),
+                                delay_compensation=compensates(switch_to),
+                                replay_s=replay_seconds(switch_to))
+        reading = rig.reading()
+        commands[n] = controller.step(reading.leg_force, base_accel=reading.base_accel)
+        rig.apply(commands[n])
+    return commands
+
+
+def live_switch_sample(live, before):
+    """The sample the live loop switched laws at: where its commands (rows the probe got)
+    first depart from the loop that never switched, `before`. Candidates: that row and
+    the rows the probe missed just before it."""
+    got = ~np.isnan(live).any(axis=1)
+    departed = got & (np.abs(live - before).max(axis=1, initial=0.0) > 1e-9)
+    assert departed.any(), 'the live commands never departed from the continuous law'
+    first = int(np.argmax(departed))
+    previous = np.flatnonzero(got[:first])
+    return list(range(int(previous[-1]) + 1 if previous.size else 0, first + 1))
 
 
 def modal_response(model, base, payload):
@@ -143,14 +179,31 @@ def test_the_discrete_design_switched_on_live_over_topics_equals_offline(
         start = switch + SETTLE
         base, payload = steady_window(probe, start)
 
-        # No jump: the largest step around the switch is no larger than the steps either
-        # law takes by itself over a sweep period (the sweep's fast end dominates them).
+        # The switch over topics is the offline loop's switch at the same sample, exactly:
+        # up to it the commands are the continuous loop's, from it the switched loop's.
+        span = switch + 1000
+        probe.wait_for_sample(span - 1, timeout=120.0)
+        live = probe.command[:span]
+        unswitched = offline_commands(model, continuous, span)
+        switched = {at: offline_commands(model, continuous, span, discrete, at)
+                    for at in live_switch_sample(live, unswitched)}
+        error = {at: np.nanmax(np.abs(live - commands)) for at, commands in switched.items()}
+        at = min(error, key=error.get)
+        assert error[at] < 1e-9, error
+        # No jump: the command at the switch departs from what the continuous law would
+        # have sent by far less than a sample's step, and the steps through the fade (one
+        # blend time, 20 samples) are no larger than those either law takes by itself over
+        # a sweep period (the sweep's fast end dominates them). The new closed loop then
+        # settles: at the sweep's fast end its steps reach 1.6 times the discrete law's
+        # own for a sweep period, depending on the phase of the switch (the same offline).
         before = probe.command[steady_start:steady_start + PERIOD]
-        around = probe.command[switch - 200:switch + 400]
+        around = switched[at][at - 200:at + 20]
         after = probe.command[start:start + PERIOD]
-        for part in (before, around, after):
+        for part in (before, after):
             assert not np.isnan(part).any(), 'samples lost'
         step = [np.max(np.abs(np.diff(p, axis=0))) for p in (before, around, after)]
+        departure = np.abs(live[at] - unswitched[at]).max()
+        assert departure < 0.5 * min(step[0], step[2]), (departure, step)
         assert step[1] < 1.5 * max(step[0], step[2]), step
 
         # Identified over topics against the same loop offline.
@@ -176,7 +229,7 @@ def test_the_discrete_design_switched_on_live_over_topics_equals_offline(
         np.testing.assert_allclose(exact.eta, 0.5, rtol=0.05)
         assert controller.poll() is None and sim.poll() is None
         print({f'{delay} extra sample(s): max |T_topics / T_offline - 1|': error.max(),
-               'steps N': step, **{
+               'switch at': at, 'departure N': departure, 'steps N': step, **{
                    f'{name} {label}': getattr(found, name).round(4).tolist()
                    for name in ('eta', 'corner_hz', 'damping_ratio')
                    for label, found in (('topics', measured), ('offline run', offline),
