@@ -1,4 +1,4 @@
-"""iso_rig: the bridge and the controller in one process, the loop closed in its own thread,
+"""iso_rig: the bridge and the controller in one ROS process, the loop in a process of its own,
 against iso_rig_emulator over real UDP on 127.0.0.1, DDS on loopback around it.
 
   * lockstep: the loop's commands equal an offline run of the same engine and controller
@@ -8,13 +8,15 @@ against iso_rig_emulator over real UDP on 127.0.0.1, DDS on loopback around it.
     bounded, and the bag iso_record wrote holds every sample the loop saw;
   * live changes: a parameter and a payload reach the loop without a bump, a refused value
     keeps the old law;
-  * process death: SIGKILL the loop's process and the emulator's own watchdog zeroes its
-    outputs.
+  * process death: SIGKILL the loop process and the emulator's own watchdog zeroes its
+    outputs while the host says so at ERROR; SIGKILL the host and the loop process stops,
+    its final SAFE zeroing the outputs.
 """
 from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import time
 
@@ -278,22 +280,54 @@ def test_live_changes_reach_the_loop_without_a_bump(ros_process, rclpy_context, 
 
 
 # -- process death ----------------------------------------------------------------------------
-def test_killing_the_loop_process_zeroes_the_target_by_its_watchdog(
-        ros_process, private_domain, tmp_path):
-    _, _, env = private_domain
-    rate, watchdog = 1000.0, 20
-    rig, port = start_rig(ros_process, tmp_path, rate,
+LOOP_PID = re.compile(r'the loop runs in process (\d+)')
+
+
+def start_closed_loop(ros_process, tmp_path, env, watchdog):
+    """iso_rig at 1 kHz against the emulator (its own watchdog of `watchdog` samples) for
+    5 s, the loop closed after 2.5 s: (rig, emulator, the loop process's pid, log file)."""
+    rig, port = start_rig(ros_process, tmp_path, 1000.0,
                           controller={'loop_delay_samples': 1, 'lowpass_hz': 300.0,
                                       'force_limit_n': FORCE_LIMIT},
                           bridge={'bias_window_samples': 100}, env=env)
+    rig.wait_for_output('the loop runs in process', timeout=30)
+    loop_pid = int(LOOP_PID.search(rig.output()).group(1))
     log = tmp_path / 'emulator.npz'
-    emulator = start_emulator(ros_process, port, '--mode', 'realtime', '--rate-hz', str(rate),
+    emulator = start_emulator(ros_process, port, '--mode', 'realtime', '--rate-hz', '1000',
                               '--samples', '5000', '--excitation', 'sine', '--frequency-hz',
                               '20', '--watchdog-samples', str(watchdog), '--log', str(log),
                               env=env)
     time.sleep(2.5)                                   # bias window, then the loop closed
-    os.killpg(rig.pid, signal.SIGKILL)
-    rig.stop()
+    return rig, emulator, loop_pid, log
+
+
+def test_killing_the_loop_process_zeroes_the_target_by_its_watchdog_and_the_host_says_so(
+        ros_process, private_domain, tmp_path):
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from rclpy.executors import SingleThreadedExecutor
+
+    _, context, env = private_domain
+    node = __import__('rclpy').create_node('death_probe', context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    seen = []
+    node.create_subscription(DiagnosticArray, '/diagnostics', lambda m: seen.extend(
+        (s.level, s.message) for s in m.status if s.name == 'iso_controller: loop'), 50)
+    watchdog = 20
+    try:
+        rig, emulator, loop_pid, log = start_closed_loop(ros_process, tmp_path, env, watchdog)
+        os.kill(loop_pid, signal.SIGKILL)             # the loop process alone
+        deadline = time.monotonic() + 20.0
+        while rig.poll() is None and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        executor.spin_once(timeout_sec=0.2)
+    finally:
+        node.destroy_node()
+    assert rig.popen.wait(timeout=10) == 3, rig.tail()
+    assert 'the loop process ended unexpectedly (exit code -9)' in rig.output(), rig.tail()
+    errors = [text for level, text in seen if level == DiagnosticStatus.ERROR]
+    assert any('the loop is not running: the loop process ended unexpectedly' in text
+               for text in errors), seen[-3:]
     assert emulator.popen.wait(timeout=30) == 0, emulator.tail()
     record = np.load(log)
     volts, received = record['applied_v'], record['command_sequence']
@@ -305,6 +339,38 @@ def test_killing_the_loop_process_zeroes_the_target_by_its_watchdog(
     # zero from `watchdog` ticks without a fresh command on, and held to the end
     assert not live[last_command + watchdog:].any()
     assert record['watchdog'][last_command + watchdog:].all()
+
+
+def test_killing_the_host_stops_the_loop_process_and_its_commands(
+        ros_process, private_domain, tmp_path):
+    """The host SIGKILLed: the loop process sees its end of the pipe close, stops, and
+    sends the final SAFE; the target zeroes on it, long before its own watchdog (set here
+    to 2 s) would."""
+    _, _, env = private_domain
+    rig, emulator, loop_pid, log = start_closed_loop(ros_process, tmp_path, env, 2000)
+    os.kill(rig.pid, signal.SIGKILL)                  # the host alone
+    killed_ns = time.perf_counter_ns()                # the emulator's send_ns clock
+    deadline = time.monotonic() + 5.0
+    while time.monotonic() < deadline:
+        try:
+            os.kill(loop_pid, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.01)
+    else:
+        os.kill(loop_pid, signal.SIGKILL)
+        pytest.fail('the loop process outlived its host by 5 s')
+    assert emulator.popen.wait(timeout=30) == 0, emulator.tail()
+    record = np.load(log)
+    after = np.flatnonzero(record['send_ns'] >= killed_ns)
+    assert after.size > 1000, 'the kill came too late in the run'
+    volts, flags = record['applied_v'][after], record['flags'][after]
+    zero = np.flatnonzero(~np.any(volts != 0.0, axis=1))
+    assert zero.size and zero[0] < 500, 'the outputs were not zeroed within 0.5 s'
+    assert np.all(volts[zero[0]:] == 0.0)
+    assert flags[zero[0]] & protocol.FLAG_SAFE, 'zeroed, but not by the final SAFE'
+    assert not record['watchdog'][after[:zero[0] + 1]].any()     # (it trips 2 s later)
+    print(f'outputs zero {zero[0]} ms after the host was killed')
 
 
 # -- start-up refusals --------------------------------------------------------------------------

@@ -478,7 +478,8 @@ class ControllerNode(Node):
             problems.insert(0, f'FAULT, zero force: {rt.supervisor.reason}')
         elif not rt.running:
             diag.level = DiagnosticStatus.ERROR
-            problems.insert(0, 'the loop is not running')
+            problems.insert(0, f'the loop is not running: {rt.error}' if getattr(
+                rt, 'error', None) else 'the loop is not running')
         else:
             diag.level = DiagnosticStatus.WARN if problems else DiagnosticStatus.OK
         diag.message = '; '.join(problems) or f'{s.mode} control running in-process'
@@ -541,7 +542,7 @@ class ControllerNode(Node):
         if {p.name for p in parameters} & set(SUPERVISOR_PARAMETERS):
             config = self._supervisor_config()
             if self._runtime is not None:
-                self._runtime.submit(lambda rt: setattr(rt.supervisor, 'config', config))
+                self._runtime.set_supervisor_config(config)
             else:
                 self._supervisor.config = config
         if self._pending is None:
@@ -582,23 +583,10 @@ class ControllerNode(Node):
         if restart:
             fresh = controller_for(law, settings)
             fresh.restart()
-            runtime.submit(lambda rt: rt.replace_controller(fresh))
+            runtime.restart_with(fresh)
             return
-        compensation = compensates(settings)
-        limit = float(settings.force_limit_n) or None
-        replay = replay_seconds(settings)
-        prepared = runtime.controller.prepare_swap(law, delay_compensation=compensation,
-                                                   replay_s=replay)
-
-        def change(rt):
-            controller = rt.controller
-            controller.force_limit = limit
-            try:
-                controller.commit_swap(prepared)
-            except ValueError:           # the controller was replaced meanwhile: in full
-                controller.swap_law(law, delay_compensation=compensation, replay_s=replay)
-
-        runtime.submit(change)
+        runtime.swap_law(law, compensates(settings), float(settings.force_limit_n) or None,
+                         replay_seconds(settings))
 
     # -- services ---------------------------------------------------------------------------
     @property
@@ -613,7 +601,7 @@ class ControllerNode(Node):
         if not reason:
             return ''
         if self._runtime is not None:
-            self._runtime.submit(lambda rt: rt.supervisor.clear(because))
+            self._runtime.clear_fault(because)
         else:
             supervisor.clear(because)
         self.get_logger().info(f'fault cleared by {because}: {reason}')
@@ -737,7 +725,7 @@ class ControllerNode(Node):
         # and would feed the sensors' noise into the measured input; docs/identification.md).
         self._swap_in(off)
         if self._runtime is not None:
-            self._runtime.submit(lambda rt: rt.controller.inject(force))
+            self._runtime.inject(force)
         else:
             self._controller.inject(force)
         self._identification = run
@@ -846,6 +834,10 @@ class ControllerNode(Node):
         msg.psi_condition_number = float(self._model.psi_condition_number)
 
     # -- status -------------------------------------------------------------------------------
+    def publish_status(self) -> None:
+        """controller/status and the loop's /diagnostics now (also on their timer)."""
+        self._publish_status()
+
     def _publish_status(self) -> None:
         if self._runtime is not None:
             self._publish_loop_status()

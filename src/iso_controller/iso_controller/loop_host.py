@@ -8,13 +8,15 @@ import dataclasses
 import json
 import sys
 import threading
+import time
 
+from .core.loop_process import RemoteLoop
 from .core.realtime import RealtimeOptions, apply_realtime_options, release_realtime_options
 from .node_main import StopSignals, help_requested, init_or_refuse, start_error_text
 from .parameters import ParameterSpec, declare_parameters
 
-__all__ = ['LOOP_PARAMETERS', 'LoopProcess', 'LoopThread', 'declare_loop_parameters',
-           'realtime_options', 'run_summary', 'write_summary']
+__all__ = ['LOOP_PARAMETERS', 'LOOP_PROCESS_PARAMETERS', 'LoopProcess', 'LoopThread',
+           'declare_loop_parameters', 'realtime_options', 'run_summary', 'write_summary']
 
 #: Parameters of the loop's host node (all fixed at start): name -> ParameterSpec.
 LOOP_PARAMETERS = {
@@ -40,6 +42,15 @@ LOOP_PARAMETERS = {
 }
 
 
+#: iso_rig's choice of where its loop runs (fixed at start).
+LOOP_PROCESS_PARAMETERS = {
+    'loop.process': ParameterSpec(True, 'run the loop in a process of its own, which shares '
+                                  'no interpreter lock with the ROS side '
+                                  '(core/loop_process.py); false: in a thread of this process',
+                                  read_only=True),
+}
+
+
 def declare_loop_parameters(node) -> None:
     declare_parameters(node, LOOP_PARAMETERS)
 
@@ -61,8 +72,8 @@ def run_summary(runtime, **extra) -> dict:
     p50, p99 = runtime.latency_percentiles(50, 99)
     p100 = runtime.latency.maximum
     return {
-        'path': 'in_process',
-        'rate_hz': runtime.io.sample_rate_hz,
+        'path': 'loop_process' if isinstance(runtime, RemoteLoop) else 'in_process',
+        'rate_hz': runtime.sample_rate_hz,
         **dataclasses.asdict(runtime.counters),
         'records_lost': runtime.records.lost,
         'latency_us': {'p50': p50 / 1e3, 'p99': p99 / 1e3, 'max': p100 / 1e3},
@@ -123,6 +134,7 @@ class LoopProcess:
         init_or_refuse(name, argv, self.context)
         self.stopping = StopSignals()       # the suite's one stop rule (node_main.py)
         self.thread = None
+        self.remote = None                  # a RemoteLoop, when the loop has its own process
         self.executor = None
         self._nodes = []
 
@@ -154,25 +166,41 @@ class LoopProcess:
 
     def serve(self, runtime, options: RealtimeOptions, nodes=(), tick=None,
               done=None) -> int:
-        """Run the loop thread and spin the nodes until a stop signal, the loop's end or
-        done(); tick() after every spin. Returns 0, or 3 if the loop failed."""
+        """Run the loop (a LoopRuntime in a thread here, or a RemoteLoop's own process) and
+        spin the nodes until a stop signal, the loop's end or done(); tick() after every
+        spin. Returns 0, or 3 if the loop failed."""
         self.add_nodes(nodes)
         executor = self.executor
-        self.thread = LoopThread(runtime, options)
-        self.thread.start()
-        while self.context.ok() and not self.stopping and self.thread.is_alive() \
+        if isinstance(runtime, RemoteLoop):
+            self.remote = runtime
+            runtime.start(options)
+            alive = runtime.is_alive
+        else:
+            self.thread = LoopThread(runtime, options)
+            self.thread.start()
+            alive = self.thread.is_alive
+        while self.context.ok() and not self.stopping and alive() \
                 and not (done is not None and done()):
             executor.spin_once(timeout_sec=0.01)
             if tick is not None:
                 tick()
         self.stop_loop()
-        if self.thread.error is not None:
-            print(f'{self.name}: the loop stopped: {self.thread.error!r}', file=sys.stderr,
-                  flush=True)
+        error = runtime.error if self.remote is not None else \
+            (None if self.thread.error is None else repr(self.thread.error))
+        if error is not None:
+            print(f'{self.name}: the loop stopped: {error}', file=sys.stderr, flush=True)
             return 3
         return 0
 
+    def spin_for(self, seconds: float) -> None:
+        """Serve the nodes a little longer (a last report on its way out)."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end and self.context.ok():
+            self.executor.spin_once(timeout_sec=0.05)
+
     def stop_loop(self) -> None:
+        if self.remote is not None:
+            self.remote.stop()
         if self.thread is not None and self.thread.is_alive():
             self.thread.runtime.stop()
             self.thread.join(timeout=2.0)

@@ -43,7 +43,8 @@ from .calibration import CalibrationError, load_calibration
 
 #: The bridge's ready line (both kinds) names the UDP port it bound: what a caller that
 #: started it with udp_port 0 reads to find it.
-READY_LINE = re.compile(r'iso_daq_bridge ready(?: \(in-process loop\))?: udp [^\s:]+:(\d+),')
+READY_LINE = re.compile(r'iso_daq_bridge ready(?: \((?:in-process loop|loop process)\))?: '
+                        r'udp [^\s:]+:(\d+),')
 
 _ENGINE = BridgeConfig()        # the engine's defaults: written once, in BridgeConfig
 
@@ -194,8 +195,20 @@ class BridgeNode(Node):
     reports status and diagnostics, and takes no command from the graph."""
 
     def __init__(self, context=None, args=None, in_process: bool = False):
+        """in_process: also the loop's parameters (loop_host.py). With loop.process the
+        loop runs in a process of its own (core/loop_process.py), which makes its own
+        engine; this node then opens the backend only if an open one can cross (the UDP
+        socket: a busy port is refused here, at start) and reports the status the loop
+        process sends (status_source)."""
         super().__init__('iso_daq_bridge', context=context, cli_args=args)
         self.params = p = declare_parameters(self, PARAMETERS)
+        loop_process = False
+        if in_process:
+            from iso_controller.loop_host import (LOOP_PROCESS_PARAMETERS,
+                                                  declare_loop_parameters)
+            declare_loop_parameters(self)
+            declare_parameters(self, LOOP_PROCESS_PARAMETERS)
+            loop_process = bool(self.get_parameter('loop.process').value)
         if p['backend'] not in BACKENDS:
             raise BackendError(f"parameter backend: must be one of {list(BACKENDS)}, got "
                                f"{p['backend']!r}")
@@ -217,9 +230,14 @@ class BridgeNode(Node):
         except ValueError as exc:
             raise BackendError(f'parameters: {exc}') from None
         self.backend = self._make_backend(p)
-        self.backend.open()
+        self.backend_open = not loop_process or getattr(self.backend, 'crosses_open', False)
+        if self.backend_open:
+            self.backend.open()
         self.sender = OutputSender(self.backend)
         self.in_process = in_process
+        self.loop_process = loop_process
+        #: () -> the engine's status dict; the loop process's last report when it has one
+        self.status_source = lambda: self.engine.status(time.monotonic())
         self.status_pub = self.create_publisher(BridgeStatus, 'bridge/status', 10)
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS_TOPIC, 10)
         self._status_cls = BridgeStatus
@@ -228,12 +246,14 @@ class BridgeNode(Node):
         self._last_report = {}
         self.last_state = None
         if in_process:
-            # The loop thread alone drives the engine; reports read its counters as they
-            # are (plain ints under the GIL), so nothing here can make the loop wait.
+            # The loop alone drives the engine (its thread here, or the loop process's own
+            # engine); reports read its counters as they are (plain ints under the GIL, or
+            # the loop process's last report), so nothing here can make the loop wait.
             self.lock = contextlib.nullcontext()
             self.latency_log = None
+            where = 'loop process' if loop_process else 'in-process loop'
             self.get_logger().info(
-                f"iso_daq_bridge ready (in-process loop): {self.backend.describe()}, calibration "
+                f"iso_daq_bridge ready ({where}): {self.backend.describe()}, calibration "
                 f"{self.calibration.name}, bias window {self.engine.bias.window} samples, "
                 f"watchdog {config.watchdog_samples} samples")
             return
@@ -334,7 +354,9 @@ class BridgeNode(Node):
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
         with self.lock:
-            s = self.engine.status(time.monotonic())
+            s = self.status_source()
+        if not s:
+            return                              # the loop process has not reported yet
         now = self.get_clock().now().to_msg()
         msg = self._status_cls()
         msg.header.stamp = now
@@ -439,10 +461,11 @@ class BridgeNode(Node):
     def destroy_node(self):
         """Leave the outputs at zero (SAFE) if there is a target to tell, close the
         backend, write the latency log, then destroy the node."""
-        try:
-            self.sender.send(self.engine.safe_outputs())
-        except Exception:  # noqa: BLE001 - closing: the target's watchdog is the backstop
-            pass
+        if not self.loop_process:          # else the loop process sent it, knowing the stream
+            try:
+                self.sender.send(self.engine.safe_outputs())
+            except Exception:  # noqa: BLE001 - closing: the target's watchdog is the backstop
+                pass
         self.backend.close()
         if self.latency_log is not None:
             try:

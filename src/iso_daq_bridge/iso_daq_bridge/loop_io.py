@@ -22,7 +22,7 @@ from .bridge_core import BridgeEngine
 #: Answers that put zero at the outputs (docs/udp_protocol.md).
 _ZEROING = protocol.FLAG_SAFE | protocol.FLAG_WATCHDOG | protocol.FLAG_BIAS
 
-__all__ = ['BridgeLoopIO']
+__all__ = ['BridgeLoopIO', 'bridge_loop_io']
 
 
 class BridgeLoopIO:
@@ -82,3 +82,44 @@ class BridgeLoopIO:
         zeroed = bool(output.flags & _ZEROING)
         return Written(sent_ns, self.engine.calibration.volts_to_newtons(output.volts),
                        zeroed, answered)
+
+
+class _LoopProcessIO(BridgeLoopIO):
+    """BridgeLoopIO as the loop process runs it: it also reports the engine's status to
+    the host and leaves the outputs safe when the loop ends."""
+
+    def status(self) -> dict:
+        status = self.engine.status(time.monotonic())
+        status['frames_sent'] = self.sender.sent
+        return status
+
+    def close(self) -> None:
+        try:
+            self.sender.send(self.engine.safe_outputs())    # the final SAFE (protocol doc)
+        finally:
+            self.backend.close()
+
+
+def bridge_loop_io(calibration, config, backend, busy_poll_s: float = 0.0,
+                   open_backend: bool = False) -> BridgeLoopIO:
+    """The bridge IO, made in the loop process (core/loop_process.py's IORecipe): a fresh
+    engine on `config` and `backend` as the host opened it (the UDP socket crosses as an
+    inherited descriptor), or opened here (open_backend: the NI boards' tasks cannot
+    cross)."""
+    if open_backend:
+        backend.open()
+    engine = BridgeEngine(calibration, config, by_stamp=False)
+    configure_loop_backend(backend, config.sample_rate_hz, busy_poll_s)
+    return _LoopProcessIO(engine, backend)
+
+
+def configure_loop_backend(backend, sample_rate_hz: float, busy_poll_s: float) -> None:
+    """The backend's options for a loop that answers every frame itself."""
+    if hasattr(backend, 'busy_poll_s'):
+        backend.busy_poll_s = float(busy_poll_s)
+        # spin only around the next frame's due time, sleep otherwise
+        backend.period_s = 1.0 / float(sample_rate_hz)
+    if hasattr(backend, 'max_batch'):
+        # the loop drains every frame waiting and answers the newest: a backlog is never
+        # worked off a batch per wake-up
+        backend.max_batch = 1 << 16

@@ -41,6 +41,7 @@ import numpy as np
 
 from ..timing import RecentTimes
 from .controller import DiscreteController
+from .shared_memory import BlockLayout
 from .supervisor import HOLD, RESUME, RUN, ZERO, Supervisor
 
 __all__ = ['MISSED_POLICIES', 'LoopIO', 'LoopRuntime', 'LoopSample', 'RecordBatch', 'Written',
@@ -139,32 +140,57 @@ class RecordBatch:
 class SampleRecords:
     """A single-producer, single-consumer ring of per-sample records.
 
-    The loop thread writes a row, then advances `written`; the draining thread copies the
-    rows up to the `written` it read and checks afterwards that the producer did not lap
-    it. Rows lost that way (a consumer more than `capacity` rows behind) are counted in
-    `lost`, never silently dropped. Python's GIL makes the int update atomic.
+    The loop writes a row, then advances `written`; the draining side copies the rows up to
+    the `written` it read and checks afterwards that the producer did not lap it. Rows lost
+    that way (a consumer more than `capacity` rows behind) are counted in `lost`, never
+    silently dropped.
+
+    block: build the ring in shared memory (core/shared_memory.py), at byte `base` of the
+    block, so that a loop in another process writes it and this one drains it (both build
+    it over the same block; `layout(capacity)` is the bytes it needs). `written` lives in
+    the ring's memory; `read` and `lost` belong to the draining side.
     """
 
     _FIELDS6 = ('leg_force', 'applied_force', 'base_accel', 'payload_accel', 'command')
 
-    def __init__(self, capacity: int = 1 << 16):
-        self.capacity = int(capacity)
-        n = self.capacity
-        self.index = np.zeros(n, dtype=np.int64)
-        self.stamp_ns = np.zeros(n, dtype=np.int64)
-        for name in self._FIELDS6:
-            setattr(self, name, np.zeros((n, 6)))
-        self.safe_state = np.zeros(n, dtype=bool)
-        self.action = np.zeros(n, dtype=np.uint8)
-        self.within_period = np.zeros(n, dtype=bool)
-        self.latency_ns = np.zeros(n, dtype=np.int64)
-        self.written = 0
+    def __init__(self, capacity: int = 1 << 16, block=None, base: int = 0):
+        self.capacity = n = int(capacity)
+        layout = self.layout(n)
+        if block is None:
+            arrays = {name: np.zeros(shape, dtype) for name, (_, shape, dtype)
+                      in layout.fields.items()}
+        else:
+            arrays = layout.arrays(block, base)
+        for name, array in arrays.items():
+            setattr(self, name, array)
         self.read = 0
         self.lost = 0
 
+    @staticmethod
+    def layout(capacity: int):
+        """The ring's arrays (shared_memory.BlockLayout)."""
+        n = int(capacity)
+        layout = BlockLayout()
+        layout.add('index', n, np.int64)
+        layout.add('stamp_ns', n, np.int64)
+        for name in SampleRecords._FIELDS6:
+            layout.add(name, (n, 6), np.float64)
+        layout.add('safe_state', n, bool)
+        layout.add('action', n, np.uint8)
+        layout.add('within_period', n, bool)
+        layout.add('latency_ns', n, np.int64)
+        layout.add('_written', 1, np.int64)
+        return layout
+
+    @property
+    def written(self) -> int:
+        """Rows written since the ring was made."""
+        return int(self._written[0])
+
     def add(self, sample: LoopSample, command, safe: bool, action: int, within: bool,
             latency_ns: int) -> None:
-        i = self.written % self.capacity
+        count = self._written
+        i = int(count[0]) % self.capacity
         self.index[i] = sample.index
         self.stamp_ns[i] = sample.stamp_ns
         self.leg_force[i] = sample.leg_force
@@ -177,7 +203,7 @@ class SampleRecords:
         self.action[i] = action
         self.within_period[i] = within
         self.latency_ns[i] = latency_ns
-        self.written += 1
+        count[0] += 1                     # after the row: the reader may take it now
 
     def drain(self, limit: int | None = None) -> RecordBatch | None:
         """Copies of the rows written since the last drain (at most `limit`), or None."""
@@ -268,6 +294,45 @@ class LoopRuntime:
         """(In the loop thread, from a submitted change.) Continue with another controller."""
         self._check_rate(controller)
         self.controller = controller
+
+    # The law changes a host asks for (from its own thread; RemoteLoop takes the same ones
+    # to a loop in another process): each takes effect at the next sample boundary.
+    def swap_law(self, law, delay_compensation: bool, force_limit: float | None,
+                 replay_s: float) -> None:
+        """Change the law bumplessly: its state is replayed here, in the caller's thread,
+        over the input history while the loop keeps stepping (prepare_swap); the loop
+        commits it, replaying only the samples run since."""
+        prepared = self.controller.prepare_swap(law, delay_compensation=delay_compensation,
+                                                replay_s=replay_s)
+
+        def commit(runtime):
+            controller = runtime.controller
+            controller.force_limit = force_limit
+            try:
+                controller.commit_swap(prepared)
+            except ValueError:           # the controller was replaced meanwhile: in full
+                controller.swap_law(law, delay_compensation=delay_compensation,
+                                    replay_s=replay_s)
+
+        self.submit(commit)
+
+    def restart_with(self, controller: DiscreteController) -> None:
+        """Continue with `controller` (a new command pipeline: a restart, fading in)."""
+        self.submit(lambda runtime: runtime.replace_controller(controller))
+
+    def set_supervisor_config(self, config) -> None:
+        self.submit(lambda runtime: setattr(runtime.supervisor, 'config', config))
+
+    def clear_fault(self, because: str) -> None:
+        self.submit(lambda runtime: runtime.supervisor.clear(because))
+
+    def inject(self, force) -> None:
+        """Add force (K, 6) N to the next K commands (DiscreteController.inject)."""
+        self.submit(lambda runtime: runtime.controller.inject(force))
+
+    @property
+    def sample_rate_hz(self) -> float:
+        return self.io.sample_rate_hz
 
     def _check_rate(self, controller: DiscreteController) -> None:
         rate = self.io.sample_rate_hz

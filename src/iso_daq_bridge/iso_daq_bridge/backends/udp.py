@@ -25,6 +25,9 @@ _MAX_BATCH = 256          # datagrams drained per poll before returning to the R
 
 
 class UdpBackend:
+    #: An open one can be handed to the loop process (its socket is inherited).
+    crosses_open = True
+
     def __init__(self, channel_count: int, bind_address: str = '127.0.0.1', port: int = 0,
                  target_address: str = '', target_port: int = 0):
         self.channel_count = int(channel_count)
@@ -61,6 +64,18 @@ class UdpBackend:
 
     def fileno(self) -> int:
         return self.sock.fileno()
+
+    # An open backend crosses into the loop process (core/loop_process.py) as its socket's
+    # descriptor number, which that process inherits: the port stays bound throughout.
+    def __getstate__(self):
+        state = dict(self.__dict__)
+        state['sock'] = None if self.sock is None else self.sock.fileno()
+        return state
+
+    def __setstate__(self, state):
+        fd = state.pop('sock')
+        self.__dict__.update(state)
+        self.sock = None if fd is None else socket.socket(fileno=fd)
 
     def describe(self) -> str:
         target = f'{self.target[0]}:{self.target[1]}' if self.target else 'the sender'
