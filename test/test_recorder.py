@@ -97,7 +97,11 @@ def test_records_every_message_and_closes_on_sigint(tmp_path, ros_process, priva
     _wait_matched(proc, [frames, *legs])
     count = 3000
     _publish(frames, legs, chatter, count)
-    time.sleep(0.5)
+    # Stop once the recorder has every message (a busy machine delivers the tail late):
+    # what it has received it writes before it closes, what is still on its way it cannot.
+    from rclpy.duration import Duration
+    for publisher in (frames, *legs):
+        assert publisher.wait_for_all_acked(Duration(seconds=30.0))
     code = proc.stop(timeout=15)
     node.destroy_node()
     out = proc.log_path.read_text()

@@ -3,6 +3,7 @@
 The subscriber runs in this process (SingleThreadedExecutor, spin_once loop) and takes the receive
 time of each message; the replay is an installed executable in a subprocess.
 """
+import re
 import time
 
 import numpy as np
@@ -115,8 +116,15 @@ def test_replay_keeps_the_original_timing(ros_process, rclpy_context, bag, rate)
     pace = _pace_ms(times, nominal)
     print(out.strip().splitlines()[-1])
     print(f'rate {rate}: pace {pace:.4f} ms for {nominal:.4f}')
-    # Each publish waits for its deadline, so load can only slow the pace, never speed it.
-    assert pace >= 0.99 * nominal, f'pace {pace:.4f} ms, faster than the {nominal} ms asked'
+    # Never ahead: each publish waits for its deadline, so no frame arrives before its
+    # place in the schedule (the replay names the schedule's origin on the monotonic clock
+    # the sink stamps arrivals with). A loaded sink that takes frames late and in bursts
+    # can make the measured pace look faster; the schedule cannot be.
+    origin = int(re.search(r'schedule from CLOCK_MONOTONIC (\d+) ns', out).group(1))
+    received_ns = np.array([t for t, _ in frames], dtype=np.int64)
+    due_ns = origin + np.arange(COUNT) * int(round(1e6 * nominal))
+    early = received_ns - due_ns
+    assert early.min() >= -1000, f'frame {early.argmin()} arrived {-early.min()} ns early'
 
 
 def test_replay_rate_scales_the_pace(ros_process, rclpy_context, bag):

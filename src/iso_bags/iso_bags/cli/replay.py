@@ -104,6 +104,10 @@ def main(argv=None) -> int:
             passes += 1
             t0_bag = None
             t0_wall = time.perf_counter_ns()
+            # the schedule's origin on the machine's monotonic clock, to line the replay up
+            # with other logs: message k is published no earlier than this + its bag offset
+            print(f'{PROG}: pass {passes}: schedule from CLOCK_MONOTONIC {t0_wall} ns',
+                  flush=True)
             next_progress = time.monotonic() + (args.progress_s or float('inf'))
             for topic, _, stamp, data in bag.raw_messages(list(publishers), start_ns=start_ns):
                 if stop:
