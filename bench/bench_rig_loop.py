@@ -6,13 +6,15 @@
 Per rate and path, a free-running target at that rate on 127.0.0.1 and the paper's design
 (eta 0.5, corner 5 Hz, zeta 1, loop_delay_samples 1):
 
-  in_process        iso_rig (bridge and controller in one process, the loop in its own
-                    thread) against iso_rig_emulator (its own absolute schedule, the exact
-                    plant, a watchdog of 20 samples)
+  in_process        iso_rig (the bridge and the controller in one ROS process, the loop in
+                    a process of its own: loop.process) against iso_rig_emulator (its own
+                    absolute schedule, the exact plant, a watchdog of 20 samples)
   in_process_light  iso_rig against bench/timing_target.py: constant frames, no plant, so
-                    the figures are the loop's; stopped (SIGSTOP) for 100 ms half-way, and
-                    recovery_samples counts the ticks from SIGCONT to the first answer
-                    within the period again
+                    the figures are the loop's; stopped (SIGSTOP, both processes) for
+                    100 ms half-way, and recovery_samples counts the ticks from SIGCONT to
+                    the first answer within the period again
+  thread_light      the same with loop.process false (the loop in a thread of the ROS
+                    process)
   reference         bench/reference_loop.py (UDP in, a 30-state law step, UDP out, no ROS)
                     against the same light target: this machine's limit, in the same run
   topics            iso_daq_bridge (no standard topics) + iso_controller_node (input frame),
@@ -177,8 +179,9 @@ def light_figures(stats):
             'recovery_samples': stats.get('recovery_samples')}
 
 
-def run_in_process_light(work, rate, seconds, busy_poll_s=None):
-    params, summary = rig_params(work, rate, busy_poll_s, watchdog_samples=20)
+def run_in_process_light(work, rate, seconds, busy_poll_s=None, path='in_process_light'):
+    params, summary = rig_params(work, rate, busy_poll_s, watchdog_samples=20,
+                                 **{'loop.process': path != 'thread_light'})
     rig = NodeProcess([executable('iso_daq_bridge', 'iso_rig'), '--ros-args', '--params-file',
                        str(params)], work / 'rig.log', name='iso_rig')
     try:
@@ -187,7 +190,7 @@ def run_in_process_light(work, rate, seconds, busy_poll_s=None):
         stats = run_light_target(work, port, rate, seconds, stop_pid=rig.popen.pid)
     finally:
         rig.stop()
-    row = {'path': 'in_process_light', 'rate_hz': rate, **light_figures(stats)}
+    row = {'path': path, 'rate_hz': rate, **light_figures(stats)}
     if summary.exists():
         loop = json.loads(summary.read_text())
         row['loop'] = {k: loop[k] for k in ('samples', 'answered', 'within_period', 'missed',
@@ -294,7 +297,8 @@ def main(argv=None):
     p.add_argument('--seconds', type=float, default=20.0)
     p.add_argument('--paths', nargs='+', default=['in_process', 'in_process_light', 'reference',
                                                   'topics'],
-                   choices=['in_process', 'in_process_light', 'reference', 'topics'])
+                   choices=['in_process', 'in_process_light', 'thread_light', 'reference',
+                            'topics'])
     p.add_argument('--period-s', type=float, default=1.0, help='modal sweep period')
     p.add_argument('--lockstep-seconds', type=float, default=5.0)
     p.add_argument('--json', help='write the figures here')
@@ -316,8 +320,8 @@ def main(argv=None):
                 row = run_in_process(work, rate, args.seconds, excitation,
                                      record=rate >= 10000, period_s=args.period_s,
                                      busy_poll_s=args.busy_poll_s)
-            elif path == 'in_process_light':
-                row = run_in_process_light(work, rate, args.seconds, args.busy_poll_s)
+            elif path in ('in_process_light', 'thread_light'):
+                row = run_in_process_light(work, rate, args.seconds, args.busy_poll_s, path)
             elif path == 'reference':
                 row = run_reference(work, rate, args.seconds, args.busy_poll_s)
             else:

@@ -67,10 +67,12 @@ LOCK_RATE = 10000.0
 LOCK_SAMPLES = 3000
 
 
+@pytest.mark.parametrize('loop_process', [True, False], ids=['loop_process', 'thread'])
 def test_lockstep_in_process_equals_the_offline_engine_and_controller(
-        ros_process, rclpy_context, tmp_path):
+        ros_process, rclpy_context, tmp_path, loop_process):
+    """In the loop process (the default) and in a thread of the ROS process alike."""
     bridge_config = {'stamp_source': 'sequence', 'bias_window_samples': 0,
-                     'command_timeout_s': 0.0}
+                     'command_timeout_s': 0.0, 'loop.process': loop_process}
     rig, port = start_rig(ros_process, tmp_path, LOCK_RATE,
                           controller={'loop_delay_samples': 0}, bridge=bridge_config)
     probe = BatchProbe(rclpy_context)

@@ -72,6 +72,9 @@ def test_a_writer_stopped_half_way_leaves_the_last_whole_record():
     writer, reader = SeqlockRecord(block, ('a', 'b')), SeqlockRecord(block, ('a', 'b'))
     writer.write({'a': 1, 'b': 2})
     assert reader.read()[0] == {'a': 1.0, 'b': 2.0}
-    writer._sequence[0] += 1                            # as if descheduled mid-write ...
-    writer._numbers[0] = 7                              # ... after one field
+    writer.begin()                                      # as if descheduled mid-write ...
+    writer.set({'a': 7})                                # ... after one field
     assert reader.read()[0] == {'a': 1.0, 'b': 2.0}
+    writer.set({'b': 8})
+    writer.end()
+    assert reader.read()[0] == {'a': 7.0, 'b': 8.0}

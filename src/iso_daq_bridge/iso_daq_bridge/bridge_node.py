@@ -251,8 +251,9 @@ class BridgeNode(Node):
             # the loop process's last report), so nothing here can make the loop wait.
             self.lock = contextlib.nullcontext()
             self.latency_log = None
+            # said by announce_ready() once the loop runs (iso_rig): a target may start then
             where = 'loop process' if loop_process else 'in-process loop'
-            self.get_logger().info(
+            self.ready_line = (
                 f"iso_daq_bridge ready ({where}): {self.backend.describe()}, calibration "
                 f"{self.calibration.name}, bias window {self.engine.bias.window} samples, "
                 f"watchdog {config.watchdog_samples} samples")
@@ -280,6 +281,10 @@ class BridgeNode(Node):
             f"{self.calibration.name} ({self.calibration.channel_count} inputs, "
             f"{self.calibration.output_count} outputs), bias window "
             f"{self.engine.bias.window} samples, watchdog {config.watchdog_samples} samples")
+
+    def announce_ready(self) -> None:
+        """(in_process) Say that the rig is ready: the loop that answers it runs."""
+        self.get_logger().info(self.ready_line)
 
     def _make_backend(self, p):
         if p['backend'] == 'udp':

@@ -55,6 +55,7 @@ def main(argv=None) -> int:
                     controller.runtime.start(bridge.loop_options)
                     bridge.get_logger().info(
                         f'the loop runs in process {controller.runtime.pid} (loop.process)')
+                bridge.announce_ready()     # (the thread's loop starts in serve, at once)
             except (BackendError, CalibrationError, SettingsError, RigError, ValueError,
                     LoopStartError,
                     rclpy.exceptions.InvalidParameterValueException,

@@ -131,10 +131,10 @@ class _ControllerView:
 
     @property
     def injection_interrupted(self) -> bool:
-        return bool(self._remote._numbers()['injection_interrupted'])
+        return bool(self._remote.status_numbers()['injection_interrupted'])
 
     def injection_record(self):
-        return self._remote._injection_record
+        return self._remote.injection_record
 
 
 class RemoteLoop:
@@ -171,7 +171,7 @@ class RemoteLoop:
         self.io_status: dict = {}            # the IO's status() as last sent
         self.summary: dict = {}              # the IO's status() at the end
         self.error = None                    # why the loop process failed, if it did
-        self._injection_record = None
+        self.injection_record = None         # (applied, sensed) N of the last injection
         self._process = None
         self._connection = None
         self._reader = None
@@ -252,12 +252,13 @@ class RemoteLoop:
         return None if self._process is None else self._process.pid
 
     # -- the runtime's interface ----------------------------------------------------------------
-    def _numbers(self) -> dict:
+    def status_numbers(self) -> dict:
+        """The loop process's status record: counters, supervisor and controller figures."""
         return self._status.read()[0]
 
     @property
     def counters(self) -> LoopCounters:
-        numbers = self._numbers()
+        numbers = self.status_numbers()
         return LoopCounters(**{name: int(numbers[name]) for name in _COUNTERS})
 
     @property
@@ -266,11 +267,11 @@ class RemoteLoop:
 
     @property
     def running(self) -> bool:
-        return self.is_alive() and bool(self._numbers()['running'])
+        return self.is_alive() and bool(self.status_numbers()['running'])
 
     @property
     def elapsed_s(self) -> float:
-        numbers = self._numbers()
+        numbers = self.status_numbers()
         return max(0.0, numbers['last_sample_s'] - numbers['first_sample_s'])
 
     def latency_percentiles(self, *q: float) -> list[float]:
@@ -280,7 +281,7 @@ class RemoteLoop:
         self._send(('swap_law', law, delay_compensation, force_limit, replay_s))
 
     def restart_with(self, controller) -> None:
-        self._injection_record = None
+        self.injection_record = None
         self._send(('restart_with', controller))
 
     def set_supervisor_config(self, config) -> None:
@@ -290,7 +291,7 @@ class RemoteLoop:
         self._send(('clear_fault', because))
 
     def inject(self, force) -> None:
-        self._injection_record = None
+        self.injection_record = None
         self._send(('inject', np.asarray(force, dtype=float)))
 
     # -- the pipe -----------------------------------------------------------------------------
@@ -308,7 +309,7 @@ class RemoteLoop:
                 elif kind == 'io_status':
                     self.io_status = body[0]
                 elif kind == 'injection':
-                    self._injection_record = tuple(body)
+                    self.injection_record = tuple(body)
                 elif kind == 'finished':
                     self.summary, self.error = body
                     if self.error:

@@ -108,7 +108,16 @@ class SeqlockRecord:
 
     def write(self, numbers: dict, texts: dict | None = None) -> None:
         """(The writer.) Replace the fields given; the others keep their values."""
+        self.begin()
+        self.set(numbers, texts)
+        self.end()
+
+    def begin(self) -> None:
+        """(The writer.) Readers keep the last whole record from now until end()."""
         self._sequence[0] += 1                       # odd: being written
+
+    def set(self, numbers: dict, texts: dict | None = None) -> None:
+        """(The writer, between begin() and end().)"""
         for name, value in numbers.items():
             self._numbers[self._index[name]] = value
         for k, name in enumerate(self.texts):
@@ -116,6 +125,8 @@ class SeqlockRecord:
                 data = str(texts[name]).encode()[:self._text_bytes]
                 self._text[k, :len(data)] = np.frombuffer(data, np.uint8)
                 self._length[k] = len(data)
+
+    def end(self) -> None:
         self._sequence[0] += 1                       # even: whole
 
     def read(self, tries: int = 100) -> tuple[dict, dict]:
