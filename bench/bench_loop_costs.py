@@ -86,7 +86,52 @@ def main() -> None:
     print(f"  {'sum, an answered sample':<40} {answered:8.2f}")
     print(f"  {'sum, a skipped sample':<40} {skipped:8.2f}")
     print(f'  period at {rate:g} Hz: {1e6 / rate:.0f} us')
+    whole_path(calibration, data, rate, args.samples, args.repeats)
     catch_up_table(controller, args.repeats)
+
+
+class _Backend:
+    """A backend with no socket: poll hands out the frames put in `waiting`, write encodes."""
+
+    def __init__(self):
+        self.waiting = []
+
+    def poll(self, _timeout_s):
+        items, self.waiting = self.waiting, []
+        return items
+
+    def write(self, output, counter):
+        protocol.encode_command(output.answered_sequence, output.volts, output.session,
+                                output.flags, counter, output.version)
+        return True
+
+
+def whole_path(calibration, data, rate: float, samples: int, repeats: int) -> None:
+    """One answered sample as iso_rig's loop runs it, without the socket calls: the frame
+    decoded, BridgeLoopIO.wait (the engine), then the loop's handling (supervisor, law,
+    BridgeLoopIO.write: the engine's answer checks and limits, encoding; the record).
+    The pieces above leave out the answer's checks and the loop's own bookkeeping."""
+    from iso_controller.core.loop import LoopRuntime
+    from iso_controller.core.supervisor import Supervisor
+    from iso_daq_bridge.loop_io import BridgeLoopIO
+
+    channels = calibration.channel_count
+    frames = iter([protocol.encode_sensor(n, round(n * 1e9 / rate), np.zeros(channels), 1)
+                   for n in range(samples * repeats)])
+    backend = _Backend()
+    engine = BridgeEngine(calibration, BridgeConfig(sample_rate_hz=rate, bias_window=0),
+                          by_stamp=False)
+    io = BridgeLoopIO(engine, backend)
+    runtime = LoopRuntime(io, start_controller(
+        mechanism_model(default_rig()),
+        ControllerSettings(sample_rate_hz=rate, loop_delay_samples=1)), Supervisor())
+
+    def answered(_n):
+        backend.waiting = [(protocol.decode_sensor(next(frames), channels), time.time_ns())]
+        runtime.handle(io.wait(0.0))
+
+    figure = per_sample_us(answered, samples, repeats)
+    print(f"  {'the whole answered sample (no socket)':<40} {figure:8.2f}")
 
 
 def catch_up_table(controller, repeats: int) -> None:

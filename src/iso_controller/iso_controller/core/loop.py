@@ -368,20 +368,25 @@ class LoopRuntime:
                     if getattr(io, 'done', False):
                         break                  # a source with an end (a timed simulation)
                     continue
-                self.last_sample_s = time.perf_counter()
-                if self.first_sample_s is None:
-                    self.first_sample_s = self.last_sample_s
-                missed = ()
-                if len(samples) > 1:
-                    self.counters.overrun_wakeups += 1
-                    missed = [self._miss(sample) for sample in samples[:-1]]
-                    if self.missed_policy == 'step':
-                        self._catch_up(samples[-1 - self.max_catch_up:-1])
-                self._handle(samples[-1], missed)
+                self.handle(samples)
                 if self.max_samples and self.counters.samples >= self.max_samples:
                     break
         finally:
             self.running = False
+
+    def handle(self, samples: list[LoopSample]) -> None:
+        """One wake-up's samples (oldest first, at least one): all but the newest counted
+        as missed (the law runs over them: missed_policy), the newest answered."""
+        self.last_sample_s = time.perf_counter()
+        if self.first_sample_s is None:
+            self.first_sample_s = self.last_sample_s
+        missed = ()
+        if len(samples) > 1:
+            self.counters.overrun_wakeups += 1
+            missed = [self._miss(sample) for sample in samples[:-1]]
+            if self.missed_policy == 'step':
+                self._catch_up(samples[-1 - self.max_catch_up:-1])
+        self._handle(samples[-1], missed)
 
     def _apply(self, change) -> None:
         try:
