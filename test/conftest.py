@@ -294,6 +294,20 @@ def start_udp_bridge(ros_process, *ros_args, name=None, env=None, timeout=15.0,
     return proc, int(found.group(1))
 
 
+def assert_process_ends(pid: int, within_s: float, what: str) -> None:
+    """Wait until process `pid` is gone; SIGKILL it and fail if it outlives `within_s`."""
+    import time
+    deadline = time.monotonic() + within_s
+    while time.monotonic() < deadline:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return
+        time.sleep(0.01)
+    os.kill(pid, signal.SIGKILL)
+    pytest.fail(f'{what} outlived its host by {within_s:g} s')
+
+
 def inet_sockets(pid):
     """(proto, local address, port) of every TCP/UDP socket that process `pid` holds.
 

@@ -15,7 +15,7 @@ import time
 import numpy as np
 import pytest
 
-from iso_controller.core.excitation import AxisExcitation, BaseExcitation
+from iso_controller.core.excitation import BaseExcitation
 from iso_controller.core.loop import ACTION_RUN, LoopRuntime, SampleRecords
 from iso_controller.core.loop_process import IORecipe, RemoteLoop
 from iso_controller.core.mechanism import mechanism_model
@@ -28,10 +28,10 @@ from iso_controller.core.simulated_rig import SimulatedRig
 from iso_controller.core.supervisor import Supervisor
 from iso_plant_sim.sim_io import SimLoopIO
 
-RATE = 10000.0
+from conftest import assert_process_ends
+from test_loop_runtime import DISTURBANCE, RATE     # the same rig, rate and disturbance
+
 SAMPLES = 20000
-DISTURBANCE = {'z': AxisExcitation('random', 0.05, start_hz=1.0, end_hz=300.0, seed=3),
-               'rx': AxisExcitation('sine', 0.2, frequency_hz=37.0)}
 
 
 @pytest.fixture(scope='module')
@@ -184,16 +184,7 @@ def test_the_loop_process_stops_when_its_host_dies():
         child = int(host.stdout.readline())
         os.kill(host.pid, signal.SIGKILL)
         host.wait(5.0)
-        end = time.monotonic() + 5.0
-        while time.monotonic() < end:
-            try:
-                os.kill(child, 0)
-            except ProcessLookupError:
-                break
-            time.sleep(0.01)
-        else:
-            os.kill(child, signal.SIGKILL)
-            pytest.fail('the loop process outlived its host by 5 s')
+        assert_process_ends(child, 5.0, 'the loop process')
     finally:
         if host.poll() is None:
             host.kill()

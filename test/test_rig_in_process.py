@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 
 from batch_probe import BatchProbe
-from conftest import installed_executable, start_udp_bridge
+from conftest import assert_process_ends, installed_executable, start_udp_bridge
 
 from iso_bags import open_bag, read_actuator_commands, read_sensor_frames
 from iso_controller.core.mechanism import mechanism_model
@@ -352,16 +352,7 @@ def test_killing_the_host_stops_the_loop_process_and_its_commands(
     rig, emulator, loop_pid, log = start_closed_loop(ros_process, tmp_path, env, 2000)
     os.kill(rig.pid, signal.SIGKILL)                  # the host alone
     killed_ns = time.perf_counter_ns()                # the emulator's send_ns clock
-    deadline = time.monotonic() + 5.0
-    while time.monotonic() < deadline:
-        try:
-            os.kill(loop_pid, 0)
-        except ProcessLookupError:
-            break
-        time.sleep(0.01)
-    else:
-        os.kill(loop_pid, signal.SIGKILL)
-        pytest.fail('the loop process outlived its host by 5 s')
+    assert_process_ends(loop_pid, 5.0, 'the loop process')
     assert emulator.popen.wait(timeout=30) == 0, emulator.tail()
     record = np.load(log)
     after = np.flatnonzero(record['send_ns'] >= killed_ns)
