@@ -23,11 +23,8 @@ import time
 from pathlib import Path
 
 from bench_rig_loop import executable, light_figures, rig_params, run_light_target, wait_port
+from iso_controller.core.loop_process import RECORDS_CAPACITY
 from iso_plant_sim.processes import NodeProcess
-
-
-#: Rows of the loop's record ring (core/loop_process.RemoteLoop's default capacity).
-RING_ROWS = 1 << 16
 
 
 def rss_mb(pid: int) -> float:
@@ -51,7 +48,7 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     work = Path(tempfile.mkdtemp(prefix='soak_rig_loop_'))
     if args.warmup_s is None:
-        args.warmup_s = max(30.0, 1.5 * RING_ROWS / args.rate_hz)
+        args.warmup_s = max(30.0, 1.5 * RECORDS_CAPACITY / args.rate_hz)
     seconds = 60.0 * args.minutes
     params, _ = rig_params(work, args.rate_hz, watchdog_samples=20)
     rig = NodeProcess([executable('iso_daq_bridge', 'iso_rig'), '--ros-args', '--params-file',

@@ -51,10 +51,13 @@ from .loop import LoopCounters, LoopRuntime, SampleRecords
 from .realtime import RealtimeOptions, apply_realtime_options, release_realtime_options
 from .shared_memory import SeqlockRecord, SharedBlock
 
-__all__ = ['CONTROL_TICK_S', 'IORecipe', 'LoopSetup', 'LoopStartError', 'RemoteLoop']
+__all__ = ['CONTROL_TICK_S', 'RECORDS_CAPACITY', 'IORecipe', 'LoopSetup', 'LoopStartError',
+           'RemoteLoop']
 
 #: How often the loop process's control thread looks at the pipe and rewrites the status, s.
 CONTROL_TICK_S = 0.005
+#: Rows of the shared record ring by default (a little over 6 s at 10 kHz).
+RECORDS_CAPACITY = 1 << 16
 #: How often it sends the IO's status (its counters for the host's reports), s.
 IO_STATUS_PERIOD_S = 0.05
 
@@ -153,7 +156,7 @@ class RemoteLoop:
     """
 
     def __init__(self, io: IORecipe, controller, supervisor, sample_rate_hz: float,
-                 records_capacity: int = 1 << 16, latency_window: int = 20000,
+                 records_capacity: int = RECORDS_CAPACITY, latency_window: int = 20000,
                  inherit_fds=(), **runtime_options):
         self._io_recipe, self._runtime_options = io, runtime_options
         self._inherit_fds = tuple(int(fd) for fd in inherit_fds)
