@@ -240,9 +240,11 @@ def test_a_stopped_loop_catches_up_within_a_bound_in_samples(ros_process, tmp_pa
 # -- live changes ----------------------------------------------------------------------------
 def test_live_changes_reach_the_loop_without_a_bump(ros_process, rclpy_context, tmp_path):
     rate, samples = 5000.0, 25000
+    summary_file = tmp_path / 'rig_summary.json'
     rig, port = start_rig(ros_process, tmp_path, rate, controller={'loop_delay_samples': 0},
                           bridge={'stamp_source': 'sequence', 'bias_window_samples': 0,
-                                  'command_timeout_s': 0.0})
+                                  'command_timeout_s': 0.0,
+                                  'loop.summary_file': str(summary_file)})
     probe = BatchProbe(rclpy_context)
     try:
         probe.wait_for_publisher()
@@ -273,12 +275,22 @@ def test_live_changes_reach_the_loop_without_a_bump(ros_process, rclpy_context, 
     finally:
         probe.close()
     assert rig.poll() is None, rig.tail()
-    force = got['command']
-    np.testing.assert_array_equal(got['index'], np.arange(len(force)))
-    steps = np.abs(np.diff(force, axis=0)).max(axis=1)
-    typical = np.percentile(steps[1000:], 99.9)
+    assert rig.stop() == 0, rig.tail()
+    # the loop published every sample: what the probe lacks, DDS lost on its way to it
+    summary = json.loads(summary_file.read_text())
+    assert summary['records_lost'] == 0 and summary['answered'] == samples, summary
+    force, index = got['command'], got['index']
+    # In order, never twice; a probe on a busy machine may lose batches on DDS (it is no
+    # recorder: nothing waits for it), so the steps are taken between consecutive samples
+    # it got, and it must have got nearly all of them.
+    assert np.all(np.diff(index) > 0)
+    assert len(index) > 0.8 * samples, f'the probe got {len(index)} of {samples} samples'
+    consecutive = np.flatnonzero(np.diff(index) == 1)
+    steps = np.abs(force[consecutive + 1] - force[consecutive]).max(axis=1)
+    late = index[consecutive] >= 1000
+    typical = np.percentile(steps[late], 99.9)
     # no step of the command anywhere (changes included) beyond 1.5x the largest ordinary
-    assert steps[1000:].max() < 1.5 * typical + 1e-6, (steps.argmax(), steps.max(), typical)
+    assert steps[late].max() < 1.5 * typical + 1e-6, (steps.argmax(), steps.max(), typical)
 
 
 # -- process death ----------------------------------------------------------------------------
