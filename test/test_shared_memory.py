@@ -78,3 +78,19 @@ def test_a_writer_stopped_half_way_leaves_the_last_whole_record():
     writer.set({'b': 8})
     writer.end()
     assert reader.read()[0] == {'a': 7.0, 'b': 8.0}
+
+
+def test_the_hosts_latencies_taken_a_batch_at_a_time_equal_one_at_a_time():
+    """RecentTimes.extend (the host's drain keeps the loop's latencies with it) keeps what
+    add() would, value for value, whatever the batch sizes against the ring's."""
+    from iso_controller.timing import RecentTimes
+    rng = np.random.default_rng(1)
+    for size in (5, 7, 100):
+        one, batch = RecentTimes(size), RecentTimes(size)
+        for count in (3, 0, 9, 1, 250, 4):
+            values = rng.normal(size=count)
+            for value in values:
+                one.add(float(value))
+            batch.extend(values)
+            assert (one.count, one.maximum) == (batch.count, batch.maximum)
+            np.testing.assert_array_equal(np.sort(one.recent()), np.sort(batch.recent()))

@@ -27,6 +27,18 @@ class RecentTimes:
         if seconds > self.maximum:
             self.maximum = seconds
 
+    def extend(self, values) -> None:
+        """add() for each of `values` in order, in a few array operations."""
+        values = np.asarray(values, dtype=float).ravel()
+        if not values.size:
+            return
+        size = self._values.size
+        kept = values[-size:]
+        start = self.count + values.size - kept.size
+        self._values[(start + np.arange(kept.size)) % size] = kept
+        self.count += values.size
+        self.maximum = max(self.maximum, float(values.max()))
+
     def recent(self) -> np.ndarray:
         """The kept values, in no particular order."""
         return self._values[:min(self.count, self._values.size)]

@@ -68,6 +68,10 @@ class BridgeLoopIO:
             return self._on_wire(outputs[-1], sent_ns, answered=True)
         return self.on_wire(sample)
 
+    def status(self) -> dict:
+        """The engine's status (bridge/status, the run summary) and the frames sent."""
+        return dict(self.engine.status(time.monotonic()), frames_sent=self.sender.sent)
+
     def on_wire(self, sample: LoopSample) -> Written:
         """What the wire carries for `sample` when the loop sent nothing for it: the engine's
         own answer (WATCHDOG or BIAS zeros), or else the output the target still holds."""
@@ -85,13 +89,8 @@ class BridgeLoopIO:
 
 
 class _LoopProcessIO(BridgeLoopIO):
-    """BridgeLoopIO as the loop process runs it: it also reports the engine's status to
-    the host and leaves the outputs safe when the loop ends."""
-
-    def status(self) -> dict:
-        status = self.engine.status(time.monotonic())
-        status['frames_sent'] = self.sender.sent
-        return status
+    """BridgeLoopIO as the loop process runs it: it also leaves the outputs safe when the
+    loop ends."""
 
     def close(self) -> None:
         try:

@@ -83,8 +83,7 @@ def main(argv=None) -> int:
             if remote and runtime.error:    # the loop process died: say so on /diagnostics
                 controller.publish_status()   # (ERROR) before this process ends too
                 process.spin_for(0.5)
-            status = dict(runtime.summary) if remote else \
-                dict(bridge.engine.status(), frames_sent=bridge.sender.sent)
+            status = runtime.summary if remote else runtime.io.status()
             write_summary(bridge, runtime, watchdog_trips=status.get('watchdog_trips', 0),
                           bridge={k: v for k, v in status.items()
                                   if isinstance(v, (int, float, str, bool))},

@@ -107,8 +107,7 @@ class _TimedRecords(SampleRecords):
     def drain(self, limit=None):
         batch = super().drain(limit)
         if batch is not None:
-            for latency in batch.latency_ns[batch.latency_ns > 0].tolist():
-                self.latency.add(latency)
+            self.latency.extend(batch.latency_ns[batch.latency_ns > 0])
         return batch
 
 
@@ -454,9 +453,8 @@ def serve(connection: Connection, records_block: SharedBlock,
 def main(argv=None) -> int:
     connection_fd, records_fd, status_fd = (int(a) for a in (argv or sys.argv[1:])[:3])
     connection = Connection(connection_fd)
-    kind_size = os.fstat(records_fd).st_size, os.fstat(status_fd).st_size
-    records = SharedBlock(kind_size[0], fd=records_fd)
-    status = SharedBlock(kind_size[1], fd=status_fd)
+    records = SharedBlock(os.fstat(records_fd).st_size, fd=records_fd)
+    status = SharedBlock(os.fstat(status_fd).st_size, fd=status_fd)
     return serve(connection, records, status)
 
 
