@@ -134,6 +134,7 @@ class BridgeEngine:
         # applies the newest command it has at its tick n over [n, n+1), so frame n+1's
         # interval was driven by what we had sent before frame n arrived.
         self._held_at_previous = None
+        self._newtons_sent: dict[int, tuple] = {}   # id(volts) -> (volts, N): _command
         self.saturated_channels = np.zeros(calibration.channel_count, dtype=np.int64)
         self.counters = collections.Counter()
         for reason in protocol.REJECT_REASONS:
@@ -223,7 +224,11 @@ class BridgeEngine:
             held_v = held_now if lockstep or self._held_at_previous is None \
                 else self._held_at_previous
         self._held_at_previous = held_now
-        held = self.calibration.volts_to_newtons(held_v)
+        held = self._newtons_sent.get(id(held_v))
+        if held is None or held[0] is not held_v:
+            held = self.calibration.volts_to_newtons(held_v)
+        else:
+            held = held[1]
         self.version = frame.version
         if verdict.restarted or verdict.resynchronised:
             self._stamps.clear()
@@ -245,8 +250,8 @@ class BridgeEngine:
         self.last_frame_s = now_s
         self.newest = (frame.session, frame.sequence)
         raw = frame.values
-        saturated = self.calibration.saturated(raw)
-        any_saturated = bool(saturated.any())
+        saturated = self.calibration.saturated_if_any(raw)
+        any_saturated = saturated is not None
         if any_saturated:
             c['saturated_samples'] += 1
             self.saturated_channels += saturated
@@ -339,6 +344,14 @@ class BridgeEngine:
             volts, flags = self.limiter.zero(), protocol.FLAG_SAFE
         else:
             volts, flags = self.limiter.apply(self.calibration.newtons_to_volts(force)), 0
+            if not self.limiter.limited:
+                # What these volts hold is `force` (up to rounding): the next frames' held
+                # force, without converting back (on_sensor). The two newest are kept: a
+                # free-running frame's held output is the one before the newest.
+                sent = self._newtons_sent
+                sent[id(volts)] = (volts, force)
+                if len(sent) > 2:
+                    del sent[next(iter(sent))]
         c['commands_applied'] += 1
         self.last_applied = key
         return [self._answer(key[0], key[1], volts, flags)]

@@ -226,6 +226,7 @@ class Calibration:
         n = len(self.inputs)
         self.offsets = np.array([c.offset_v for c in self.inputs])
         self.saturation_v = np.array([c.saturation_v for c in self.inputs])
+        self._lowest_saturation_v = float(self.saturation_v.min()) if n else 0.0
         self.remove_bias_mask = np.array([c.remove_bias for c in self.inputs])
         self.names = tuple(c.name for c in self.inputs)
         gains = np.array([c.si_per_volt for c in self.inputs])
@@ -305,6 +306,18 @@ class Calibration:
     def saturated(self, raw) -> np.ndarray:
         """Boolean mask of channels at or beyond their saturation level."""
         return np.abs(np.asarray(raw, dtype=float)) >= self.saturation_v
+
+    def saturated_if_any(self, raw) -> np.ndarray | None:
+        """saturated(raw) where a channel is saturated, else None: one sample's check on the
+        loop's path, on Python floats first (a third of the mask's cost when none is). A NaN
+        is never saturated, and never hides a channel that is: it is passed over by max and
+        min unless it comes first, and then the full check runs."""
+        values = raw.tolist()
+        floor = self._lowest_saturation_v
+        if not values or (max(values) < floor and min(values) > -floor):
+            return None
+        mask = self.saturated(raw)
+        return mask if mask.any() else None
 
     def with_offsets(self, offsets) -> 'Calibration':
         """A copy with these channel offsets (V), e.g. from the start-up bias window."""

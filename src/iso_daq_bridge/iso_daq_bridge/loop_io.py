@@ -40,8 +40,9 @@ class BridgeLoopIO:
         now = time.monotonic()
         # The loop answers the newest frame at once: the engine's watchdog must not answer
         # it first (BridgeEngine.on_sensor's answer_follows).
-        newest = max((k for k, (item, _) in enumerate(items) if not isinstance(item, str)),
-                     default=-1)
+        newest = len(items) - 1
+        while newest >= 0 and isinstance(items[newest][0], str):
+            newest -= 1
         for k, (item, arrival_ns) in enumerate(items):
             if isinstance(item, str):
                 engine.reject(item)
@@ -62,10 +63,16 @@ class BridgeLoopIO:
         (WATCHDOG or BIAS zeros), or, where the sample got no answer at all (a newer one
         was answered first), the output the target still holds."""
         session, sequence = sample.key
-        outputs = self.engine.answer(session, sequence, force, safe_state)
+        engine = self.engine
+        outputs = engine.answer(session, sequence, force, safe_state)
         if outputs:
             sent_ns = time.time_ns() if self.sender.send(outputs) else 0
-            return self._on_wire(outputs[-1], sent_ns, answered=True)
+            last = outputs[-1]
+            if not last.flags and not engine.limiter.limited:
+                # the command went out as given: the record is `force` itself (the wire's
+                # volts converted back would differ from it by rounding only)
+                return Written(sent_ns)
+            return self._on_wire(last, sent_ns, answered=True)
         return self.on_wire(sample)
 
     def status(self) -> dict:

@@ -38,6 +38,7 @@ Pure Python (struct and numpy), no ROS import. Malformed input raises ProtocolEr
 from __future__ import annotations
 
 import dataclasses
+import math
 import struct
 
 import numpy as np
@@ -82,7 +83,9 @@ class ProtocolError(ValueError):
         self.reason = reason
 
 
-@dataclasses.dataclass(frozen=True)
+# Not frozen: a frozen dataclass costs five times as much to build (2.4 against 0.4 us),
+# and one is built per datagram on the loop's path. Treat it as read-only all the same.
+@dataclasses.dataclass(slots=True)
 class SensorFrame:
     """One sample from the target. values: raw channel values, V (float64 copy of float32).
     applied_v: (v2) the output voltages the target held over the interval ending at this
@@ -113,12 +116,16 @@ def _encode(magic, version, flags, session, sequence, second, values, extra=None
     if version not in VERSIONS:
         raise ValueError(f'protocol version {version}: this end speaks {VERSIONS}')
     values = np.asarray(values, dtype='<f4').ravel()
-    extra = np.zeros(0, '<f4') if extra is None else np.asarray(extra, dtype='<f4').ravel()
-    if values.size + extra.size > MAX_CHANNELS:
-        raise ValueError(f'{values.size + extra.size} values: at most {MAX_CHANNELS} fit in '
+    if extra is None:                       # a command frame: the loop's path, kept short
+        extra_size, extra_bytes = 0, b''
+    else:
+        extra = np.asarray(extra, dtype='<f4').ravel()
+        extra_size, extra_bytes = extra.size, extra.tobytes()
+    if values.size + extra_size > MAX_CHANNELS:
+        raise ValueError(f'{values.size + extra_size} values: at most {MAX_CHANNELS} fit in '
                          'one frame')
-    return HEADER.pack(magic, version, flags, session, values.size, extra.size, sequence,
-                       second) + values.tobytes() + extra.tobytes()
+    return HEADER.pack(magic, version, flags, session, values.size, extra_size, sequence,
+                       second) + values.tobytes() + extra_bytes
 
 
 def encode_sensor(sequence: int, timestamp_ns: int, values, session: int = 0,
@@ -138,14 +145,21 @@ def encode_command(answered_sequence: int, values, session: int = 0, flags: int 
                    command_counter, values)
 
 
+_FLOATS: dict[int, struct.Struct] = {}     # '<Nf' by N
+
+
 def _finite_values(data, count, offset, what):
-    raw = np.frombuffer(data, dtype='<f4', count=count, offset=offset)
-    with np.errstate(invalid='ignore'):      # a signalling NaN warns on any arithmetic
-        finite = np.isfinite(raw)
-        if not finite.all():
-            bad = [int(i) for i in np.flatnonzero(~finite)]
-            raise ProtocolError('non_finite', f'{what} {bad} are not finite')
-        return raw.astype(float)
+    # The check on Python floats (struct) first: a float32 sum cannot overflow a double, so
+    # it is finite exactly when every value is; numpy would warn on a signalling NaN in any
+    # arithmetic, and its check costs three times as much on the loop's path.
+    floats = _FLOATS.get(count)
+    if floats is None:
+        floats = _FLOATS[count] = struct.Struct(f'<{count}f')
+    if not math.isfinite(sum(floats.unpack_from(data, offset))):
+        bad = [k for k, v in enumerate(floats.unpack_from(data, offset))
+               if not math.isfinite(v)]
+        raise ProtocolError('non_finite', f'{what} {bad} are not finite')
+    return np.frombuffer(data, dtype='<f4', count=count, offset=offset).astype(float)
 
 
 def _decode(data: bytes, magic: bytes, expected_channels: int | None, sensor: bool):

@@ -13,6 +13,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
@@ -29,7 +30,9 @@ def check_command(force, count: int = 6) -> np.ndarray:
     values = np.asarray(force, dtype=float).ravel()
     if values.size != count:
         raise CommandRefused(f'{values.size} forces, expected {count}')
-    if not np.isfinite(values).all():
+    # A sum of Python floats is finite exactly when every value is (or, for forces beyond
+    # 1e307 N, refused too): a tenth of numpy's isfinite().all() on six values.
+    if not math.isfinite(sum(values.tolist())):
         raise CommandRefused(f'non-finite force in legs '
                              f'{[int(i) + 1 for i in np.flatnonzero(~np.isfinite(values))]}')
     return values
@@ -197,20 +200,25 @@ class OutputLimiter:
         self.last = np.zeros_like(self.low)
         self.clipped = 0
         self.slew_limited = 0
+        self.limited = False    # whether the last apply() changed what it was asked
 
     def apply(self, volts) -> np.ndarray:
-        # np.minimum/np.maximum and the array methods: a third of np.clip/np.any's time on
-        # six values (this runs once per sample on the command path)
+        """The volts to send for `volts` asked; `limited` says whether they differ."""
+        # np.minimum/np.maximum and comparisons of Python lists: a third of np.clip and
+        # np.any's time on six values (this runs once per sample on the command path)
         volts = np.asarray(volts, dtype=float)
         out = np.minimum(np.maximum(volts, self.low), self.high)
-        if (out != volts).any():
+        limited = out.tolist() != volts.tolist()
+        if limited:
             self.clipped += 1
         if self.max_step != np.inf:
             step = out - self.last
             if (np.abs(step) > self.max_step).any():
                 out = self.last + np.minimum(np.maximum(step, -self.max_step), self.max_step)
                 self.slew_limited += 1
+                limited = True
         self.last = out
+        self.limited = limited
         return out
 
     def zero(self) -> np.ndarray:

@@ -85,6 +85,11 @@ class DiscreteController:
         self._n = law.states
         self._step_matrix = law.step_matrix()
         self._columns = _input_columns(law)
+        # a slice where the columns run on (r_hat alone, or all three): a view per step,
+        # not a fancy-indexed copy
+        first, count = int(self._columns[0]), self._columns.size
+        self._step_columns = slice(first, first + count) \
+            if np.array_equal(self._columns, np.arange(first, first + count)) else self._columns
         # Built where the law is built (the constructor, prepare_swap: not the loop thread)
         self._propagation = propagation if propagation is not None else _Propagation(law)
 
@@ -172,7 +177,7 @@ class DiscreteController:
                 (nothing is changed).
         """
         sensor_force = np.asarray(sensor_force, dtype=float)
-        if not math.isfinite(sensor_force.sum()):          # one reduction: see _checked
+        if not _all_finite(sensor_force):
             raise ValueError('sensor force is NaN or infinite')
         applied_force, base_accel = self._checked(applied_force, base_accel, (6,))
         if applied_force is None:
@@ -196,8 +201,11 @@ class DiscreteController:
                 self._ramp = None
         if 0 <= slot < injection.force.shape[0]:
             command = command + injection.force[slot]
-        if self.force_limit is not None:
-            command = np.clip(command, -self.force_limit, self.force_limit)
+        limit = self.force_limit
+        if limit is not None:
+            values = command.tolist()      # the bounds on Python floats: a fifth of np.clip
+            if max(values) > limit or min(values) < -limit:
+                command = np.minimum(np.maximum(command, -limit), limit)
         self._commands.appendleft(command)
         return command
 
@@ -208,15 +216,13 @@ class DiscreteController:
             ValueError: one is NaN or infinite, or the law needs the base acceleration and
                 none is given.
         """
-        # One reduction per check: a sum is NaN or infinite exactly when an entry is (or in
-        # the practically impossible case of finite values overflowing, refused too).
         if applied_force is not None:
             applied_force = np.asarray(applied_force, dtype=float).reshape(shape)
-            if not math.isfinite(applied_force.sum()):
+            if not _all_finite(applied_force):
                 raise ValueError('applied force is NaN or infinite')
         if base_accel is not None:
             base_accel = np.asarray(base_accel, dtype=float).reshape(shape)
-            if not math.isfinite(base_accel.sum()):
+            if not _all_finite(base_accel):
                 raise ValueError('base acceleration is NaN or infinite')
         elif self._law.uses_base_accel:
             raise ValueError('this law feeds the base acceleration forward (the discrete '
@@ -235,7 +241,7 @@ class DiscreteController:
         self._samples += 1
         if self._ramp == 0.0 and not r_hat.any():
             self._ramp = None        # starting at rest: the law's output is 0, nothing to ramp
-        out = self._step_matrix @ np.concatenate([self._x, row[self._columns]])
+        out = self._step_matrix @ np.concatenate((self._x, row[self._step_columns]))
         self._x = out[:self._n]
         self._last_output = out[self._n:]
         return self._last_output
@@ -481,6 +487,15 @@ class DiscreteController:
 #: Rows a re-extrapolation starts early: the recovery of r from r_hat forgets its unknown
 #: start as (a / (1 + a))^n, below 1e-14 after 64 rows for a loop delay up to 2 samples.
 _REEXTRAPOLATION_LEAD = 64
+
+
+def _all_finite(values: np.ndarray) -> bool:
+    """Whether every entry is finite, in one sum: a sum is NaN or infinite exactly when an
+    entry is (or, for finite values that overflow, beyond 1e307, refused too). A sample's
+    vector is summed as Python floats: a fifth of numpy's reduction on six values."""
+    if values.ndim == 1:
+        return math.isfinite(sum(values.tolist()))
+    return math.isfinite(values.sum())
 
 
 def _input_columns(law: DiscreteLaw) -> np.ndarray:

@@ -106,11 +106,14 @@ class Supervisor:
 
     def check_command(self, command) -> bool:
         """False (and a fault) if the law's command is not finite or beyond fault_force_n."""
-        peak = float(np.abs(np.asarray(command, dtype=float)).max())   # NaN if any is NaN
-        if not math.isfinite(peak):
+        # On Python floats: a fifth of numpy's abs().max() on six values. The sum first,
+        # because max and min pass over a NaN.
+        values = np.asarray(command, dtype=float).ravel().tolist()
+        if not math.isfinite(sum(values)):
             self._trip('the control law produced a NaN or infinite command' + _LATCHED,
                        latch=True)
             return False
+        peak = max(max(values), -min(values))
         limit = self.config.fault_force_n
         if limit and peak > limit:
             self._trip(f'command {peak:.3g} N beyond fault_force_n '
