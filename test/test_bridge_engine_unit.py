@@ -464,6 +464,21 @@ def test_watchdog_restart_forgets_the_old_session():
     assert not any(w.sample(n) for n in range(10))      # new session from 0, no command yet
 
 
+def test_the_held_force_is_what_the_outputs_hold_clipped_or_not():
+    """The held force a frame reports is taken from the command where the outputs carry it
+    unchanged, and converted back from the volts where the limiter changed them: either
+    way it is what the volts sent apply."""
+    eng = engine()
+    feed(eng, 0, lockstep=True)
+    for n, force in enumerate([24.0, 5000.0, -7.5, -5000.0, 0.25], start=1):
+        (out,) = eng.on_command(stamp(n - 1), forces(force), False, 0.0)
+        sample, _ = feed(eng, n, lockstep=True)
+        np.testing.assert_allclose(sample.applied_force,
+                                   eng.calibration.volts_to_newtons(out.volts),
+                                   rtol=1e-12, atol=1e-12)
+        assert abs(sample.applied_force[0]) <= 10.0 / V_PER_N + 1e-9    # clipped at 10 V
+
+
 def test_a_lockstep_frame_reports_the_answer_to_the_previous_one_as_applied():
     """A lockstep target applies the answer to sample n over [n, n+1): sample n+1 reports it."""
     eng = engine()

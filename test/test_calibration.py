@@ -100,6 +100,25 @@ def test_saturation_mask(cal):
     assert list(np.flatnonzero(cal.saturated(raw))) == [3, 10]
 
 
+def test_the_per_sample_saturation_check_agrees_with_the_mask(cal):
+    """saturated_if_any (Python floats first, the loop's path) says what saturated() says,
+    NaNs anywhere included: a NaN must not hide a saturated channel."""
+    rng = np.random.default_rng(3)
+    seen = {True: 0, False: 0}
+    for _ in range(2000):
+        raw = rng.uniform(-10.5, 10.5, 18) * rng.choice([0.2, 1.0])
+        for k in rng.choice(18, rng.integers(0, 3), replace=False):
+            raw[k] = np.nan
+        mask = cal.saturated(raw)
+        fast = cal.saturated_if_any(raw)
+        if mask.any():
+            np.testing.assert_array_equal(fast, mask)
+        else:
+            assert fast is None
+        seen[bool(mask.any())] += 1
+    assert seen[True] > 100 and seen[False] > 100      # both cases were drawn
+
+
 def test_bias_removal_converges_to_the_offsets(data):
     d = copy.deepcopy(data)
     d['inputs'][4]['remove_bias'] = False
