@@ -312,22 +312,32 @@ def test_engine_watchdog_zeroes_the_outputs_after_n_samples_and_a_command_resume
 
 def test_a_loop_back_from_a_stall_longer_than_the_watchdog_commands_its_newest_frame():
     """The in-process loop drains a backlog of frames at one wake-up and answers the newest
-    (answer_follows): the older ones beyond the watchdog are answered zero, the newest is
-    left to the loop, whose command goes out and re-arms the watchdog. (Without it every
-    frame of a backlog longer than the watchdog had its zero answer, the loop's own was
-    refused as a second one, and the loop never commanded again while behind.)"""
+    (answer_follows for all of them): the watchdog trips on the frames beyond its bound but
+    answers none, the loop's command for the newest goes out and re-arms it. (Without it
+    every frame of a backlog longer than the watchdog had its zero answer, the loop's own
+    was refused as a second one, and the loop never commanded again while behind; the
+    older frames' zeros, a datagram each, were superseded microseconds later.)"""
     eng = engine(watchdog_samples=3)
     for seq in range(5):
         feed(eng, seq)
     eng.answer(1, 4, forces(24.0), False)
-    backlog = [eng.on_sensor(frame(seq), seq * PERIOD_NS, 0.0, answer_follows=seq == 19)
+    trips = eng.watchdog.trips
+    backlog = [eng.on_sensor(frame(seq), seq * PERIOD_NS, 0.0, answer_follows=True)
                for seq in range(5, 20)]
-    zeroed = [out.answered_sequence for _, outputs in backlog for out in outputs]
-    assert zeroed == list(range(8, 19))               # more than 3 after sample 4, not 19
+    assert [outputs for _, outputs in backlog] == [[]] * 15
+    assert eng.watchdog.trips == trips + 1 and eng.state == 'watchdog'   # it did trip
     (out,) = eng.answer(1, 19, forces(24.0), False)
     assert out.flags == 0 and out.answered_sequence == 19
     np.testing.assert_allclose(out.volts, np.full(6, 24.0 * V_PER_N))
     assert eng.state == 'running'
+    # without answer_follows (the topic path) the same backlog is answered zero beyond 3
+    eng = engine(watchdog_samples=3)
+    for seq in range(5):
+        feed(eng, seq)
+    eng.answer(1, 4, forces(24.0), False)
+    zeroed = [out.answered_sequence for seq in range(5, 20)
+              for out in eng.on_sensor(frame(seq), seq * PERIOD_NS, 0.0)[1]]
+    assert zeroed == list(range(8, 20))
 
 
 # -- BridgeEngine: target restart ---------------------------------------------------------

@@ -5,8 +5,8 @@
     iso_daq_bridge with a controller, stopped with SIGINT: the target's outputs go to zero
     at the bridge's SAFE|FINAL frame, which answers a sample already answered;
   * records that are the truth on the wire: what iso_rig's batch topics say was sent for
-    each sample is what the target received, WATCHDOG answers after a sequence jump and
-    unanswered samples included;
+    each sample is what the target received, across a sequence jump, and the samples of a
+    stall's backlog that got no answer recorded as missed;
   * a target that goes silent is reported on /diagnostics.
 """
 from __future__ import annotations
@@ -156,8 +156,8 @@ def test_iso_rig_records_what_the_wire_carried_watchdog_and_unanswered_samples_i
         probe.wait_for_publisher()
         target = DocumentTarget(port, RATE, jump_at=1500, jump_by=20000).start()
         try:
-            # A stall of the loop longer than the watchdog: the older frames of the backlog
-            # it finds are answered with WATCHDOG|SAFE zeros, the newest by its command.
+            # A stall of the loop longer than the watchdog: the newest frame of the backlog
+            # it finds is answered by its command, the older ones get no answer at all.
             probe.spin_until(lambda: len(target.held) > 2200, 60.0, '2.2 s of samples')
             assert rig.signal_group(signal.SIGSTOP)
             time.sleep(0.2)
@@ -195,11 +195,12 @@ def test_iso_rig_records_what_the_wire_carried_watchdog_and_unanswered_samples_i
     jumped = got['index'] >= 20000
     assert compared > 1000 and jumped.sum() > 500, (compared, jumped.sum())
     # the scenario happened: the loop commands the new samples after the jump, and after its
-    # stall the watchdog zeroed the older frames of the backlog while the loop answered the
-    # newest (BridgeEngine.on_sensor's answer_follows)
+    # stall it answered the newest frame of the backlog with a command and sent nothing for
+    # the older ones, not even the watchdog's zeros, which that command supersedes
+    # (BridgeEngine.on_sensor's answer_follows): they are recorded as missed
     after = sorted(i for i in answers if i >= 20000)
     assert any(not answers[i][0] & (SAFE | WATCHDOG) for i in after[:20]), 'no command'
-    assert any(answers[i][0] & WATCHDOG for i in after), 'no WATCHDOG answer after the stall'
-    assert zeroed >= 1
+    assert not any(flags & WATCHDOG for flags, _ in answers.values()), 'a WATCHDOG answer'
+    assert unanswered >= 0.1 * RATE, unanswered          # the 200 ms stall's backlog
     print(f'{compared} samples compared with the wire, {zeroed} zeroed on it, '
           f'{unanswered} without an answer')

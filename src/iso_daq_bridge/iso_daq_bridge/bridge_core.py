@@ -172,14 +172,16 @@ class BridgeEngine:
                   answer_follows: bool = False):
         """A decoded sensor frame -> (Sample to publish or None, [Output]).
 
-        answer_follows: the caller answers this frame itself, at once (the in-process loop,
-        for the newest frame of a wake-up): a tripped watchdog then leaves the answer to it
-        instead of answering zero first. Otherwise a loop back from a stall longer than the
-        watchdog finds every frame of its backlog answered, the newest too, its own answer
-        refused as a second one, and never commands again while it is behind by more than
-        the watchdog (what kept 10 kHz at zero answers in a 1 s standing queue). The older
-        frames of the backlog are still answered zero; the target's own watchdog covers a
-        loop that does not come back."""
+        answer_follows: the caller answers this frame, or a newer one it already holds, at
+        once (the in-process loop, for every frame of a wake-up: it answers the newest): a
+        tripped watchdog then answers nothing. Otherwise a loop back from a stall longer
+        than the watchdog finds every frame of its backlog answered, the newest too, its own
+        answer refused as a second one, and never commands again while it is behind by more
+        than the watchdog (what kept 10 kHz at zero answers in a 1 s standing queue). The
+        older frames get no zero either: it would reach the target a few microseconds
+        before the newest frame's command, which supersedes it, and a backlog of a thousand
+        frames cost a thousand datagrams (7 ms at 10 kHz: most of the time to catch up).
+        The target's own watchdog covers a loop that does not come back."""
         c = self.counters
         c['frames_received'] += 1
         # What the target held over the interval that ended with this frame, as leg forces
@@ -226,7 +228,7 @@ class BridgeEngine:
         self._held_at_previous = held_now
         held = self._newtons_sent.get(id(held_v))
         if held is None or held[0] is not held_v:
-            held = self.calibration.volts_to_newtons(held_v)
+            held = self._remember_newtons(held_v, self.calibration.volts_to_newtons(held_v))
         else:
             held = held[1]
         self.version = frame.version
@@ -346,15 +348,21 @@ class BridgeEngine:
             volts, flags = self.limiter.apply(self.calibration.newtons_to_volts(force)), 0
             if not self.limiter.limited:
                 # What these volts hold is `force` (up to rounding): the next frames' held
-                # force, without converting back (on_sensor). The two newest are kept: a
-                # free-running frame's held output is the one before the newest.
-                sent = self._newtons_sent
-                sent[id(volts)] = (volts, force)
-                if len(sent) > 2:
-                    del sent[next(iter(sent))]
+                # force, without converting back (on_sensor).
+                self._remember_newtons(volts, force)
         c['commands_applied'] += 1
         self.last_applied = key
         return [self._answer(key[0], key[1], volts, flags)]
+
+    def _remember_newtons(self, volts, newtons):
+        """Keep the force that `volts` (an output sent) hold, for the next frames' held
+        force; the three newest are kept (a free-running frame's held output is the one
+        before the newest; a backlog's frames all hold the same one). Returns newtons."""
+        sent = self._newtons_sent
+        sent[id(volts)] = (volts, newtons)      # the array kept too: its id stays its own
+        if len(sent) > 3:
+            del sent[next(iter(sent))]
+        return newtons
 
     def _answer(self, session, sequence, volts, flags) -> Output:
         out = Output(sequence, session, volts, flags, self.version)

@@ -31,6 +31,7 @@ class BridgeLoopIO:
         self.backend = backend
         self.sender = sender or OutputSender(backend)
         self.sample_rate_hz = float(engine.config.sample_rate_hz)
+        self._force_of = (None, None)       # (Output, its force N): _on_wire
 
     def wait(self, timeout_s: float) -> list[LoopSample]:
         items = self.backend.poll(timeout_s)
@@ -38,16 +39,13 @@ class BridgeLoopIO:
             return []
         engine, samples = self.engine, []
         now = time.monotonic()
-        # The loop answers the newest frame at once: the engine's watchdog must not answer
-        # it first (BridgeEngine.on_sensor's answer_follows).
-        newest = len(items) - 1
-        while newest >= 0 and isinstance(items[newest][0], str):
-            newest -= 1
-        for k, (item, arrival_ns) in enumerate(items):
+        # The loop answers the newest frame at once: the engine's watchdog answers none of
+        # them (BridgeEngine.on_sensor's answer_follows); the older ones get no answer.
+        for item, arrival_ns in items:
             if isinstance(item, str):
                 engine.reject(item)
                 continue
-            sample, outputs = engine.on_sensor(item, arrival_ns, now, answer_follows=k == newest)
+            sample, outputs = engine.on_sensor(item, arrival_ns, now, answer_follows=True)
             if outputs:
                 self.sender.send(outputs)
             if sample is not None:
@@ -90,9 +88,13 @@ class BridgeLoopIO:
     def _on_wire(self, output, sent_ns: int, answered: bool) -> Written:
         if output is None:                  # nothing sent yet: the target holds zero
             return Written(sent_ns, np.zeros(6), True, answered)
-        zeroed = bool(output.flags & _ZEROING)
-        return Written(sent_ns, self.engine.calibration.volts_to_newtons(output.volts),
-                       zeroed, answered)
+        # The force of the output the target holds, once per output: every missed sample
+        # of a backlog holds the same one.
+        memo = self._force_of
+        if memo[0] is not output:
+            memo = self._force_of = (output,
+                                     self.engine.calibration.volts_to_newtons(output.volts))
+        return Written(sent_ns, memo[1], bool(output.flags & _ZEROING), answered)
 
 
 class _LoopProcessIO(BridgeLoopIO):
