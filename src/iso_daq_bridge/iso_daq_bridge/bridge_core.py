@@ -18,6 +18,7 @@ from __future__ import annotations
 import collections
 import dataclasses
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -27,7 +28,7 @@ from . import protocol
 from .calibration import BiasEstimator, Calibration
 from .safety import CommandRefused, OutputLimiter, StreamMonitor, Watchdog, check_command
 
-__all__ = ['BridgeConfig', 'BridgeEngine', 'Output', 'Sample', 'STATES']
+__all__ = ['Backlog', 'BridgeConfig', 'BridgeEngine', 'Output', 'Sample', 'STATES']
 
 #: Bridge states, as reported on status and diagnostics.
 STATES = ('waiting', 'bias', 'running', 'watchdog', 'silent')
@@ -97,6 +98,19 @@ class Sample:
         self.saturated = saturated
         self.applied_force = np.zeros(6) if applied_force is None else applied_force
         self.session = session
+
+
+class Backlog(NamedTuple):
+    """BridgeEngine.on_backlog's samples, N rows, oldest first (as Sample's fields)."""
+
+    sequence: np.ndarray
+    stamp_ns: np.ndarray
+    leg_force: np.ndarray
+    base_accel: np.ndarray
+    payload_accel: np.ndarray
+    applied_force: np.ndarray
+    arrival_ns: np.ndarray
+    session: int
 
 
 #: One command frame to send: the sample it answers, the volts, the flags, and the protocol
@@ -285,6 +299,62 @@ class BridgeEngine:
                         any_saturated, held, frame.session)
         self._last_sample = ((frame.session, frame.sequence), sample)
         return sample, outputs
+
+    def on_backlog(self, frames, arrivals_ns, now_s: float):
+        """Frames that the caller answers a newer one of at once (the in-process loop's
+        backlog after a stall: on_sensor with answer_follows for each) -> a Backlog of
+        their samples as arrays, the same decisions and counts as frame by frame in a few
+        array operations; or None, changing nothing, where a frame needs on_sensor's care
+        (call it for each then): another session, a duplicate, out of order or wild jump,
+        a read-back, lockstep, the late check, the bias window, another channel count, or
+        a stamp map to keep (by_stamp)."""
+        monitor, c = self.monitor, self.counters
+        last = monitor.last_sequence
+        session = monitor.session
+        count = self.calibration.channel_count
+        if (self.by_stamp or not self.bias.done or last is None
+                or monitor.late_threshold_ns > 0 or not frames):
+            return None
+        for frame in frames:
+            if (frame.session != session or frame.flags & protocol.FLAG_LOCKSTEP
+                    or frame.applied_v is not None or frame.values.size != count):
+                return None
+        sequence = np.fromiter((f.sequence for f in frames), np.int64, len(frames))
+        steps = np.diff(sequence, prepend=last)
+        if steps.min() < 1 or steps.max() > monitor.jump_samples:
+            return None
+        # the stream (StreamMonitor.accept per frame)
+        gaps = steps[steps > 1]
+        monitor.gaps += int(gaps.sum()) - gaps.size
+        monitor.gap_events += gaps.size
+        monitor.last_sequence = int(sequence[-1])
+        monitor._jump_candidate = None
+        n = len(frames)
+        c['frames_received'] += n
+        c['frames_accepted'] += n
+        c['samples_published'] += n
+        # held: the first frame's as on_sensor has it, the others' what is held now (no
+        # answer is sent meanwhile)
+        held_now = self.limiter.last
+        first = held_now if self._held_at_previous is None else self._held_at_previous
+        self._held_at_previous = held_now
+        held = np.empty((n, 6))
+        held[0] = self.calibration.volts_to_newtons(first)
+        held[1:] = self.calibration.volts_to_newtons(held_now)
+        self.version = frames[-1].version
+        self.last_frame_s = now_s
+        self.newest = (session, int(sequence[-1]))
+        raw = np.array([f.values for f in frames])
+        saturated = np.abs(raw) >= self.calibration.saturation_v
+        rows = saturated.any(axis=1)
+        if rows.any():
+            c['saturated_samples'] += int(rows.sum())
+            self.saturated_channels += saturated.sum(axis=0)
+        physical = (raw - self.calibration.offsets) @ self.calibration.A.T
+        self.watchdog.sample(int(sequence[-1]))     # monotone: the newest decides
+        return Backlog(sequence, np.array([self._stamp(f) for f in frames], np.int64),
+                       physical[:, 0:6], physical[:, 6:12], physical[:, 12:18], held,
+                       np.asarray(arrivals_ns, np.int64), session)
 
     def on_tick(self, now_s: float):
         """Answer a frame no command came for within command_timeout_s (lockstep would

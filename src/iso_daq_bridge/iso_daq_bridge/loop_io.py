@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from iso_controller.core.loop import LoopSample, Written
+from iso_controller.core.loop import LoopSample, SampleBlock, Written
 
 from . import protocol
 from .backends import OutputSender
@@ -24,10 +24,16 @@ _ZEROING = protocol.FLAG_SAFE | protocol.FLAG_WATCHDOG | protocol.FLAG_BIAS
 
 __all__ = ['BridgeLoopIO', 'bridge_loop_io']
 
+#: Older frames of a wake-up from which they cross as one SampleBlock (BridgeLoopIO's
+#: block_from): fewer take the frame-by-frame path, as cheap for so few.
+BLOCK_FROM = 8
+
 
 class BridgeLoopIO:
-    def __init__(self, engine: BridgeEngine, backend, sender: OutputSender | None = None):
+    def __init__(self, engine: BridgeEngine, backend, sender: OutputSender | None = None,
+                 block_from: int = BLOCK_FROM):
         self.engine = engine
+        self.block_from = int(block_from)
         self.backend = backend
         self.sender = sender or OutputSender(backend)
         self.sample_rate_hz = float(engine.config.sample_rate_hz)
@@ -40,7 +46,13 @@ class BridgeLoopIO:
         engine, samples = self.engine, []
         now = time.monotonic()
         # The loop answers the newest frame at once: the engine's watchdog answers none of
-        # them (BridgeEngine.on_sensor's answer_follows); the older ones get no answer.
+        # them (BridgeEngine.on_sensor's answer_follows); the older ones get no answer. A
+        # backlog of them goes through the engine in arrays where it can (on_backlog).
+        if len(items) > self.block_from:
+            block = self._backlog(items[:-1], now)
+            if block is not None:
+                samples.append(block)
+                items = items[-1:]
         for item, arrival_ns in items:
             if isinstance(item, str):
                 engine.reject(item)
@@ -54,6 +66,20 @@ class BridgeLoopIO:
                     sample.base_accel, sample.payload_accel, arrival_ns,
                     key=(sample.session, sample.sequence)))
         return samples
+
+    def _backlog(self, items, now_s: float) -> SampleBlock | None:
+        """The older frames of a wake-up as one SampleBlock (BridgeEngine.on_backlog), or
+        None where they take the frame-by-frame path (a rejected datagram among them, or
+        a frame the engine must look at on its own)."""
+        if any(isinstance(item, str) for item, _ in items):
+            return None
+        got = self.engine.on_backlog([item for item, _ in items],
+                                     [arrival for _, arrival in items], now_s)
+        if got is None:
+            return None
+        return SampleBlock(got.sequence, got.stamp_ns, got.leg_force, got.applied_force,
+                           got.base_accel, got.payload_accel, got.arrival_ns,
+                           key=(got.session, int(got.sequence[0])))
 
     def write(self, sample: LoopSample, force: np.ndarray, safe_state: bool) -> Written:
         """Answer the frame `sample` came from; the Written says what the wire carries for

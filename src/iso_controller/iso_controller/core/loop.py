@@ -45,7 +45,8 @@ from .shared_memory import BlockLayout
 from .supervisor import HOLD, RESUME, RUN, ZERO, Supervisor
 
 __all__ = ['MISSED_POLICIES', 'LoopIO', 'LoopRuntime', 'LoopSample', 'RecordBatch', 'Written',
-           'SampleRecords', 'ACTION_RUN', 'ACTION_HOLD', 'ACTION_ZERO', 'ACTION_MISSED']
+           'SampleBlock', 'SampleRecords',
+           'ACTION_RUN', 'ACTION_HOLD', 'ACTION_ZERO', 'ACTION_MISSED']
 
 #: Per-sample actions, as in iso_interfaces/ActuatorCommandBatch.
 ACTION_RUN, ACTION_HOLD, ACTION_ZERO, ACTION_MISSED = 0, 1, 2, 3
@@ -82,6 +83,31 @@ class LoopSample:
         self.key = key
 
 
+class SampleBlock:
+    """Consecutive complete samples an IO read behind the newest of a wake-up, as arrays
+    (`count` rows, oldest first): what a LoopSample carries per sample, so a backlog costs
+    the loop a few array operations instead of a LoopSample each (BridgeLoopIO after a
+    stall: a thousand frames at 10 kHz). All missed by definition; all valid.
+
+    index, stamp_ns, arrival_ns: (N,) int; leg_force, applied_force, base_accel,
+    payload_accel: (N, 6); key: the IO's key of the first sample (what on_wire asks)."""
+
+    __slots__ = ('index', 'stamp_ns', 'leg_force', 'applied_force', 'base_accel',
+                 'payload_accel', 'arrival_ns', 'key')
+
+    def __init__(self, index, stamp_ns, leg_force, applied_force, base_accel, payload_accel,
+                 arrival_ns, key=None):
+        self.index, self.stamp_ns = index, stamp_ns
+        self.leg_force, self.applied_force = leg_force, applied_force
+        self.base_accel, self.payload_accel = base_accel, payload_accel
+        self.arrival_ns = arrival_ns
+        self.key = key
+
+    @property
+    def count(self) -> int:
+        return int(self.index.shape[0])
+
+
 class Written(NamedTuple):
     """What an IO's write put on the wire for a sample, where that differs from what it was
     given (the bridge's own WATCHDOG, BIAS or SAFE answer, its output limits).
@@ -104,7 +130,8 @@ class LoopIO(Protocol):
     sample_rate_hz: float
 
     def wait(self, timeout_s: float) -> list[LoopSample]:
-        """The samples that arrived (oldest first), waiting at most timeout_s for one."""
+        """The samples that arrived (oldest first), waiting at most timeout_s for one. Runs
+        of older complete samples may come as a SampleBlock; the newest is a LoopSample."""
 
     def write(self, sample: LoopSample, force: np.ndarray, safe_state: bool) -> int | Written:
         """Send the command answering `sample`; returns the time it left, CLOCK_REALTIME ns
@@ -204,6 +231,27 @@ class SampleRecords:
         self.within_period[i] = within
         self.latency_ns[i] = latency_ns
         count[0] += 1                     # after the row: the reader may take it now
+
+    def add_block(self, block: SampleBlock, command, safe: bool, action: int) -> None:
+        """add() for every sample of a block, with one command, safe state and action (a
+        backlog's missed samples: what the target held), in a few array operations."""
+        count = self._written
+        n = block.count
+        keep = min(n, self.capacity)       # a block longer than the ring: its newest rows
+        rows = (int(count[0]) + n - keep + np.arange(keep)) % self.capacity
+        tail = slice(n - keep, n)
+        self.index[rows] = block.index[tail]
+        self.stamp_ns[rows] = block.stamp_ns[tail]
+        self.leg_force[rows] = block.leg_force[tail]
+        self.applied_force[rows] = block.applied_force[tail]
+        self.base_accel[rows] = block.base_accel[tail]
+        self.payload_accel[rows] = block.payload_accel[tail]
+        self.command[rows] = command
+        self.safe_state[rows] = safe
+        self.action[rows] = action
+        self.within_period[rows] = False
+        self.latency_ns[rows] = 0
+        count[0] += n                     # after the rows: the reader may take them now
 
     def drain(self, limit: int | None = None) -> RecordBatch | None:
         """Copies of the rows written since the last drain (at most `limit`), or None."""
@@ -374,9 +422,10 @@ class LoopRuntime:
         finally:
             self.running = False
 
-    def handle(self, samples: list[LoopSample]) -> None:
-        """One wake-up's samples (oldest first, at least one): all but the newest counted
-        as missed (the law runs over them: missed_policy), the newest answered."""
+    def handle(self, samples: list) -> None:
+        """One wake-up's samples (oldest first, at least one; the older ones LoopSamples or
+        SampleBlocks, the newest a LoopSample): all but the newest counted as missed (the
+        law runs over them: missed_policy), the newest answered."""
         self.last_sample_s = time.perf_counter()
         if self.first_sample_s is None:
             self.first_sample_s = self.last_sample_s
@@ -385,7 +434,7 @@ class LoopRuntime:
             self.counters.overrun_wakeups += 1
             missed = [self._miss(sample) for sample in samples[:-1]]
             if self.missed_policy == 'step':
-                self._catch_up(samples[-1 - self.max_catch_up:-1])
+                self._catch_up(samples[:-1])
         self._handle(samples[-1], missed)
 
     def _apply(self, change) -> None:
@@ -397,12 +446,13 @@ class LoopRuntime:
         else:
             self.counters.changes_applied += 1
 
-    def _miss(self, sample: LoopSample) -> tuple:
-        """Count a missed sample; its record (what the target held for it, asked of the IO
-        before the newest is answered), written once the newest is."""
+    def _miss(self, sample: LoopSample | SampleBlock) -> tuple:
+        """Count a missed sample (or a block of them); its record (what the target held for
+        it, asked of the IO before the newest is answered), written once the newest is."""
         c = self.counters
-        c.samples += 1
-        c.missed += 1
+        count = sample.count if isinstance(sample, SampleBlock) else 1
+        c.samples += count
+        c.missed += count
         force, safe = self._last_command, self._last_safe
         if self._on_wire is not None:    # record what the target got, not what we last sent
             written = self._on_wire(sample)
@@ -410,30 +460,40 @@ class LoopRuntime:
                 force, safe = written.force, written.safe_state
         return sample, force, safe
 
-    def _catch_up(self, missed: list[LoopSample]) -> None:
-        """Run the law over the missed samples since the last bad one (a bad sample is
-        held, as when answered), in one propagation; not while faulted or zeroed."""
+    def _catch_up(self, missed: list) -> None:
+        """Run the law over the last max_catch_up missed samples since the last bad one (a
+        bad sample is held, as when answered), in one propagation; not while faulted or
+        zeroed. `missed`: LoopSamples and SampleBlocks, oldest first."""
         if self._last_safe or self.supervisor.state != 'running':
             return
-        start = len(missed)
-        while start > 0 and (missed[start - 1].valid is _ALL_VALID
-                             or missed[start - 1].valid.all()):
-            start -= 1
-        run = missed[start:]
+        run, total = [], 0
+        for item in reversed(missed):
+            if isinstance(item, SampleBlock):
+                take = min(item.count, self.max_catch_up - total)
+                run.append((item.leg_force[-take:], item.applied_force[-take:],
+                            item.base_accel[-take:]))
+            elif item.valid is _ALL_VALID or item.valid.all():
+                take = 1
+                run.append((item.leg_force[None], None if item.applied_force is None
+                            else item.applied_force[None],
+                            None if item.base_accel is None else item.base_accel[None]))
+            else:
+                break
+            total += take
+            if total >= self.max_catch_up:
+                break
         if not run:
             return
+        run.reverse()
         first = run[0]
         try:
-            if len(run) == 1:                  # the common case: one behind, no stacking
-                self.controller.catch_up(first.leg_force, first.applied_force,
-                                         first.base_accel)
+            if len(run) == 1:
+                self.controller.catch_up(*first)
             else:
                 self.controller.catch_up(
-                    np.array([m.leg_force for m in run]),
-                    None if first.applied_force is None
-                    else np.array([m.applied_force for m in run]),
-                    None if first.base_accel is None
-                    else np.array([m.base_accel for m in run]))
+                    np.concatenate([r[0] for r in run]),
+                    None if first[1] is None else np.concatenate([r[1] for r in run]),
+                    None if first[2] is None else np.concatenate([r[2] for r in run]))
         except ValueError:
             pass                              # not finite: as held samples
 
@@ -496,7 +556,10 @@ class LoopRuntime:
         self._last_command, self._last_safe = force, safe
         records = self.records
         for old, held, held_safe in missed:          # in index order, before the newest
-            records.add(old, held, held_safe, ACTION_MISSED, False, 0)
+            if isinstance(old, SampleBlock):
+                records.add_block(old, held, held_safe, ACTION_MISSED)
+            else:
+                records.add(old, held, held_safe, ACTION_MISSED, False, 0)
         records.add(sample, wire_force, wire_safe, recorded, within, latency)
 
     def _announce_fault(self) -> None:
