@@ -10,8 +10,10 @@ sample recorded (SampleRecords.add). A sample the loop skips (a newer one was wa
 costs the decode, the engine and the record. Prints the median over repeats of each piece,
 us per sample, and their sum: what the loop's thread needs per sample before any waiting,
 the answer's checks (BridgeEngine.answer, not timed here), the socket calls or the ROS
-thread; compare it with the period. A second table: the law's work for a wake-up that finds
-N missed samples, stepped one by one against DiscreteController.catch_up.
+thread; compare it with the period. Then the whole answered sample as the loop runs it
+(no socket), and what one frame of a 1000-frame backlog costs (a loop back from a stall
+catches up when that is well under the period). A second table: the law's work for a
+wake-up that finds N missed samples, stepped one by one against DiscreteController.catch_up.
 """
 from __future__ import annotations
 
@@ -106,11 +108,16 @@ class _Backend:
         return True
 
 
+#: Frames waiting at one wake-up in the backlog row (a 100 ms stall at 10 kHz).
+BACKLOG = 1000
+
+
 def whole_path(calibration, data, rate: float, samples: int, repeats: int) -> None:
     """One answered sample as iso_rig's loop runs it, without the socket calls: the frame
     decoded, BridgeLoopIO.wait (the engine), then the loop's handling (supervisor, law,
     BridgeLoopIO.write: the engine's answer checks and limits, encoding; the record).
-    The pieces above leave out the answer's checks and the loop's own bookkeeping."""
+    The pieces above leave out the answer's checks and the loop's own bookkeeping. Then a
+    frame of a backlog: what a loop back from a stall pays per frame to catch up."""
     from iso_controller.core.loop import LoopRuntime
     from iso_controller.core.supervisor import Supervisor
     from iso_daq_bridge.loop_io import BridgeLoopIO
@@ -132,6 +139,21 @@ def whole_path(calibration, data, rate: float, samples: int, repeats: int) -> No
 
     figure = per_sample_us(answered, samples, repeats)
     print(f"  {'the whole answered sample (no socket)':<40} {figure:8.2f}")
+
+    # A loop back from a stall: BACKLOG frames waiting at one wake-up, the newest answered,
+    # the others missed (they cross as one SampleBlock: BridgeEngine.on_backlog).
+    wakeups = max(1, samples // BACKLOG)
+    start = samples * repeats             # the stream goes on where the row above left it
+    backlog = iter([protocol.encode_sensor(n, round(n * 1e9 / rate), np.zeros(channels), 1)
+                    for n in range(start, start + BACKLOG * wakeups * repeats)])
+
+    def behind(_n):
+        backend.waiting = [(protocol.decode_sensor(next(backlog), channels), time.time_ns())
+                           for _ in range(BACKLOG)]
+        runtime.handle(io.wait(0.0))
+
+    figure = per_sample_us(behind, wakeups, repeats) / BACKLOG
+    print(f"  {f'a frame of a {BACKLOG}-frame backlog':<40} {figure:8.2f}")
 
 
 def catch_up_table(controller, repeats: int) -> None:
