@@ -27,11 +27,13 @@ Figures (the first second, start-up and bias window, excluded):
                  that answers it (iso_rig's loop; the bridge's latency log for topics)
   missed         the target's samples with no answer by the next tick
   watchdog_trips the target's watchdog trips (20 samples without a fresh command)
-The light target's rows add its own send lateness (target_schedule_p50_us, _p99_us) and
-`answered` (any answer at all, on time or not). The in-process 10 kHz run is recorded with
-iso_record and its per-mode eta, corner and zeta are identified from the bag (a repeating
-modal sweep of period --period-s). A lockstep row (path in_process_lockstep) gives
-iso_sim_rig's lockstep steps per second at 10 kHz.
+The light target's rows add its own send lateness (target_schedule_p50_us, _p99_us),
+`answered` (any answer at all, on time or not) and, for iso_rig, `cpu`: the share of one core
+its ROS host, its loop process and the target each took over the run (2 cores: 2.0 in
+all). The in-process 10 kHz run is recorded with iso_record and its per-mode eta, corner
+and zeta are identified from the bag (a repeating modal sweep of period --period-s). A
+lockstep row (path in_process_lockstep) gives iso_sim_rig's lockstep steps per second at
+10 kHz.
 
 Prints a table and, with --json, writes {"load_average": [...], "runs": [...]}.
 """
@@ -40,6 +42,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import shutil
 import sys
 import tempfile
@@ -152,19 +155,53 @@ def run_in_process(work, rate, seconds, excitation, record, period_s, busy_poll_
 BENCH = Path(__file__).resolve().parent
 
 
-def run_light_target(work, port, rate, seconds, stop_pid=None):
-    """bench/timing_target.py against the loop on `port`; its figures, or None."""
+def group_cpu_s(pgid: int) -> dict:
+    """CPU seconds (user + system) of each live process in process group `pgid`, by its
+    role: 'loop' (a loop process), 'host' (the rest)."""
+    tick = os.sysconf('SC_CLK_TCK')
+    spent = {'loop': 0.0, 'host': 0.0}
+    for entry in os.listdir('/proc'):
+        if not entry.isdigit():
+            continue
+        try:
+            stat = Path(f'/proc/{entry}/stat').read_text()
+            cmdline = Path(f'/proc/{entry}/cmdline').read_bytes()
+        except OSError:
+            continue
+        fields = stat[stat.rindex(')') + 2:].split()     # after "pid (comm) "
+        if int(fields[2]) != pgid:                       # field 5: the process group
+            continue
+        role = 'loop' if b'loop_process' in cmdline else 'host'
+        spent[role] += (int(fields[11]) + int(fields[12])) / tick    # utime, stime
+    return spent
+
+
+def run_light_target(work, port, rate, seconds, stop_pid=None, cpu_of=None):
+    """bench/timing_target.py against the loop on `port`; its figures, or None. With
+    cpu_of (a process group), the figures add 'cpu': the share of one core each of its
+    processes and the target took over the run."""
     out = work / 'target.json'
     cmd = [sys.executable, str(BENCH / 'timing_target.py'), '--port', str(port), '--rate-hz',
            str(rate), '--seconds', str(seconds), '--json', str(out)]
     if stop_pid is not None:
         cmd += ['--stop-pid', str(stop_pid), '--stop-at-s', str(seconds / 2), '--stop-ms', '100']
+    before = group_cpu_s(cpu_of) if cpu_of else None
+    reaped = resource.getrusage(resource.RUSAGE_CHILDREN)   # the target's, once it is reaped
+    start = time.monotonic()
     target = NodeProcess(cmd, work / 'target.log', name='timing_target')
     try:
         target.popen.wait(timeout=2 * seconds + 30)
     except Exception:  # noqa: BLE001 - a target that cannot finish: stop it
         target.stop(timeout=10)
-    return json.loads(out.read_text()) if out.exists() else None
+    stats = json.loads(out.read_text()) if out.exists() else None
+    if stats is not None and before is not None:
+        wall = time.monotonic() - start
+        after = group_cpu_s(cpu_of)
+        stats['cpu'] = {role: round((after[role] - before[role]) / wall, 3) for role in after}
+        usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+        stats['cpu']['target'] = round((usage.ru_utime + usage.ru_stime - reaped.ru_utime
+                                        - reaped.ru_stime) / wall, 3)
+    return stats
 
 
 def light_figures(stats):
@@ -176,7 +213,8 @@ def light_figures(stats):
             'p50_us': stats['p50_us'], 'p99_us': stats['p99_us'],
             'target_schedule_p50_us': stats['schedule_p50_us'],
             'target_schedule_p99_us': stats['schedule_p99_us'],
-            'recovery_samples': stats.get('recovery_samples')}
+            'recovery_samples': stats.get('recovery_samples'),
+            **({'cpu': stats['cpu']} if 'cpu' in stats else {})}
 
 
 def run_in_process_light(work, rate, seconds, busy_poll_s=None, path='in_process_light'):
@@ -187,7 +225,8 @@ def run_in_process_light(work, rate, seconds, busy_poll_s=None, path='in_process
     try:
         port = wait_port(rig)
         time.sleep(1.0)
-        stats = run_light_target(work, port, rate, seconds, stop_pid=rig.popen.pid)
+        stats = run_light_target(work, port, rate, seconds, stop_pid=rig.popen.pid,
+                                 cpu_of=rig.popen.pid)
     finally:
         rig.stop()
     row = {'path': path, 'rate_hz': rate, **light_figures(stats)}
@@ -334,6 +373,8 @@ def main(argv=None):
                   f"{fmt(row.get('p99_us'))} {row['missed']:7d} {row['watchdog_trips']:5d} "
                   f"{fmt7(row.get('recovery_samples'))} {fmt7(row.get('target_schedule_p99_us'))}"
                   f"  {row['load_average'][0]:.2f}", flush=True)
+            if row.get('cpu'):
+                print('    cores: ' + ', '.join(f'{k} {v:.2f}' for k, v in row['cpu'].items()))
             if row.get('modes'):
                 for i, m in enumerate(row['modes']):
                     print(f"    mode {i + 1}: eta {m['eta']:.3f} corner {m['corner_hz']:.3f} Hz "

@@ -149,6 +149,12 @@ class BridgeEngine:
         # interval was driven by what we had sent before frame n arrived.
         self._held_at_previous = None
         self._newtons_sent: dict[int, tuple] = {}   # id(volts) -> (volts, N): _command
+        # read per frame: as plain attributes (every calibration the engine takes, with
+        # other offsets, has the file's channels)
+        self._channels = calibration.channel_count
+        self._outputs = calibration.output_count
+        self._target_stamps = config.stamp_source == 'target'
+        self._stamp_offset_ns = int(config.stamp_offset_ns)
         self.saturated_channels = np.zeros(calibration.channel_count, dtype=np.int64)
         self.counters = collections.Counter()
         for reason in protocol.REJECT_REASONS:
@@ -204,12 +210,13 @@ class BridgeEngine:
         # sent); free-running, what was newest when the previous frame arrived (see
         # _held_at_previous).
         held_now = self.limiter.last
-        if frame.values.size != self.calibration.channel_count:
+        if frame.values.size != self._channels:
             self.reject('wrong_channel_count')
             c['frames_received'] -= 1
             return None, []
+        lockstep = bool(frame.flags & protocol.FLAG_LOCKSTEP)
         verdict = self.monitor.accept(frame.session, frame.sequence, frame.timestamp_ns,
-                                      arrival_ns, bool(frame.flags & protocol.FLAG_LOCKSTEP))
+                                      arrival_ns, lockstep)
         if not verdict.accepted:
             c[verdict.reason] += 1
             cached = self._answers.get((frame.session, frame.sequence)) \
@@ -220,8 +227,7 @@ class BridgeEngine:
                 c['commands_resent'] += 1
                 return None, [cached]
             last = self._last_sample
-            if (self.by_stamp and verdict.reason == 'duplicate'
-                    and frame.flags & protocol.FLAG_LOCKSTEP
+            if (self.by_stamp and verdict.reason == 'duplicate' and lockstep
                     and last is not None and last[0] == (frame.session, frame.sequence)):
                 # A lockstep target resends a frame nobody answered: the controller may
                 # have missed the sample (not yet matched on DDS), and the target waits
@@ -231,9 +237,8 @@ class BridgeEngine:
                 c['samples_republished'] += 1
                 return last[1], []
             return None, []
-        lockstep = bool(frame.flags & protocol.FLAG_LOCKSTEP)
         readback = frame.applied_v
-        if readback is not None and readback.size == self.calibration.output_count:
+        if readback is not None and readback.size == self._outputs:
             held_v = readback
             c['readback_samples'] += 1
         else:
@@ -278,7 +283,8 @@ class BridgeEngine:
             return None, [self._answer(frame.session, frame.sequence, self.limiter.zero(),
                                        protocol.FLAG_BIAS)]
         physical = self.calibration.to_physical(raw)
-        stamp = self._stamp(frame)
+        stamp = int(frame.timestamp_ns) + self._stamp_offset_ns if self._target_stamps \
+            else self._stamp(frame)
         if self.by_stamp:
             self._stamps[stamp] = (frame.session, frame.sequence)
             if len(self._stamps) > _STAMP_HISTORY:
