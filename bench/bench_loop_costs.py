@@ -110,6 +110,8 @@ class _Backend:
 
 #: Frames waiting at one wake-up in the backlog row (a 100 ms stall at 10 kHz).
 BACKLOG = 1000
+#: Samples of the rows timed one by one (with and without a sleep before each).
+AFTER_SLEEP = 4000
 
 
 def whole_path(calibration, data, rate: float, samples: int, repeats: int) -> None:
@@ -117,14 +119,19 @@ def whole_path(calibration, data, rate: float, samples: int, repeats: int) -> No
     decoded, BridgeLoopIO.wait (the engine), then the loop's handling (supervisor, law,
     BridgeLoopIO.write: the engine's answer checks and limits, encoding; the record).
     The pieces above leave out the answer's checks and the loop's own bookkeeping. Then a
-    frame of a backlog: what a loop back from a stall pays per frame to catch up."""
+    frame of a backlog: what a loop back from a stall pays per frame to catch up; then
+    single answered samples timed one by one, back to back and each after a 300 us sleep
+    (median): what a loop that sleeps between frames pays (busy_poll_s)."""
     from iso_controller.core.loop import LoopRuntime
     from iso_controller.core.supervisor import Supervisor
     from iso_daq_bridge.loop_io import BridgeLoopIO
 
     channels = calibration.channel_count
+    wakeups = max(1, samples // BACKLOG)
+    # one continuous stream over every row below
+    total = samples * repeats + BACKLOG * wakeups * repeats + AFTER_SLEEP
     frames = iter([protocol.encode_sensor(n, round(n * 1e9 / rate), np.zeros(channels), 1)
-                   for n in range(samples * repeats)])
+                   for n in range(total)])
     backend = _Backend()
     engine = BridgeEngine(calibration, BridgeConfig(sample_rate_hz=rate, bias_window=0),
                           by_stamp=False)
@@ -142,18 +149,26 @@ def whole_path(calibration, data, rate: float, samples: int, repeats: int) -> No
 
     # A loop back from a stall: BACKLOG frames waiting at one wake-up, the newest answered,
     # the others missed (they cross as one SampleBlock: BridgeEngine.on_backlog).
-    wakeups = max(1, samples // BACKLOG)
-    start = samples * repeats             # the stream goes on where the row above left it
-    backlog = iter([protocol.encode_sensor(n, round(n * 1e9 / rate), np.zeros(channels), 1)
-                    for n in range(start, start + BACKLOG * wakeups * repeats)])
-
     def behind(_n):
-        backend.waiting = [(protocol.decode_sensor(next(backlog), channels), time.time_ns())
+        backend.waiting = [(protocol.decode_sensor(next(frames), channels), time.time_ns())
                            for _ in range(BACKLOG)]
         runtime.handle(io.wait(0.0))
 
     figure = per_sample_us(behind, wakeups, repeats) / BACKLOG
     print(f"  {f'a frame of a {BACKLOG}-frame backlog':<40} {figure:8.2f}")
+
+    # The same answered sample after the loop slept (as it does between frames when it
+    # does not spin): caches and the CPU gone cold cost more than the work itself.
+    for gap_us in (0, 300):
+        times = []
+        for _ in range(AFTER_SLEEP // 2):
+            if gap_us:
+                time.sleep(gap_us * 1e-6)
+            start = time.perf_counter()
+            answered(0)
+            times.append(time.perf_counter() - start)
+        label = f'one answered sample, {gap_us} us asleep before'
+        print(f'  {label:<40} {1e6 * statistics.median(times):8.2f}')
 
 
 def catch_up_table(controller, repeats: int) -> None:

@@ -16,7 +16,9 @@ ticks after --warmup-s (start-up and the bridge's bias window):
   schedule_p50_us, schedule_p99_us  the target's own send lateness against its ticks
 With --stop-pid, the process group of PID is stopped (SIGSTOP) at --stop-at-s for --stop-ms
 and continued (SIGCONT); recovery_samples: ticks from the one after SIGCONT to the first
-whose answer arrived within the period again.
+whose answer arrived within the period again; within_before_stop, within_after_stop: the
+steady state before the stop and from 1000 ticks after SIGCONT on, apart (a loop that comes
+back but stays behind shows there).
 """
 from __future__ import annotations
 
@@ -141,6 +143,12 @@ def main(argv=None) -> int:
     if cont_tick >= 0:
         again = np.flatnonzero(within[cont_tick:])
         out['recovery_samples'] = int(again[0]) if again.size else None
+        # steady state before the stop and after its recovery, apart: a loop that comes
+        # back but stays behind shows here, not in recovery_samples
+        before = keep & (np.arange(count) < stop_tick)
+        after = keep & (np.arange(count) >= cont_tick + 1000)
+        out['within_before_stop'] = float(within[before].sum() / max(before.sum(), 1))
+        out['within_after_stop'] = float(within[after].sum() / max(after.sum(), 1))
     text = json.dumps(out, indent=1)
     if args.json:
         with open(args.json, 'w') as stream:
