@@ -314,27 +314,17 @@ class BridgeEngine:
         (call it for each then): another session, a duplicate, out of order or wild jump,
         a read-back, lockstep, the late check, the bias window, another channel count, or
         a stamp map to keep (by_stamp)."""
-        monitor, c = self.monitor, self.counters
-        last = monitor.last_sequence
-        session = monitor.session
-        count = self.calibration.channel_count
-        if (self.by_stamp or not self.bias.done or last is None
-                or monitor.late_threshold_ns > 0 or not frames):
+        c = self.counters
+        session = self.monitor.session
+        if self.by_stamp or not self.bias.done or not frames:
             return None
         for frame in frames:
             if (frame.session != session or frame.flags & protocol.FLAG_LOCKSTEP
-                    or frame.applied_v is not None or frame.values.size != count):
+                    or frame.applied_v is not None or frame.values.size != self._channels):
                 return None
         sequence = np.fromiter((f.sequence for f in frames), np.int64, len(frames))
-        steps = np.diff(sequence, prepend=last)
-        if steps.min() < 1 or steps.max() > monitor.jump_samples:
+        if not self.monitor.accept_run(session, sequence):
             return None
-        # the stream (StreamMonitor.accept per frame)
-        gaps = steps[steps > 1]
-        monitor.gaps += int(gaps.sum()) - gaps.size
-        monitor.gap_events += gaps.size
-        monitor.last_sequence = int(sequence[-1])
-        monitor._jump_candidate = None
         n = len(frames)
         c['frames_received'] += n
         c['frames_accepted'] += n

@@ -142,6 +142,24 @@ class StreamMonitor:
                        resynchronised=resynchronised)
 
 
+    def accept_run(self, session: int, sequences: np.ndarray) -> bool:
+        """accept() for consecutive frames of `session` at once (sequences ascending, a
+        backlog's), where each would be accepted with no restart, wild jump or late check:
+        counted as accept() counts them, True; or False, changing nothing."""
+        if (self.session is None or session != self.session or self.last_sequence is None
+                or self.late_threshold_ns > 0 or not len(sequences)):
+            return False
+        steps = np.diff(sequences, prepend=self.last_sequence)
+        if steps.min() < 1 or steps.max() > self.jump_samples:
+            return False
+        gaps = steps[steps > 1]
+        self.gaps += int(gaps.sum()) - gaps.size
+        self.gap_events += gaps.size
+        self.last_sequence = int(sequences[-1])
+        self._jump_candidate = None
+        return True
+
+
 class Watchdog:
     """Counted in the target's own samples: trips on the first sample more than `limit`
     samples after the newest sample a fresh command answered, whatever the controller's
