@@ -183,10 +183,10 @@ class BridgeEngine:
 
     # -- sensor path ----------------------------------------------------------------------
     def _stamp(self, frame) -> int:
-        cfg = self.config
-        if cfg.stamp_source == 'target':
-            return int(frame.timestamp_ns) + int(cfg.stamp_offset_ns)
-        return sample_stamp_ns(frame.sequence, cfg.sample_rate_hz, cfg.stamp_offset_ns)
+        if self._target_stamps:
+            return int(frame.timestamp_ns) + self._stamp_offset_ns
+        return sample_stamp_ns(frame.sequence, self.config.sample_rate_hz,
+                               self._stamp_offset_ns)
 
     def on_sensor(self, frame: protocol.SensorFrame, arrival_ns: int, now_s: float,
                   answer_follows: bool = False):
@@ -245,11 +245,7 @@ class BridgeEngine:
             held_v = held_now if lockstep or self._held_at_previous is None \
                 else self._held_at_previous
         self._held_at_previous = held_now
-        held = self._newtons_sent.get(id(held_v))
-        if held is None or held[0] is not held_v:
-            held = self._remember_newtons(held_v, self.calibration.volts_to_newtons(held_v))
-        else:
-            held = held[1]
+        held = self.newtons_of(held_v)
         self.version = frame.version
         if verdict.restarted or verdict.resynchronised:
             self._stamps.clear()
@@ -283,8 +279,7 @@ class BridgeEngine:
             return None, [self._answer(frame.session, frame.sequence, self.limiter.zero(),
                                        protocol.FLAG_BIAS)]
         physical = self.calibration.to_physical(raw)
-        stamp = int(frame.timestamp_ns) + self._stamp_offset_ns if self._target_stamps \
-            else self._stamp(frame)
+        stamp = self._stamp(frame)
         if self.by_stamp:
             self._stamps[stamp] = (frame.session, frame.sequence)
             if len(self._stamps) > _STAMP_HISTORY:
@@ -335,8 +330,8 @@ class BridgeEngine:
         first = held_now if self._held_at_previous is None else self._held_at_previous
         self._held_at_previous = held_now
         held = np.empty((n, 6))
-        held[0] = self.calibration.volts_to_newtons(first)
-        held[1:] = self.calibration.volts_to_newtons(held_now)
+        held[0] = self.newtons_of(first)
+        held[1:] = self.newtons_of(held_now)
         self.version = frames[-1].version
         self.last_frame_s = now_s
         self.newest = (session, int(sequence[-1]))
@@ -420,10 +415,19 @@ class BridgeEngine:
         self.last_applied = key
         return [self._answer(key[0], key[1], volts, flags)]
 
+    def newtons_of(self, volts) -> np.ndarray:
+        """The leg forces, N, that output volts the engine sent hold (treat as read-only):
+        the frames' held force, the loop's record of what the target holds. Converted once
+        per output array, not once per frame or missed sample."""
+        known = self._newtons_sent.get(id(volts))
+        if known is not None and known[0] is volts:
+            return known[1]
+        return self._remember_newtons(volts, self.calibration.volts_to_newtons(volts))
+
     def _remember_newtons(self, volts, newtons):
-        """Keep the force that `volts` (an output sent) hold, for the next frames' held
-        force; the three newest are kept (a free-running frame's held output is the one
-        before the newest; a backlog's frames all hold the same one). Returns newtons."""
+        """Keep the force that `volts` (an output sent) hold; the three newest are kept (a
+        free-running frame's held output is the one before the newest; a backlog's frames
+        all hold the same one). Returns newtons."""
         sent = self._newtons_sent
         sent[id(volts)] = (volts, newtons)      # the array kept too: its id stays its own
         if len(sent) > 3:

@@ -37,7 +37,6 @@ class BridgeLoopIO:
         self.backend = backend
         self.sender = sender or OutputSender(backend)
         self.sample_rate_hz = float(engine.config.sample_rate_hz)
-        self._force_of = (None, None)       # (Output, its force N): _on_wire
 
     def wait(self, timeout_s: float) -> list[LoopSample]:
         items = self.backend.poll(timeout_s)
@@ -114,13 +113,8 @@ class BridgeLoopIO:
     def _on_wire(self, output, sent_ns: int, answered: bool) -> Written:
         if output is None:                  # nothing sent yet: the target holds zero
             return Written(sent_ns, np.zeros(6), True, answered)
-        # The force of the output the target holds, once per output: every missed sample
-        # of a backlog holds the same one.
-        memo = self._force_of
-        if memo[0] is not output:
-            memo = self._force_of = (output,
-                                     self.engine.calibration.volts_to_newtons(output.volts))
-        return Written(sent_ns, memo[1], bool(output.flags & _ZEROING), answered)
+        return Written(sent_ns, self.engine.newtons_of(output.volts),
+                       bool(output.flags & _ZEROING), answered)
 
 
 class _LoopProcessIO(BridgeLoopIO):
