@@ -15,6 +15,9 @@ Per rate and path, a free-running target at that rate on 127.0.0.1 and the paper
                     the first answer within the period again
   thread_light      the same with loop.process false (the loop in a thread of the ROS
                     process)
+  loop_alone        in_process_light with iso_rig's ROS process stopped (SIGSTOP) for the
+                    run and its loop process left running: what the ROS side's own work
+                    costs the loop and the target on this machine (no stop half-way)
   reference         bench/reference_loop.py (UDP in, a 30-state law step, UDP out, no ROS)
                     against the same light target: this machine's limit, in the same run
   topics            iso_daq_bridge (no standard topics) + iso_controller_node (input frame),
@@ -44,6 +47,7 @@ import json
 import os
 import resource
 import shutil
+import signal
 import sys
 import tempfile
 import time
@@ -222,12 +226,22 @@ def run_in_process_light(work, rate, seconds, busy_poll_s=None, path='in_process
                                  **{'loop.process': path != 'thread_light'})
     rig = NodeProcess([executable('iso_daq_bridge', 'iso_rig'), '--ros-args', '--params-file',
                        str(params)], work / 'rig.log', name='iso_rig')
+    host_stopped = False
     try:
         port = wait_port(rig)
         time.sleep(1.0)
-        stats = run_light_target(work, port, rate, seconds, stop_pid=rig.popen.pid,
-                                 cpu_of=rig.popen.pid)
+        if path == 'loop_alone':
+            # the ROS host stopped, its loop process left running: what the host's own work
+            # (draining, publishing, status) costs the loop and the target on this machine
+            os.kill(rig.popen.pid, signal.SIGSTOP)
+            host_stopped = True
+            stats = run_light_target(work, port, rate, seconds, cpu_of=rig.popen.pid)
+        else:
+            stats = run_light_target(work, port, rate, seconds, stop_pid=rig.popen.pid,
+                                     cpu_of=rig.popen.pid)
     finally:
+        if host_stopped:
+            os.kill(rig.popen.pid, signal.SIGCONT)
         rig.stop()
     row = {'path': path, 'rate_hz': rate, **light_figures(stats)}
     if summary.exists():
@@ -336,8 +350,8 @@ def main(argv=None):
     p.add_argument('--seconds', type=float, default=20.0)
     p.add_argument('--paths', nargs='+', default=['in_process', 'in_process_light', 'reference',
                                                   'topics'],
-                   choices=['in_process', 'in_process_light', 'thread_light', 'reference',
-                            'topics'])
+                   choices=['in_process', 'in_process_light', 'thread_light', 'loop_alone',
+                            'reference', 'topics'])
     p.add_argument('--period-s', type=float, default=1.0, help='modal sweep period')
     p.add_argument('--lockstep-seconds', type=float, default=5.0)
     p.add_argument('--json', help='write the figures here')
@@ -359,7 +373,7 @@ def main(argv=None):
                 row = run_in_process(work, rate, args.seconds, excitation,
                                      record=rate >= 10000, period_s=args.period_s,
                                      busy_poll_s=args.busy_poll_s)
-            elif path in ('in_process_light', 'thread_light'):
+            elif path in ('in_process_light', 'thread_light', 'loop_alone'):
                 row = run_in_process_light(work, rate, args.seconds, args.busy_poll_s, path)
             elif path == 'reference':
                 row = run_reference(work, rate, args.seconds, args.busy_poll_s)

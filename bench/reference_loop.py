@@ -7,6 +7,8 @@ Prints "reference_loop ready on port P", then answers every protocol version 1 s
 (docs/udp_protocol.md) with a command of its sequence: the newest of those waiting, like the
 rig loop (older ones are dropped). The law step is x = A x + B u, f = C x + D u with a
 stable random A (30 states), u the six first channels: the size of the paper's law.
+--slice-us asks for a scheduler slice as iso_rig's loop.slice_s does (off by default, as
+there).
 Stops on SIGINT or SIGTERM.
 """
 from __future__ import annotations
@@ -30,7 +32,13 @@ def main(argv=None) -> int:
     p.add_argument('--port', type=int, default=0)
     p.add_argument('--busy-poll-s', type=float, default=1e-4,
                    help='spin on the socket this long before sleeping in select(), s')
+    p.add_argument('--slice-us', type=float, default=0.0,
+                   help="the scheduler slice it asks for, as iso_rig's loop.slice_s (0: the "
+                        "kernel's)")
     args = p.parse_args(argv)
+    if args.slice_us:
+        from iso_controller.core.realtime import request_slice
+        request_slice(args.slice_us * 1e-6)
     rng = np.random.default_rng(0)
     n = 30
     a = rng.normal(size=(n, n))

@@ -14,6 +14,8 @@ ticks after --warmup-s (start-up and the bridge's bias window):
   watchdog        ticks whose first answer carried WATCHDOG
   p50_us, p99_us  round trip: send of n to the first answer of n
   schedule_p50_us, schedule_p99_us  the target's own send lateness against its ticks
+It asks the scheduler for a 100 us slice (--slice-us): on this kernel a process that is
+woken while another computes otherwise waits out the other's slice, ~1.4 ms at p99.
 With --stop-pid, the process group of PID is stopped (SIGSTOP) at --stop-at-s for --stop-ms
 and continued (SIGCONT); recovery_samples: ticks from the one after SIGCONT to the first
 whose answer arrived within the period again; within_before_stop, within_after_stop: the
@@ -60,7 +62,16 @@ def main(argv=None) -> int:
     p.add_argument('--stop-pid', type=int, help='SIGSTOP the process group of this pid once')
     p.add_argument('--stop-at-s', type=float, default=10.0)
     p.add_argument('--stop-ms', type=float, default=100.0)
+    p.add_argument('--slice-us', type=float, default=100.0,
+                   help="this process's scheduler slice (Linux 6.12 on; 0: the default): a "
+                        'hardware target keeps its clock whatever the PC does, so this one '
+                        'asks to take the CPU back the moment its tick is due')
     args = p.parse_args(argv)
+    if args.slice_us:
+        from iso_controller.core.realtime import request_slice
+        error = request_slice(args.slice_us * 1e-6)
+        if error:
+            print(f'timing_target: slice refused ({os.strerror(error)})', file=sys.stderr)
     rate = args.rate_hz
     count = int(round(args.seconds * rate))
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

@@ -4,6 +4,8 @@ a bump, and its record ring counts what a slow reader loses.
 """
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 import pytest
 
@@ -184,3 +186,42 @@ def test_realtime_options_report_and_never_fail():
         release_realtime_options(asked)
     with pytest.raises(ValueError, match='realtime_priority'):
         RealtimeOptions(realtime_priority=120).check()
+
+
+def _own_slice_ns() -> int | None:
+    """The calling thread's scheduler slice, ns, as the kernel reports it (None: not shown)."""
+    path = f'/proc/self/task/{threading.get_native_id()}/sched'
+    try:
+        lines = open(path).read().splitlines()
+    except OSError:
+        return None
+    for line in lines:
+        if line.startswith('se.slice'):
+            return int(line.split(':')[1])
+    return None
+
+
+def test_slice_request_takes_effect_or_says_why():
+    """loop.slice_s: on a kernel with EEVDF slices the thread's slice is the one asked for;
+    elsewhere the line says it was refused. Run in a thread of its own, which ends with it."""
+    if _own_slice_ns() is None:
+        pytest.skip('this kernel does not report a scheduler slice')
+    seen = {}
+
+    def ask():
+        before = _own_slice_ns()
+        seen['lines'] = apply_realtime_options(RealtimeOptions(slice_s=2.5e-4))
+        seen['slices'] = (before, _own_slice_ns())
+
+    worker = threading.Thread(target=ask)
+    worker.start()
+    worker.join()
+    (line,) = seen['lines']
+    before, after = seen['slices']
+    if 'refused' in line:
+        assert after == before
+    else:
+        assert '250 us' in line and after == 250_000 != before
+    for bad in (5e-5, 0.2):
+        with pytest.raises(ValueError, match='slice_s'):
+            RealtimeOptions(slice_s=bad).check()

@@ -31,6 +31,11 @@ LOOP_PARAMETERS = {
     'loop.switch_interval_s': ParameterSpec(1e-4, 'GIL switch interval, s: the longest another '
                                             'Python thread holds the loop off (0: the default '
                                             '5 ms)', (0.0, 1.0), read_only=True),
+    'loop.slice_s': ParameterSpec(0.0, "the loop thread's scheduler time slice, s, 0 or "
+                                  '1e-4..0.1 (Linux 6.12 on, no privilege needed; 0: the '
+                                  "kernel's, ~3 ms): a short slice lets the loop take the CPU "
+                                  'from a busy process the moment a frame wakes it',
+                                  (0.0, 0.1), read_only=True),
     'loop.summary_file': ParameterSpec('', 'write a JSON run summary here at shutdown (empty: '
                                        'none)', read_only=True),
     'loop.busy_poll_s': ParameterSpec(0.0, 'iso_rig, udp backend: spin on the socket from '
@@ -62,7 +67,8 @@ def realtime_options(node) -> RealtimeOptions:
     options = RealtimeOptions(realtime_priority=int(value['loop.realtime_priority']),
                               cpu_affinity=cpus, lock_memory=bool(value['loop.lock_memory']),
                               gc_freeze=bool(value['loop.gc_freeze']),
-                              switch_interval_s=float(value['loop.switch_interval_s']))
+                              switch_interval_s=float(value['loop.switch_interval_s']),
+                              slice_s=float(value['loop.slice_s']))
     options.check()
     return options
 

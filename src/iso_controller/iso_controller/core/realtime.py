@@ -13,6 +13,14 @@ runs without it.
                       cycles are collected when the loop stops)
   switch_interval_s   sys.setswitchinterval: how long another Python thread may hold the
                       GIL before the loop gets it back (default 5 ms; the loop wants ~0.1 ms)
+  slice_s             the loop thread's time slice under Linux's EEVDF scheduler (6.12 on:
+                      sched_setattr's sched_runtime, no privilege needed): a thread that asks
+                      for a short slice gets an early deadline, so when it wakes it takes the
+                      CPU from a busy one at once instead of after the busy one's slice
+                      (~3 ms). Nice and SCHED_IDLE do not buy that: measured, a minimal loop
+                      beside a process that computes for 1.5 ms every 10 ms answered 85 % of
+                      its samples in time with that process at nice 19, 98 % with a 100 us
+                      slice for the loop (docs/performance.md)
 """
 
 from __future__ import annotations
@@ -22,11 +30,19 @@ import ctypes.util
 import dataclasses
 import gc
 import os
+import platform
+import struct
 import sys
 
 __all__ = ['RealtimeOptions', 'apply_realtime_options', 'release_realtime_options']
 
 _MCL_CURRENT, _MCL_FUTURE = 1, 2
+#: sched_setattr's system call number by machine (glibc has no wrapper).
+_SYS_SCHED_SETATTR = {'x86_64': 314, 'aarch64': 274}
+#: struct sched_attr up to sched_period (the kernel's SCHED_ATTR_SIZE_VER0, 48 bytes).
+_SCHED_ATTR = struct.Struct('=IIQiIQQQ')
+#: The slices the kernel accepts, s (sched_runtime for SCHED_OTHER: 0.1 to 100 ms).
+SLICE_RANGE_S = (1e-4, 0.1)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -36,6 +52,7 @@ class RealtimeOptions:
     lock_memory: bool = False
     gc_freeze: bool = False
     switch_interval_s: float = 0.0       # 0: leave the interpreter's default
+    slice_s: float = 0.0                 # 0: leave the scheduler's default slice
 
     def check(self) -> None:
         if not 0 <= int(self.realtime_priority) <= 99:
@@ -47,6 +64,10 @@ class RealtimeOptions:
         if not 0 <= self.switch_interval_s <= 1.0:
             raise ValueError(f'switch_interval_s must be in [0, 1] s (0: default), got '
                              f'{self.switch_interval_s}')
+        low, high = SLICE_RANGE_S
+        if self.slice_s != 0 and not low <= self.slice_s <= high:
+            raise ValueError(f'slice_s must be 0 (default) or in [{low:g}, {high:g}] s, got '
+                             f'{self.slice_s}')
 
 
 def apply_realtime_options(options: RealtimeOptions) -> list[str]:
@@ -63,6 +84,8 @@ def apply_realtime_options(options: RealtimeOptions) -> list[str]:
         except (OSError, ValueError) as error:
             lines.append(f'cpu_affinity {cpus} refused by the OS ({error}); running on any '
                          'CPU')
+    if options.slice_s:
+        lines.append(_ask_slice(options.slice_s))
     if options.realtime_priority:
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(options.realtime_priority)))
@@ -85,6 +108,30 @@ def apply_realtime_options(options: RealtimeOptions) -> list[str]:
         gc.disable()
         lines.append('garbage collector frozen and disabled while the loop runs')
     return lines
+
+
+def request_slice(slice_s: float) -> int:
+    """Ask the scheduler for a time slice of slice_s for the calling thread (SCHED_OTHER,
+    nice kept). Returns 0, or the errno of the refusal (ENOSYS: no such call here; EINVAL:
+    a kernel before 6.12, or a slice out of SLICE_RANGE_S)."""
+    number = _SYS_SCHED_SETATTR.get(platform.machine())
+    if number is None or not sys.platform.startswith('linux'):
+        return 38                                            # ENOSYS
+    attr = ctypes.create_string_buffer(_SCHED_ATTR.pack(
+        _SCHED_ATTR.size, os.SCHED_OTHER, 0, os.getpriority(os.PRIO_PROCESS, 0), 0,
+        round(slice_s * 1e9), 0, 0))
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.syscall(number, 0, attr, 0) == 0:                # 0: the calling thread
+        return 0
+    return ctypes.get_errno()
+
+
+def _ask_slice(slice_s: float) -> str:
+    error = request_slice(slice_s)
+    if error == 0:
+        return f'loop thread asks for a {slice_s * 1e6:.0f} us scheduler slice'
+    return (f'slice_s {slice_s * 1e6:.0f} us refused by the OS ({os.strerror(error)}; needs '
+            "Linux 6.12's EEVDF slices); the default slice")
 
 
 def release_realtime_options(options: RealtimeOptions) -> None:
