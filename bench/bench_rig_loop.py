@@ -20,6 +20,8 @@ Per rate and path, a free-running target at that rate on 127.0.0.1 and the paper
                     costs the loop and the target on this machine (no stop half-way)
   reference         bench/reference_loop.py (UDP in, a 30-state law step, UDP out, no ROS)
                     against the same light target: this machine's limit, in the same run
+  reference+Nus     the same loop spinning N us more per answered frame
+                    (--reference-extra-us N ...): what a loop that much costlier reaches
   topics            iso_daq_bridge (no standard topics) + iso_controller_node (input frame),
                     two processes over DDS, against the emulator
 
@@ -37,6 +39,11 @@ all). The in-process 10 kHz run is recorded with iso_record and its per-mode eta
 and zeta are identified from the bag (a repeating modal sweep of period --period-s). A
 lockstep row (path in_process_lockstep) gives iso_sim_rig's lockstep steps per second at
 10 kHz.
+
+--loop-slice-s S asks the scheduler for that slice for iso_rig's loop and the reference
+loop (loop.slice_s); the light target always asks for 100 us (it stands for hardware).
+--neighbour-burst-ms B runs every row beside a process that computes B ms in every 10 ms,
+as other work on a rig PC would.
 
 Prints a table and, with --json, writes {"load_average": [...], "runs": [...]}.
 """
@@ -114,7 +121,7 @@ def run_emulator(work, port, rate, seconds, excitation):
     return json.loads(stats.read_text())
 
 
-def rig_params(work, rate, busy_poll_s=None, **bridge):
+def rig_params(work, rate, busy_poll_s=None, slice_s=1e-4, **bridge):
     """iso_rig's parameter file in `work` (loop.busy_poll_s one period by default);
     returns (params file, the loop summary file it asks for)."""
     summary = work / 'rig.json'
@@ -124,12 +131,14 @@ def rig_params(work, rate, busy_poll_s=None, **bridge):
         'iso_daq_bridge': {'ros__parameters': {
             'sample_rate_hz': float(rate), 'udp_port': 0, 'bias_window_samples': int(rate / 10),
             'loop.busy_poll_s': busy_poll_s if busy_poll_s is not None else 1.0 / rate,
+            'loop.slice_s': float(slice_s),
             'loop.summary_file': str(summary), **bridge}}}))
     return params, summary
 
 
-def run_in_process(work, rate, seconds, excitation, record, period_s, busy_poll_s=None):
-    params, summary = rig_params(work, rate, busy_poll_s)
+def run_in_process(work, rate, seconds, excitation, record, period_s, busy_poll_s=None,
+                   slice_s=1e-4):
+    params, summary = rig_params(work, rate, busy_poll_s, slice_s)
     rig = NodeProcess([executable('iso_daq_bridge', 'iso_rig'), '--ros-args', '--params-file',
                        str(params)], work / 'rig.log', name='iso_rig')
     recorder = None
@@ -221,8 +230,9 @@ def light_figures(stats):
             **({'cpu': stats['cpu']} if 'cpu' in stats else {})}
 
 
-def run_in_process_light(work, rate, seconds, busy_poll_s=None, path='in_process_light'):
-    params, summary = rig_params(work, rate, busy_poll_s, watchdog_samples=20,
+def run_in_process_light(work, rate, seconds, busy_poll_s=None, path='in_process_light',
+                         slice_s=1e-4):
+    params, summary = rig_params(work, rate, busy_poll_s, slice_s, watchdog_samples=20,
                                  **{'loop.process': path != 'thread_light'})
     rig = NodeProcess([executable('iso_daq_bridge', 'iso_rig'), '--ros-args', '--params-file',
                        str(params)], work / 'rig.log', name='iso_rig')
@@ -251,9 +261,10 @@ def run_in_process_light(work, rate, seconds, busy_poll_s=None, path='in_process
     return row
 
 
-def run_reference(work, rate, seconds, busy_poll_s=None):
+def run_reference(work, rate, seconds, busy_poll_s=None, extra_us=0.0, slice_s=1e-4):
     loop = NodeProcess([sys.executable, str(BENCH / 'reference_loop.py'), '--busy-poll-s',
-                        str(busy_poll_s if busy_poll_s is not None else 1.0 / rate)],
+                        str(busy_poll_s if busy_poll_s is not None else 1.0 / rate),
+                        '--extra-us', str(extra_us), '--slice-us', str(slice_s * 1e6)],
                        work / 'reference.log', name='reference_loop')
     try:
         loop.wait_for_output('reference_loop ready', 20)
@@ -261,7 +272,16 @@ def run_reference(work, rate, seconds, busy_poll_s=None):
         stats = run_light_target(work, port, rate, seconds)
     finally:
         loop.stop()
-    return {'path': 'reference', 'rate_hz': rate, **light_figures(stats)}
+    return {'path': 'reference' if not extra_us else f'reference+{extra_us:g}us',
+            'rate_hz': rate, **light_figures(stats)}
+
+
+#: A neighbour that computes in bursts (--neighbour-burst-ms): a pure-Python spin of B ms
+#: every 10 ms, as another program on the rig PC would.
+NEIGHBOUR = ('import sys, time\nburst = float(sys.argv[1]) / 1e3\n'
+             'while True:\n    t = time.perf_counter()\n'
+             '    while time.perf_counter() - t < burst:\n        pass\n'
+             '    time.sleep(max(0.0, 0.01 - burst))\n')
 
 
 def identify_from_bag(bag, rate, period_s):
@@ -358,6 +378,15 @@ def main(argv=None):
     p.add_argument('--keep', help='keep the logs and bags in this folder')
     p.add_argument('--busy-poll-s', type=float, default=None,
                    help="iso_rig's loop.busy_poll_s (default: one sample period)")
+    p.add_argument('--reference-extra-us', type=float, nargs='*', default=[],
+                   help='more reference rows, each with this much more work per answered '
+                        'frame (us): what per-frame cost a loop can afford at each rate here')
+    p.add_argument('--loop-slice-s', type=float, default=1e-4,
+                   help="iso_rig's loop.slice_s (its default, 1e-4), and the same slice for "
+                        "the reference loop (0: the kernel's)")
+    p.add_argument('--neighbour-burst-ms', type=float, default=0.0,
+                   help='run every row beside a process that computes this long '
+                        'every 10 ms (0: none)')
     args = p.parse_args(argv)
     root = Path(args.keep or tempfile.mkdtemp(prefix='bench_rig_loop_'))
     root.mkdir(parents=True, exist_ok=True)
@@ -365,18 +394,48 @@ def main(argv=None):
     result = {'load_average': [list(os.getloadavg())], 'runs': []}
     print(f"{'path':<20} {'rate':>6} {'within':>8} {'p50 us':>8} {'p99 us':>8} "
           f"{'missed':>7} {'wdog':>5} {'recover':>7} {'tgt p99':>7}  load")
+    neighbour = None
+    if args.neighbour_burst_ms:
+        neighbour = NodeProcess([sys.executable, '-c', NEIGHBOUR, str(args.neighbour_burst_ms)],
+                                root / 'neighbour.log', name='neighbour')
+        result['neighbour_burst_ms'] = args.neighbour_burst_ms
+    try:
+        _rows(args, root, excitation, result)
+    finally:
+        if neighbour is not None:
+            neighbour.stop()
+    if args.lockstep_seconds:
+        work = root / 'lockstep'
+        work.mkdir(exist_ok=True)
+        row = run_lockstep(work, args.lockstep_seconds)
+        result['runs'].append(row)
+        print(f"in_process_lockstep 10000 Hz: {row['steps_per_s']:.0f} steps/s")
+    result['load_average'].append(list(os.getloadavg()))
+    if args.json:
+        Path(args.json).write_text(json.dumps(result, indent=1))
+    if not args.keep:
+        shutil.rmtree(root, ignore_errors=True)
+
+
+def _rows(args, root, excitation, result) -> None:
+    paths = list(args.paths) + [f'reference+{us:g}us' for us in args.reference_extra_us]
     for rate in args.rates:
-        for path in args.paths:
+        for path in paths:
             work = root / f'{path}_{int(rate)}'
             work.mkdir(parents=True, exist_ok=True)
             if path == 'in_process':
                 row = run_in_process(work, rate, args.seconds, excitation,
                                      record=rate >= 10000, period_s=args.period_s,
-                                     busy_poll_s=args.busy_poll_s)
+                                     busy_poll_s=args.busy_poll_s, slice_s=args.loop_slice_s)
             elif path in ('in_process_light', 'thread_light', 'loop_alone'):
-                row = run_in_process_light(work, rate, args.seconds, args.busy_poll_s, path)
+                row = run_in_process_light(work, rate, args.seconds, args.busy_poll_s, path,
+                                           slice_s=args.loop_slice_s)
             elif path == 'reference':
-                row = run_reference(work, rate, args.seconds, args.busy_poll_s)
+                row = run_reference(work, rate, args.seconds, args.busy_poll_s,
+                                    slice_s=args.loop_slice_s)
+            elif path.startswith('reference+'):
+                row = run_reference(work, rate, args.seconds, args.busy_poll_s,
+                                    float(path[len('reference+'):-2]), args.loop_slice_s)
             else:
                 row = run_topics(work, rate, args.seconds, excitation)
             row['load_average'] = list(os.getloadavg())
@@ -393,17 +452,6 @@ def main(argv=None):
                 for i, m in enumerate(row['modes']):
                     print(f"    mode {i + 1}: eta {m['eta']:.3f} corner {m['corner_hz']:.3f} Hz "
                           f"zeta {m['zeta']:.3f}")
-    if args.lockstep_seconds:
-        work = root / 'lockstep'
-        work.mkdir(exist_ok=True)
-        row = run_lockstep(work, args.lockstep_seconds)
-        result['runs'].append(row)
-        print(f"in_process_lockstep 10000 Hz: {row['steps_per_s']:.0f} steps/s")
-    result['load_average'].append(list(os.getloadavg()))
-    if args.json:
-        Path(args.json).write_text(json.dumps(result, indent=1))
-    if not args.keep:
-        shutil.rmtree(root, ignore_errors=True)
 
 
 if __name__ == '__main__':

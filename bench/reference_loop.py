@@ -32,6 +32,9 @@ def main(argv=None) -> int:
     p.add_argument('--port', type=int, default=0)
     p.add_argument('--busy-poll-s', type=float, default=1e-4,
                    help='spin on the socket this long before sleeping in select(), s')
+    p.add_argument('--extra-us', type=float, default=0.0,
+                   help='spin this long more per answered frame, before the answer leaves: '
+                        'what a loop that much costlier would reach here')
     p.add_argument('--slice-us', type=float, default=0.0,
                    help="the scheduler slice it asks for, as iso_rig's loop.slice_s (0: the "
                         "kernel's)")
@@ -39,6 +42,7 @@ def main(argv=None) -> int:
     if args.slice_us:
         from iso_controller.core.realtime import request_slice
         request_slice(args.slice_us * 1e-6)
+    extra_s = args.extra_us * 1e-6
     rng = np.random.default_rng(0)
     n = 30
     a = rng.normal(size=(n, n))
@@ -84,6 +88,10 @@ def main(argv=None) -> int:
         out = step @ np.concatenate([x, u])
         x = out[:n]
         counter += 1
+        if extra_s:
+            spin_from = time.perf_counter()
+            while time.perf_counter() - spin_from < extra_s:
+                pass
         sock.sendto(HEADER.pack(b'ISOC', 1, 0, session, OUTPUTS, 0, sequence, counter)
                     + struct.pack('<6f', *out[n:]), address)
     sock.close()

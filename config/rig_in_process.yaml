@@ -34,7 +34,7 @@ iso_daq_bridge:
     bias_window_samples: -1         # -1: the calibration file's
     status_rate_hz: 5.0
     loop.switch_interval_s: 0.0001  # GIL switch interval for the loop thread
-    loop.slice_s: 0.0               # e.g. 0.0001 beside bursty work (docs/loop.md)
+    loop.slice_s: 0.0001            # scheduler slice: a frame wakes the loop at once (docs/loop.md)
     loop.busy_poll_s: 0.0001        # spin on the socket up to one period: wakes in us, costs a core
     loop.realtime_priority: 0       # 1..99: SCHED_FIFO for the loop thread
     loop.cpu_affinity: [-1]         # e.g. [1] with isolcpus=1 on the rig PC

@@ -12,7 +12,7 @@ iso_plant_sim:
     excitation:
       z: {kind: random, amplitude: 0.05, start_hz: 1.0, end_hz: 200.0, seed: 1}
     loop.switch_interval_s: 0.0001
-    loop.slice_s: 0.0
+    loop.slice_s: 0.0001
     loop.summary_file: ''
 
 iso_controller:

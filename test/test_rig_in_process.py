@@ -19,6 +19,7 @@ import os
 import re
 import signal
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -297,6 +298,21 @@ def test_live_changes_reach_the_loop_without_a_bump(ros_process, rclpy_context, 
 LOOP_PID = re.compile(r'the loop runs in process (\d+)')
 
 
+def assert_loop_asked_for_its_slice(rig, loop_pid):
+    """loop.slice_s (1e-4 by default) reached the loop process's loop thread (its main
+    thread): the kernel shows the slice, or the log says why not."""
+    rig.wait_for_output('scheduler slice', timeout=30)
+    try:
+        sched = Path(f'/proc/{loop_pid}/sched').read_text()
+    except OSError:
+        return
+    shown = [line for line in sched.splitlines() if line.startswith('se.slice')]
+    if 'asks for a 100 us scheduler slice' in rig.output():
+        assert shown and int(shown[0].split(':')[1]) == 100_000, shown
+    else:
+        assert 'slice_s 100 us refused by the OS' in rig.output(), rig.tail()
+
+
 def start_closed_loop(ros_process, tmp_path, env, watchdog):
     """iso_rig at 1 kHz against the emulator (its own watchdog of `watchdog` samples) for
     5 s, the loop closed after 2.5 s: (rig, emulator, the loop process's pid, log file)."""
@@ -306,6 +322,7 @@ def start_closed_loop(ros_process, tmp_path, env, watchdog):
                           bridge={'bias_window_samples': 100}, env=env)
     rig.wait_for_output('the loop runs in process', timeout=30)
     loop_pid = int(LOOP_PID.search(rig.output()).group(1))
+    assert_loop_asked_for_its_slice(rig, loop_pid)
     log = tmp_path / 'emulator.npz'
     emulator = start_emulator(ros_process, port, '--mode', 'realtime', '--rate-hz', '1000',
                               '--samples', '5000', '--excitation', 'sine', '--frequency-hz',

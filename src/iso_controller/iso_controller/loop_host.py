@@ -31,7 +31,7 @@ LOOP_PARAMETERS = {
     'loop.switch_interval_s': ParameterSpec(1e-4, 'GIL switch interval, s: the longest another '
                                             'Python thread holds the loop off (0: the default '
                                             '5 ms)', (0.0, 1.0), read_only=True),
-    'loop.slice_s': ParameterSpec(0.0, "the loop thread's scheduler time slice, s, 0 or "
+    'loop.slice_s': ParameterSpec(1e-4, "the loop thread's scheduler time slice, s, 0 or "
                                   '1e-4..0.1 (Linux 6.12 on, no privilege needed; 0: the '
                                   "kernel's, ~3 ms): a short slice lets the loop take the CPU "
                                   'from a busy process the moment a frame wakes it',
