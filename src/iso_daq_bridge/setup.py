@@ -9,9 +9,11 @@ data_files = [
     ('share/' + package_name, ['package.xml']),
 ]
 # The calibration and parameter files of the repository's config/ (setup.py runs in the
-# package directory, two levels below it).
+# package directory, two levels below it), the launch files' defaults among them.
 config_files = sorted(glob('../../config/calibration*.yaml')
-                      + glob('../../config/daq_bridge*.yaml'))
+                      + glob('../../config/daq_bridge*.yaml')
+                      + glob('../../config/rig_in_process.yaml')
+                      + glob('../../config/rig_topics.yaml'))
 if config_files:
     data_files.append(('share/' + package_name + '/config', config_files))
 # Launch files, once there are any (setup.py runs in the package directory).

@@ -12,7 +12,10 @@ data_files = [
 launch_files = sorted(glob('launch/*.launch.py'))
 if launch_files:
     data_files.append(('share/' + package_name + '/launch', launch_files))
-data_files.append(('share/' + package_name + '/config', sorted(glob('config/*.yaml'))))
+# Its own parameter files, and the repository's config/sim_in_process.yaml (the default of
+# sim_in_process.launch.py; setup.py runs two levels below config/).
+data_files.append(('share/' + package_name + '/config',
+                   sorted(glob('config/*.yaml') + glob('../../config/sim_in_process.yaml'))))
 
 setup(
     name=package_name,
