@@ -8,6 +8,8 @@ a disagreement refuses the start in one line.
 """
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -118,3 +120,56 @@ def test_iso_rig_refuses_to_start_for_another_rig_in_one_line(ros_process, tmp_p
     out = rig.output()
     assert 'cannot start' in out and "'bench_rig'" in out and 'rig_file' in out
     assert 'Traceback' not in out
+
+
+def _announcements(context, start, timeout_s=30.0):
+    """The rig_info messages (latched) a probe gets from the process start() starts."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    from iso_controller.rig_info import RIG_INFO_QOS
+
+    node = rclpy.create_node('rig_info_probe', context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    got = []
+    node.create_subscription(RigInfo, topics.RIG_INFO_TOPIC, got.append, RIG_INFO_QOS)
+    try:
+        proc = start()
+        deadline = time.monotonic() + timeout_s
+        while not got and proc.poll() is None and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.1)
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+    return got, proc
+
+
+def test_the_in_process_rigs_announce_what_they_sample(ros_process, rclpy_context, tmp_path):
+    """rig_info on every path: iso_rig says its rig's name and rate (from its bridge node),
+    iso_sim_rig its rate, as the two-process rig and simulator do."""
+    rig_file = tmp_path / 'rig.yaml'
+    rig_file.write_text(yaml.safe_dump({
+        'iso_controller': {'ros__parameters': {'sample_rate_hz': 2000.0}},
+        'iso_daq_bridge': {'ros__parameters': {'sample_rate_hz': 2000.0, 'udp_port': 0,
+                                               'rig_name': 'default_6ups'}}}))
+    got, rig = _announcements(rclpy_context, lambda: ros_process(
+        [installed_executable('iso_daq_bridge', 'iso_rig'), '--ros-args', '--params-file',
+         str(rig_file)]))
+    assert got, rig.tail()
+    assert (got[0].source, got[0].rig_name, got[0].sample_rate_hz) == \
+        ('iso_daq_bridge', 'default_6ups', 2000.0)
+    rig.stop()
+    sim_file = tmp_path / 'sim.yaml'
+    sim_file.write_text(yaml.safe_dump({
+        'iso_plant_sim': {'ros__parameters': {'sample_rate_hz': 2000.0,
+                                              'clock_mode': 'realtime', 'duration_s': 5.0}},
+        'iso_controller': {'ros__parameters': {'sample_rate_hz': 2000.0,
+                                               'loop_delay_samples': 1,
+                                               'force_limit_n': 50.0}}}))
+    got, sim = _announcements(rclpy_context, lambda: ros_process(
+        [installed_executable('iso_plant_sim', 'iso_sim_rig'), '--ros-args', '--params-file',
+         str(sim_file)]))
+    assert got, sim.tail()
+    assert (got[0].source, got[0].rig_name, got[0].sample_rate_hz) == \
+        ('iso_plant_sim', '', 2000.0)

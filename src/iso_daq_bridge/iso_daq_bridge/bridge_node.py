@@ -257,6 +257,9 @@ class BridgeNode(Node):
                 f"iso_daq_bridge ready ({where}): {self.backend.describe()}, calibration "
                 f"{self.calibration.name}, bias window {self.engine.bias.window} samples, "
                 f"watchdog {config.watchdog_samples} samples")
+            # what this rig is and samples at, on the graph as on the topic path (the
+            # controller in this process is checked against it directly)
+            self.rig_announcement = announce_rig(self, p['rig_name'], config.sample_rate_hz)
             return
 
         qos = QoSProfile(depth=topics.SAMPLE_QUEUE_DEPTH, history=HistoryPolicy.KEEP_LAST,

@@ -242,6 +242,8 @@ class PlantSimNode(Node):
     def _init_in_process(self) -> None:
         """What the in-process simulator keeps: parameters, the payload service, diagnostics."""
         self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS_TOPIC, 10)
+        # the rate, as on the topic path (only the rate: see __init__)
+        self._rig_announcement = announce_rig(self, '', self.sample_rate_hz)
         self.create_service(SetPayload, '~/set_true_payload', self._on_set_true_payload)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
