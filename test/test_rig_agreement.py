@@ -11,6 +11,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+import pytest
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -145,31 +146,33 @@ def _announcements(context, start, timeout_s=30.0):
     return got, proc
 
 
-def test_the_in_process_rigs_announce_what_they_sample(ros_process, rclpy_context, tmp_path):
+#: (package, executable, params file sections, the announcement expected) of the two
+#: in-process rigs.
+IN_PROCESS_RIGS = [
+    ('iso_daq_bridge', 'iso_rig',
+     {'iso_controller': {'sample_rate_hz': 2000.0},
+      'iso_daq_bridge': {'sample_rate_hz': 2000.0, 'udp_port': 0, 'rig_name': 'default_6ups'}},
+     ('iso_daq_bridge', 'default_6ups', 2000.0)),
+    ('iso_plant_sim', 'iso_sim_rig',
+     {'iso_plant_sim': {'sample_rate_hz': 2000.0, 'clock_mode': 'realtime', 'duration_s': 5.0},
+      'iso_controller': {'sample_rate_hz': 2000.0, 'loop_delay_samples': 1,
+                         'force_limit_n': 50.0}},
+     ('iso_plant_sim', '', 2000.0)),
+]
+
+
+@pytest.mark.parametrize('package, executable, sections, expected', IN_PROCESS_RIGS,
+                         ids=[r[1] for r in IN_PROCESS_RIGS])
+def test_the_in_process_rigs_announce_what_they_sample(ros_process, rclpy_context, tmp_path,
+                                                       package, executable, sections,
+                                                       expected):
     """rig_info on every path: iso_rig says its rig's name and rate (from its bridge node),
     iso_sim_rig its rate, as the two-process rig and simulator do."""
-    rig_file = tmp_path / 'rig.yaml'
-    rig_file.write_text(yaml.safe_dump({
-        'iso_controller': {'ros__parameters': {'sample_rate_hz': 2000.0}},
-        'iso_daq_bridge': {'ros__parameters': {'sample_rate_hz': 2000.0, 'udp_port': 0,
-                                               'rig_name': 'default_6ups'}}}))
-    got, rig = _announcements(rclpy_context, lambda: ros_process(
-        [installed_executable('iso_daq_bridge', 'iso_rig'), '--ros-args', '--params-file',
-         str(rig_file)]))
-    assert got, rig.tail()
-    assert (got[0].source, got[0].rig_name, got[0].sample_rate_hz) == \
-        ('iso_daq_bridge', 'default_6ups', 2000.0)
-    rig.stop()
-    sim_file = tmp_path / 'sim.yaml'
-    sim_file.write_text(yaml.safe_dump({
-        'iso_plant_sim': {'ros__parameters': {'sample_rate_hz': 2000.0,
-                                              'clock_mode': 'realtime', 'duration_s': 5.0}},
-        'iso_controller': {'ros__parameters': {'sample_rate_hz': 2000.0,
-                                               'loop_delay_samples': 1,
-                                               'force_limit_n': 50.0}}}))
-    got, sim = _announcements(rclpy_context, lambda: ros_process(
-        [installed_executable('iso_plant_sim', 'iso_sim_rig'), '--ros-args', '--params-file',
-         str(sim_file)]))
-    assert got, sim.tail()
-    assert (got[0].source, got[0].rig_name, got[0].sample_rate_hz) == \
-        ('iso_plant_sim', '', 2000.0)
+    params = tmp_path / 'params.yaml'
+    params.write_text(yaml.safe_dump({node: {'ros__parameters': values}
+                                      for node, values in sections.items()}))
+    got, proc = _announcements(rclpy_context, lambda: ros_process(
+        [installed_executable(package, executable), '--ros-args', '--params-file',
+         str(params)]))
+    assert got, proc.tail()
+    assert (got[0].source, got[0].rig_name, got[0].sample_rate_hz) == expected
