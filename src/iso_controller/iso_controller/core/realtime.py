@@ -20,7 +20,7 @@ runs without it.
                       (~3 ms). Nice and SCHED_IDLE do not buy that: measured, a minimal loop
                       beside a process that computes for 1.5 ms every 10 ms answered 85 % of
                       its samples in time with that process at nice 19, 98 % with a 100 us
-                      slice for the loop (docs/performance.md)
+                      slice for the loop and its target (docs/performance.md)
 """
 
 from __future__ import annotations
@@ -28,6 +28,7 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import dataclasses
+import errno
 import gc
 import os
 import platform
@@ -116,7 +117,7 @@ def request_slice(slice_s: float) -> int:
     a kernel before 6.12, or a slice out of SLICE_RANGE_S)."""
     number = _SYS_SCHED_SETATTR.get(platform.machine())
     if number is None or not sys.platform.startswith('linux'):
-        return 38                                            # ENOSYS
+        return errno.ENOSYS
     attr = ctypes.create_string_buffer(_SCHED_ATTR.pack(
         _SCHED_ATTR.size, os.SCHED_OTHER, 0, os.getpriority(os.PRIO_PROCESS, 0), 0,
         round(slice_s * 1e9), 0, 0))
