@@ -12,7 +12,7 @@ import numpy as np
 import yaml
 
 from batch_probe import BatchProbe
-from conftest import installed_executable
+from conftest import REPO_ROOT, installed_executable
 
 from iso_controller.core.excitation import AxisExcitation, BaseExcitation
 from iso_controller.core.mechanism import mechanism_model
@@ -88,3 +88,25 @@ def test_free_running_sim_rig_accounts_for_every_sample(ros_process, rclpy_conte
     assert result['records_lost'] == 0
     np.testing.assert_array_equal(np.diff(got['index']), 1)
     assert np.all(np.isfinite(got['command'])) and np.abs(got['command']).max() <= 50.0
+
+
+def test_the_shipped_sim_rig_publishes_one_batch_per_drain(ros_process, rclpy_context):
+    """config/sim_in_process.yaml as shipped, for 3 s: one batch message per drain
+    (publish_period_s, 10 ms), as docs/loop.md says. A drain that went on while the loop
+    kept writing sent 270 batches a second of 19 samples (median) here."""
+    probe = BatchProbe(rclpy_context)
+    try:
+        sim = ros_process([installed_executable('iso_plant_sim', 'iso_sim_rig'), '--ros-args',
+                           '--params-file', str(REPO_ROOT / 'config' / 'sim_in_process.yaml'),
+                           '-p', 'duration_s:=3.0', '-p', 'wait_for_subscribers:=1'])
+        probe.spin_until(lambda: sim.poll() is not None, 60.0, 'the simulation to end')
+        assert sim.poll() == 0, sim.tail()
+        probe.spin(0.5)
+        arrivals = np.asarray(probe.command_arrivals)
+        counts = [m.count for m in probe.commands]
+    finally:
+        probe.close()
+    drains = (arrivals[-1] - arrivals[0]) / 0.01
+    print(f'{arrivals.size} batches over {arrivals[-1] - arrivals[0]:.2f} s '
+          f'({drains:.0f} drain periods), median {np.median(counts):g} samples each')
+    assert arrivals.size <= 1.5 * drains + 3, (arrivals.size, drains)

@@ -20,13 +20,18 @@ class BatchProbe:
         qos = QoSProfile(depth=500, history=HistoryPolicy.KEEP_LAST,
                          reliability=ReliabilityPolicy.RELIABLE)
         self.frames, self.commands = [], []
+        self.command_arrivals = []          # time.monotonic() at each command batch, s
         self.node.create_subscription(SensorFrameBatch, topics.SENSOR_FRAME_BATCH_TOPIC,
                                       self.frames.append, qos)
         self.node.create_subscription(ActuatorCommandBatch,
                                       topics.ACTUATOR_COMMAND_BATCH_TOPIC,
-                                      self.commands.append, qos)
+                                      self._on_commands, qos)
         self.executor = rclpy.executors.SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
+
+    def _on_commands(self, msg):
+        self.commands.append(msg)
+        self.command_arrivals.append(time.monotonic())
 
     def spin(self, seconds):
         end = time.monotonic() + seconds

@@ -151,11 +151,17 @@ class LoopPublisher:
         self.min_batch = max(1, -(-int(lead_samples) // (batch_qos().depth // 2)))
 
     def drain(self) -> int:
-        """Publish everything recorded since the last call, in batches of at least
-        min_batch samples (the rest waits for the next call); returns the samples published."""
+        """Publish what was recorded up to this call, in batches of at least min_batch
+        samples (the rest waits for the next call); returns the samples published.
+
+        One pass up to the rows written when it starts: a drain that went on while a
+        lockstep loop kept writing chased it with batches of a few samples each (about 300
+        batch messages a second, not the one per call that docs/loop.md promises)."""
         total = 0
-        while self.records.written - self.records.read >= self.min_batch:
-            batch = self.records.drain(self.max_batch)
+        records = self.records
+        end = records.written
+        while end - records.read >= self.min_batch:
+            batch = records.drain(min(self.max_batch, end - records.read))
             if batch is None:
                 return total
             # A batch message's rows are consecutive samples (row k answers
