@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Point
 
 from conftest import installed_executable
 from loop_probe import LoopProbe
@@ -17,7 +18,7 @@ from iso_controller.core.identified_model import (FORMAT, load_identification,
                                                   save_identification)
 from iso_controller.core.mechanism import mechanism_model
 from iso_controller.core.rig import default_rig
-from iso_interfaces.srv import LoadIdentification
+from iso_interfaces.srv import LoadIdentification, SetPayload
 
 
 def identification_file(path, model, scale=0.97):
@@ -100,6 +101,26 @@ def test_load_identification_swaps_the_modes_live_and_refuses_bad_files(
     assert not result.successful and 'cannot read' in result.reason
     assert probe.get_parameters('iso_controller', 'identification_file') == [str(good)]
 
+    # set_payload builds on the rig file: the parameter says the file is no longer in use,
+    # and naming the file again loads it again
+    rig = model.rig
+    payload = probe.node.create_client(SetPayload, '/iso_controller/set_payload')
+    reply = probe.call(payload, SetPayload.Request(
+        mass=float(rig.mass), inertia=[float(v) for v in np.ravel(rig.inertia)],
+        center_of_mass=Point(x=float(rig.center_of_mass[0]), y=float(rig.center_of_mass[1]),
+                             z=float(rig.center_of_mass[2]))))
+    assert reply.success, reply.message
+    np.testing.assert_allclose(reply.natural_frequencies_hz, model.natural_frequencies_hz,
+                               rtol=1e-9)
+    assert probe.get_parameters('iso_controller', 'identification_file') == ['']
+    diagnostics.clear()
+    probe.spin_until(lambda: model_source(diagnostics) is not None, 10.0, 'diagnostics')
+    assert model_source(diagnostics) == 'set_payload on the rig file'
+    reply = probe.call(client, LoadIdentification.Request(path=str(good)))
+    assert reply.success and str(good) in reply.model_source, reply.message
+    np.testing.assert_allclose(reply.natural_frequencies_hz,
+                               0.97 * model.natural_frequencies_hz, rtol=1e-9)
+
     # an empty path: the rig file's modes again
     reply = probe.call(client, LoadIdentification.Request(path=''))
     assert reply.success and reply.model_source.startswith('rig file'), reply.message
@@ -131,13 +152,12 @@ def test_identify_payload_closes_the_payload_case_by_data(ros_process, rclpy_con
     """test_nodes_closed_loop's payload case (+50 % mass, centre of mass 10 mm off in x and
     z, the controller not told), closed by ~/identify_payload instead of set_payload; a run
     that cannot see every mode is refused and keeps the old payload."""
-    from geometry_msgs.msg import Point
     from loop_support import (SWEEP_PERIOD_S, excitation_parameters, identify_window,
                               write_params)
 
     from iso_controller.core.identify import isotropy_spread, modal_sweep
     from iso_controller.core.settings import ControllerSettings
-    from iso_interfaces.srv import IdentifyPayload, SetPayload
+    from iso_interfaces.srv import IdentifyPayload
 
     rig = default_rig()
     model = mechanism_model(rig)

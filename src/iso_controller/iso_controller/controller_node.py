@@ -198,6 +198,7 @@ class ControllerNode(Node):
         law = self._build_law(self._model, self._settings)   # SettingsError: refuse to start
         self._controller = controller_for(law, self._settings)
         self._pending = None        # (settings, rig, model, law, source) validated, not applied
+        self._forgetting_file = False   # identification_file cleared: the law is in place
 
         self._period_ns = period_ns = 1e9 / self._settings.sample_rate_hz
         self._joiner = SampleJoiner(topics.LEG_COUNT, period_ns)
@@ -502,6 +503,8 @@ class ControllerNode(Node):
     def _validate_parameters(self, parameters) -> SetParametersResult:
         """Accept a change only if the law it gives can be built; keep the old one otherwise."""
         changes = {p.name: p.value for p in parameters}
+        if self._forgetting_file:               # _forget_identification_file: no new law
+            return SetParametersResult(successful=True)
         setting_changes = {k: v for k, v in changes.items() if k in SETTING_PARAMETERS}
         model_changes = {'rig_file', 'identification_file'} & set(changes)
         if not setting_changes and not model_changes:
@@ -575,8 +578,22 @@ class ControllerNode(Node):
         if self._runtime is None:
             self._check_rig()
         self._model_source = source
+        if not source.startswith('identification file'):
+            self._forget_identification_file()
         # A law that passed the stability gate (build_law) ends a latched fault on purpose.
         self._clear_fault('a law change that passed the stability gate')
+
+    def _forget_identification_file(self) -> None:
+        """identification_file to '' once the law no longer uses it (set_payload,
+        reload_rig, identify_payload build on the rig file), so that the parameter says what
+        is in use and setting the file again is a change that loads it."""
+        if not self.get_parameter('identification_file').value:
+            return
+        self._forgetting_file = True
+        try:
+            self.set_parameters([Parameter('identification_file', Parameter.Type.STRING, '')])
+        finally:
+            self._forgetting_file = False
 
     def _hand_to_loop(self, settings, law, restart: bool) -> None:
         runtime = self._runtime
