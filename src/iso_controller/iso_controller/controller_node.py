@@ -7,7 +7,9 @@ per-sample callback, status and diagnostics.
 
 Subscribes  legs/leg_<i>/force (WrenchStamped) x6, or sensor_frame (input: frame)
 Publishes   actuator_command (ActuatorCommand, stamped with the sample it answers),
-            controller/status (ControllerStatus), /diagnostics (DiagnosticArray)
+            controller/status (ControllerStatus), /diagnostics (DiagnosticArray),
+            controller/design (ControllerDesign, latched: the law and its model, on every
+            law change)
 Services    ~/set_payload (iso_interfaces/SetPayload), ~/reload_rig (std_srvs/Trigger),
             ~/load_identification (iso_interfaces/LoadIdentification),
             ~/identify_payload (iso_interfaces/IdentifyPayload; identification_run.py)
@@ -24,7 +26,8 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, WrenchStamped
-from iso_interfaces.msg import ActuatorCommand, ControllerStatus, RigInfo, SensorFrame
+from iso_interfaces.msg import (ActuatorCommand, ControllerDesign, ControllerStatus, RigInfo,
+                                SensorFrame)
 from iso_interfaces.srv import IdentifyPayload, LoadIdentification, SetPayload
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
@@ -41,6 +44,7 @@ from .core.modal_identification import (IdentificationError, identification_exci
                                         required_duration_s)
 from .identification_run import IdentificationRun
 from .core.discrete_design import default_filters
+from .core.identify import modal_projection
 from .core.mechanism import mechanism_model
 from .core.rig import RigError, default_rig_path, load_rig, validate_payload
 from .core.settings import (DESIGNS, MODES, ControllerSettings, SettingsError, UnstableLoop,
@@ -51,7 +55,7 @@ from .core.supervisor import HOLD, RESUME, RUN, Supervisor, SupervisorConfig
 from .loop_publisher import LoopPublisher
 from .node_main import help_text, node_main, spin_until_stopped
 from .parameters import ParameterSpec, declare_parameters
-from .rig_info import RIG_INFO_QOS, rig_disagreement
+from .rig_info import LATCHED_QOS, RIG_INFO_QOS, rig_disagreement
 from .timing import RecentTimes
 
 _SETTINGS = ControllerSettings()          # the law's defaults: written once, in the core
@@ -249,6 +253,10 @@ class ControllerNode(Node):
         self._status_pub = self.create_publisher(ControllerStatus,
                                                  topics.CONTROLLER_STATUS_TOPIC, 10)
         self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS_TOPIC, 10)
+        self._design_pub = self.create_publisher(ControllerDesign,
+                                                 topics.CONTROLLER_DESIGN_TOPIC, LATCHED_QOS)
+        self._design_revision = -1
+        self._publish_design()
         self.create_service(SetPayload, '~/set_payload', self._on_set_payload)
         self.create_service(Trigger, '~/reload_rig', self._on_reload_rig)
         self.create_service(Trigger, '~/reset_fault', self._on_reset_fault)
@@ -580,6 +588,7 @@ class ControllerNode(Node):
         self._model_source = source
         if not source.startswith('identification file'):
             self._forget_identification_file()
+        self._publish_design()
         # A law that passed the stability gate (build_law) ends a latched fault on purpose.
         self._clear_fault('a law change that passed the stability gate')
 
@@ -705,6 +714,7 @@ class ControllerNode(Node):
             self._hand_to_loop(self._settings, law, restart=False)
         else:
             self._controller.swap_law(law)
+        self._publish_design(mode='off')
 
     def _on_identify_payload(self, request, response):
         run = self._identification
@@ -841,6 +851,33 @@ class ControllerNode(Node):
         status.sample_rate_hz = float(s.sample_rate_hz)
         self._fill_model_fields(status)
         return status
+
+    def _publish_design(self, mode: str | None = None) -> None:
+        """controller/design: the law now in use (mode: what runs, where it is not the
+        settings' mode: 'off' while identify_payload has the law faded out)."""
+        self._design_revision += 1
+        s, model = self._settings, self._model
+        msg = ControllerDesign()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.frame_id = topics.RIG_FRAME
+        msg.revision = self._design_revision
+        msg.mode = mode or s.mode
+        msg.design = s.design
+        msg.model_source = self._model_source
+        msg.eta = float(s.eta)
+        msg.corner_frequency_hz = float(s.corner_frequency_hz)
+        msg.damping_ratio = float(s.damping_ratio)
+        msg.sample_rate_hz = float(s.sample_rate_hz)
+        msg.force_limit_n = float(s.force_limit_n)
+        filters = s.filters()
+        msg.highpass_hz, msg.highpass_order = float(filters.highpass_hz), filters.highpass_order
+        msg.lowpass_hz, msg.lowpass_order = float(filters.lowpass_hz), filters.lowpass_order
+        msg.natural_frequencies_hz = np.asarray(model.natural_frequencies_hz, float)
+        msg.c_over_k = float(model.c_over_k)
+        projection = modal_projection(model)
+        msg.base_to_modal = np.ascontiguousarray(projection.base, float).ravel()
+        msg.payload_to_modal = np.ascontiguousarray(projection.payload, float).ravel()
+        self._design_pub.publish(msg)
 
     def _fill_model_fields(self, msg) -> None:
         gains = build_gains(self._model, self._settings)

@@ -14,11 +14,14 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from . import topics
 
-__all__ = ['RIG_INFO_QOS', 'announce_rig', 'rig_disagreement']
+__all__ = ['LATCHED_QOS', 'RIG_INFO_QOS', 'announce_rig', 'rig_disagreement']
 
-#: Latched: a controller that starts after the rig still gets the announcement.
-RIG_INFO_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: Latched: a node that starts later still gets the last message (the rig's announcement,
+#: the controller's design).
+LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: A controller that starts after the rig still gets the announcement.
+RIG_INFO_QOS = LATCHED_QOS
 
 
 def announce_rig(node, rig_name: str, sample_rate_hz: float):

@@ -41,6 +41,13 @@ ACTUATOR_COMMAND_TOPIC = 'actuator_command'
 SENSOR_FRAME_BATCH_TOPIC = 'sensor_frame_batch'
 ACTUATOR_COMMAND_BATCH_TOPIC = 'actuator_command_batch'
 CONTROLLER_STATUS_TOPIC = 'controller/status'
+#: The law in use and its model (iso_interfaces/ControllerDesign), latched, republished on
+#: every law change: what tools off the control path compare the loop with.
+CONTROLLER_DESIGN_TOPIC = 'controller/design'
+#: iso_monitor's per-mode estimates and loop health (MonitorReport) and per-mode
+#: transmissibility on a fixed grid (ModalTransmissibility), once a second.
+MONITOR_MODES_TOPIC = 'monitor/modes'
+MONITOR_TRANSMISSIBILITY_TOPIC = 'monitor/transmissibility'
 DIAGNOSTICS_TOPIC = '/diagnostics'
 CLOCK_TOPIC = '/clock'
 #: What the rig samples (iso_interfaces/RigInfo), announced once by the simulator and the
@@ -70,6 +77,14 @@ MESSAGE_TYPES = {
 
 #: The topics a rig session consists of (what the recorder takes by default).
 SESSION_TOPICS = tuple(MESSAGE_TYPES)
+
+#: What the controller tells tools and what the monitor publishes: not part of a session
+#: recording by default (record them with iso_record --topics).
+TOOL_MESSAGE_TYPES = {
+    CONTROLLER_DESIGN_TOPIC: 'iso_interfaces/msg/ControllerDesign',
+    MONITOR_MODES_TOPIC: 'iso_interfaces/msg/MonitorReport',
+    MONITOR_TRANSMISSIBILITY_TOPIC: 'iso_interfaces/msg/ModalTransmissibility',
+}
 
 
 def sample_stamp_ns(sample_index: int, sample_rate_hz: float, start_ns: int = 0) -> int:
