@@ -21,7 +21,7 @@ NODES = {'iso_rig': {'iso_daq_bridge', 'iso_controller'},
          'iso_sim_rig': {'iso_plant_sim', 'iso_controller'},
          'iso_sim_bringup': {'iso_plant_sim', 'iso_controller'},
          'iso_daq_bridge': {'iso_daq_bridge'}, 'iso_controller_node': {'iso_controller'},
-         'iso_plant_sim': {'iso_plant_sim'}}
+         'iso_plant_sim': {'iso_plant_sim'}, 'iso_monitor': {'iso_monitor'}}
 
 
 def _string(node):
@@ -90,7 +90,7 @@ def flat_names(params: dict, prefix: str = '') -> set:
 def test_every_launch_file_is_found_and_read():
     names = {p.name for p in LAUNCH_FILES}
     assert {'sim_bringup.launch.py', 'sim_in_process.launch.py', 'rig_in_process.launch.py',
-            'rig_topics.launch.py'} <= names, names
+            'rig_topics.launch.py', 'monitor.launch.py'} <= names, names
     for path in LAUNCH_FILES:
         found = read_launch_file(path)
         assert found['executables'] and all(all(e) for e in found['executables']), path

@@ -1,0 +1,1 @@
+"""iso_monitor: live per-mode isolation figures of a running loop, off the control path."""
