@@ -29,13 +29,15 @@ RATE = 2000.0     # lockstep: some 7 s of samples per second of wall time
 MONITOR = 'iso_monitor: isotropy'
 
 
-def session_params(path, duration_s: float, wait_for_subscribers: int):
-    """iso_sim_rig at RATE, lockstep, the discrete design (the one made for this rate), and a
-    random base motion on all six axes, along the direction that moves every mode alike."""
+def session_params(path, duration_s: float, wait_for_subscribers: int, rate=RATE,
+                   controller=None):
+    """iso_sim_rig (or iso_plant_sim) at `rate`, lockstep, the discrete design (the one made
+    for this rate), and a random base motion on all six axes, along the direction that moves
+    every mode alike."""
     model = mechanism_model(default_rig())
     direction = modal_excitation(model) @ np.ones(6)
     direction = 0.05 * direction / np.abs(direction).max()
-    sim = {'clock_mode': 'lockstep', 'sample_rate_hz': RATE, 'duration_s': duration_s,
+    sim = {'clock_mode': 'lockstep', 'sample_rate_hz': rate, 'duration_s': duration_s,
            'wait_for_subscribers': wait_for_subscribers}
     for i, axis in enumerate(AXES):
         sim.update({f'excitation.{axis}.kind': 'random',
@@ -43,8 +45,8 @@ def session_params(path, duration_s: float, wait_for_subscribers: int):
                     f'excitation.{axis}.end_hz': 200.0, f'excitation.{axis}.seed': i + 1})
     path.write_text(yaml.safe_dump({
         'iso_plant_sim': {'ros__parameters': sim},
-        'iso_controller': {'ros__parameters': {'sample_rate_hz': RATE,
-                                               'design': 'discrete'}}}))
+        'iso_controller': {'ros__parameters': {'sample_rate_hz': rate, 'design': 'discrete',
+                                               **(controller or {})}}}))
     return path
 
 
@@ -178,3 +180,27 @@ def test_the_monitor_follows_a_corner_change_and_warns_on_an_untold_payload(
         assert drifted.design_revision == after.design_revision    # no law change told it
     finally:
         probe.close()
+
+
+def test_the_monitor_reads_the_topic_path_too(ros_process, rclpy_context, tmp_path):
+    """iso_plant_sim and iso_controller_node over sensor_frame and actuator_command (no
+    batches there): the monitor takes every sample from the per-sample topics."""
+    params = session_params(tmp_path / 'sim.yaml', 11.0, wait_for_subscribers=2,
+                            controller={'input': 'frame'})
+    monitor(ros_process, window_s=10.0, settle_s=1.0)
+    probe = MonitorProbe(rclpy_context)
+    try:
+        ros_process([installed_executable('iso_controller', 'iso_controller_node'),
+                     '--ros-args', '--params-file', str(params)])
+        sim = ros_process([installed_executable('iso_plant_sim', 'iso_plant_sim'),
+                           '--ros-args', '--params-file', str(params),
+                           '-p', 'publish_legs:=false', '-p', 'publish_imu:=false'])
+        probe.spin_until(lambda: sim.poll() is not None, 180.0, 'the session to end')
+        assert sim.poll() == 0, sim.tail()
+        _, report = probe.report(lambda m: m.window_s == 10.0, 20.0, 'a whole window')
+    finally:
+        probe.close()
+    print('corner', np.round(report.corner_frequency_hz, 3), 'eta', np.round(report.eta, 3))
+    assert report.valid, report.note
+    np.testing.assert_allclose(report.corner_frequency_hz, 5.0, rtol=0.05)
+    assert not any(report.drifted), report.note

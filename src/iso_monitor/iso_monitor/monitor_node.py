@@ -235,10 +235,14 @@ class MonitorNode(Node):
         report.drifted = out.tolist()
         fitted = np.all(np.isfinite(np.stack([estimate.values(n) for n in FIGURES])), axis=0)
         report.valid = bool(fitted.all())
+        min_coherence = self._value('min_coherence')
         for i in np.flatnonzero(~fitted):
-            problems.append(f'mode {i + 1}: no estimate (coherence '
-                            f'{estimate.modes[i].mean_coherence:.2f} over the band): not '
-                            'excited, or a sensor failing')
+            coherence = estimate.modes[i].mean_coherence
+            problems.append(
+                f'mode {i + 1}: no estimate: coherence {coherence:.2f} over the band, not '
+                'excited or a sensor failing' if not coherence >= min_coherence else
+                f'mode {i + 1}: no estimate: its transmissibility does not have the shape '
+                'of eq. 27 over the band (a law far from its design?)')
         for i in np.flatnonzero(out):
             worst = max(FIGURES, key=lambda n: abs(np.nan_to_num(deviation[n][i])))
             problems.append(f'mode {i + 1}: {worst} {getattr(estimate.modes[i], worst):.3g} '
