@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import yaml
 
 from iso_controller.core.excitation import BaseExcitation
@@ -43,3 +44,21 @@ def identify_window(model, settings, base_accel, payload_accel, band=ISOLATION_B
                                            SAMPLE_RATE_HZ, period)
     found = identify_modes(model, f, t, settings, band_hz=band)
     return found.corner_hz, found.damping_ratio, found.eta
+
+
+def moved_joints(rig, millimetres: float, seed: int):
+    """The rig with every joint moved by up to `millimetres` in each axis (a rig as built,
+    not as its file says)."""
+    from iso_controller.core.rig import Rig
+    rng = np.random.default_rng(seed)
+    offset = lambda: rng.uniform(-1, 1, (6, 3)) * millimetres * 1e-3   # noqa: E731
+    return Rig(base_joints=rig.base_joints + offset(), payload_joints=rig.payload_joints
+               + offset(), stiffness=rig.stiffness, damping=rig.damping, mass=rig.mass,
+               center_of_mass=rig.center_of_mass, inertia=rig.inertia, name='as built')
+
+
+def as_built(rig, millimetres: float, stiffness_scale: float, seed: int):
+    """moved_joints, and legs `stiffness_scale` times as stiff as the file says."""
+    import dataclasses
+    return dataclasses.replace(moved_joints(rig, millimetres, seed),
+                               stiffness=rig.stiffness * stiffness_scale)

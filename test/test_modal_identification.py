@@ -20,6 +20,8 @@ import math
 import numpy as np
 import pytest
 
+from loop_support import as_built, moved_joints
+
 from iso_controller.core.excitation import BaseExcitation
 from iso_controller.core.identified_model import (IdentificationFileError,
                                                   identification_document,
@@ -34,9 +36,10 @@ from iso_controller.core.modal_identification import (IdentificationError, Refus
                                                       identify_leg_modes,
                                                       mode_subspace_agreement)
 from iso_controller.core.payload_estimate import (PayloadEstimateError, estimate_payload,
+                                                  identify_modes_and_payload,
                                                   identify_payload)
 from iso_controller.core.plant import DiscretePlant
-from iso_controller.core.rig import Rig, default_rig
+from iso_controller.core.rig import default_rig
 from iso_controller.core.settings import ControllerSettings, build_controller
 from iso_controller.core.simulate import simulate
 from iso_controller.core.simulated_rig import ArrayExcitation, SensorErrors, SimulatedRig
@@ -154,14 +157,6 @@ def test_with_sensor_noise_the_errors_are_bounded_and_covered(model, noisy):
     assert np.all(noisy.coherence > 0.99)
 
 
-def _perturbed(rig: Rig, millimetres: float, seed: int) -> Rig:
-    rng = np.random.default_rng(seed)
-    offset = lambda: rng.uniform(-1, 1, (6, 3)) * millimetres * 1e-3   # noqa: E731
-    return Rig(base_joints=rig.base_joints + offset(), payload_joints=rig.payload_joints
-               + offset(), stiffness=rig.stiffness, damping=rig.damping, mass=rig.mass,
-               center_of_mass=rig.center_of_mass, inertia=rig.inertia, name='as built')
-
-
 def _closed_loop_spread(true_model, law_model, settings):
     """Per-mode (corner, damping, eta) of the true mechanism under a law built on
     law_model, from the steady periodic sweep response (as the node tests identify)."""
@@ -182,7 +177,7 @@ def _closed_loop_spread(true_model, law_model, settings):
 
 def test_identified_psi_restores_isotropy_on_a_rig_unlike_its_file(model, capsys):
     leg_scale = np.array([1.1, 0.9, 1.1, 0.9, 1.1, 0.9])         # 10 % off, per leg
-    true_model = mechanism_model(_perturbed(model.rig, 3.0, seed=5), leg_scale)
+    true_model = mechanism_model(moved_joints(model.rig, 3.0, seed=5), leg_scale)
     applied, sensed = record(true_model, noise_n=0.02)
     identified = identify_leg_modes(applied, sensed, RATE, model)   # the rig file's k
     law_model = identified_mechanism_model(model, identified.natural_frequencies_hz,
@@ -199,6 +194,37 @@ def test_identified_psi_restores_isotropy_on_a_rig_unlike_its_file(model, capsys
     assert max(cad[name][1] for name in cad) > 3 * max(measured[name][1] for name in cad)
     np.testing.assert_allclose(measured['corner_hz'][0], 5.0, rtol=0.02)
     np.testing.assert_allclose(measured['eta'][0], 0.5, rtol=0.02)
+
+
+def test_a_rig_unlike_its_file_keeps_its_modes_when_the_payload_is_refused(model, tmp_path):
+    """Joints 4 mm off the file and legs 20 % stiffer: the payload estimate, which needs the
+    file's joints and stiffness, is refused (no rigid body has that mass matrix), but the
+    modes come from the data alone and are right; the file holds them and says which part
+    passed, and the controller can build its law on it."""
+    true_model = mechanism_model(as_built(model.rig, 4.0, 1.2, seed=5))
+    applied, sensed = record(true_model, noise_n=0.02)
+    identified, payload, refusal = identify_modes_and_payload(applied, sensed, RATE, model)
+    assert payload is None and refusal.startswith('non-physical mass matrix'), refusal
+    np.testing.assert_allclose(identified.natural_frequencies_hz,
+                               true_model.natural_frequencies_hz, rtol=0.005)
+    agreement = mode_subspace_agreement(identified.psi, true_model.Psi,
+                                        true_model.natural_frequencies_hz)
+    assert np.all(agreement >= 0.99), agreement
+    # Psi is mass-normalised with the file's leg stiffness: sqrt(1.2) larger than the
+    # truth, the same for every mode, which the law's modal transform does not see
+    scale = np.linalg.norm(identified.psi, axis=0) / np.linalg.norm(true_model.Psi, axis=0)
+    np.testing.assert_allclose(scale, math.sqrt(1.2), rtol=0.005)
+    with pytest.raises(PayloadEstimateError, match='non-physical'):
+        identify_payload(applied, sensed, RATE, model)
+    path = save_identification(tmp_path / 'modes.json', identification_document(
+        identified, payload, model.rig.name, refusal))
+    loaded = load_identification(path, model)
+    assert loaded['passed'] == {'modes': True, 'payload': False}
+    assert loaded['payload_refusal'] == refusal and 'mass' not in loaded
+    law_model = identified_mechanism_model(model, loaded['natural_frequencies_hz'],
+                                           loaded['psi'])
+    np.testing.assert_allclose(law_model.natural_frequencies_hz,
+                               true_model.natural_frequencies_hz, rtol=0.005)
 
 
 def test_a_record_too_short_is_refused(model):

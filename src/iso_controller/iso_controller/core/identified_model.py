@@ -114,8 +114,12 @@ def _plain(value):
     return value
 
 
-def identification_document(identified, payload=None, rig_name: str = '') -> dict:
-    """The file's content: a LegModalModel and optionally a PayloadEstimate, as plain data."""
+def identification_document(identified, payload=None, rig_name: str = '',
+                            payload_refusal: str = '') -> dict:
+    """The file's content: a LegModalModel and optionally a PayloadEstimate, as plain data.
+
+    `passed` says which parts passed their checks: the modes always (a file is written only
+    for modes that passed), the payload when it is there; `payload_refusal` says why not."""
     doc = {
         'format': FORMAT,
         'rig': rig_name,
@@ -133,8 +137,11 @@ def identification_document(identified, payload=None, rig_name: str = '') -> dic
         'duration_s': identified.duration_s,
         'band_hz': list(identified.band_hz),
     }
+    doc['passed'] = {'modes': True, 'payload': payload is not None}
     if payload is not None:
         doc.update(payload.as_dict())
+    elif payload_refusal:
+        doc['payload_refusal'] = str(payload_refusal)
     return {key: _plain(value) for key, value in doc.items()}
 
 

@@ -26,7 +26,7 @@ from .mechanism import leg_unit_vectors
 from .rig import Rig, RigError, validate_payload
 
 __all__ = ['PayloadEstimate', 'PayloadEstimateError', 'estimate_payload', 'identify_payload',
-           'mass_matrix_at',
+           'identify_modes_and_payload', 'mass_matrix_at',
            'payload_from_mass_matrix', 'reference_leg_jacobian']
 
 #: The translational block of M_P must be m I: off-diagonal or unequal terms above this
@@ -152,17 +152,40 @@ def estimate_payload(psi, rig: Rig, psi_samples=None,
         inertia_std=np.std([s.inertia for s in samples], axis=0, ddof=1) / root)
 
 
-def identify_payload(applied_force, leg_force, sample_rate_hz: float, model,
-                     band_hz=(10.0, 300.0), limits=None):
-    """(LegModalModel, PayloadEstimate) from one injection record on the rig of `model`
-    (its geometry and leg stiffness; its payload is what is being replaced).
+def identify_modes_and_payload(applied_force, leg_force, sample_rate_hz: float, model,
+                               band_hz=(10.0, 300.0), limits=None):
+    """(LegModalModel, PayloadEstimate or None, refusal) from one injection record on the rig
+    of `model` (its geometry and leg stiffness; its payload is what is being replaced).
+
+    The two parts pass or fail on their own. The modes (Psi, frequencies, damping: all the
+    law needs) come from the data alone; the payload also needs the rig file's joints and
+    leg stiffness, so a rig unlike its file can give good modes and a refused payload. Then
+    the payload is None and `refusal` says why ('' when it passed).
 
     Raises:
-        IdentificationError, PayloadEstimateError: the data or the modes cannot give a
-            payload; the message says why.
+        IdentificationError: the data cannot give the modes; the message says why.
     """
     from .modal_identification import RefusalLimits, identify_leg_modes
 
     identified = identify_leg_modes(applied_force, leg_force, sample_rate_hz, model, band_hz,
                                     limits or RefusalLimits())
-    return identified, estimate_payload(identified.psi, model.rig, identified.psi_segments)
+    try:
+        payload = estimate_payload(identified.psi, model.rig, identified.psi_segments)
+    except PayloadEstimateError as error:
+        return identified, None, str(error)
+    return identified, payload, ''
+
+
+def identify_payload(applied_force, leg_force, sample_rate_hz: float, model,
+                     band_hz=(10.0, 300.0), limits=None):
+    """(LegModalModel, PayloadEstimate): identify_modes_and_payload with both parts needed.
+
+    Raises:
+        IdentificationError, PayloadEstimateError: the data or the modes cannot give a
+            payload; the message says why.
+    """
+    identified, payload, refusal = identify_modes_and_payload(
+        applied_force, leg_force, sample_rate_hz, model, band_hz, limits)
+    if payload is None:
+        raise PayloadEstimateError(refusal)
+    return identified, payload
