@@ -323,3 +323,90 @@ def test_iso_demo_identification_writes_the_file_and_the_plot(ros_env, tmp_path)
                           - heavier.center_of_mass) < 1e-3
     assert (out / 'identification_frf.png').stat().st_size > 10_000
     assert 'identification: ' in result.stdout
+
+
+def test_identify_payload_on_a_rig_unlike_its_file_applies_the_modes(
+        ros_process, rclpy_context, tmp_path):
+    """The simulator runs a rig as built (joints up to 4 mm off the file, legs 20 % stiffer),
+    the controller the file. The payload estimate needs the file's joints and stiffness and
+    is refused; the modes need only the data: the reply and the file say so, the law is
+    built on the identified modes, and it is isotropic on the real rig."""
+    import yaml
+
+    from batch_probe import BatchProbe
+    from loop_support import (SAMPLE_RATE_HZ, SWEEP_PERIOD_S, as_built, excitation_parameters,
+                              identify_window)
+
+    from iso_controller.core.identify import isotropy_spread, modal_sweep
+    from iso_controller.core.modal_identification import mode_subspace_agreement
+    from iso_controller.core.settings import ControllerSettings
+    from iso_interfaces.srv import IdentifyPayload
+
+    model = mechanism_model(default_rig())
+    built = as_built(model.rig, 4.0, 1.2, seed=5)
+    true_model = mechanism_model(built)
+    rig_file = tmp_path / 'as_built.yaml'
+    rig_file.write_text(yaml.safe_dump(built.to_dict()))
+    params = tmp_path / 'sim_rig.yaml'
+    params.write_text(yaml.safe_dump({
+        'iso_plant_sim': {'ros__parameters': {'clock_mode': 'lockstep',
+                                              'wait_for_subscribers': 1,
+                                              'rig_file': str(rig_file)}},
+        # no force limit: the sweep below needs more than 50 N on this rig, and a
+        # saturated loop is not the law's transmissibility
+        'iso_controller': {'ros__parameters': {}}}))
+    probe = BatchProbe(rclpy_context)
+    try:
+        sim = ros_process([installed_executable('iso_plant_sim', 'iso_sim_rig'), '--ros-args',
+                           '--params-file', str(params)])
+        probe.spin_until(lambda: probe.samples() > 1000, 60.0, 'the loop')
+        output = tmp_path / 'identified.json'
+        reply = probe.call(IdentifyPayload, '/iso_controller/identify_payload',
+                           IdentifyPayload.Request(duration_s=12.0, output_file=str(output)))
+        assert reply.success, reply.message
+        outcome = {}
+
+        def done():
+            outcome['reply'] = probe.call(IdentifyPayload, '/iso_controller/identify_payload',
+                                          IdentifyPayload.Request(result_only=True))
+            return outcome['reply'].state in ('estimated', 'refused', 'applied')
+        probe.spin_until(done, 300.0, 'identify_payload to finish')
+        reply = outcome['reply']
+        print(f'\n  {reply.message}')
+        assert reply.state == 'applied' and reply.success, reply.message
+        assert reply.modes_passed and not reply.payload_passed
+        assert reply.payload_refusal.startswith('non-physical mass matrix'), reply.payload_refusal
+        assert reply.model_source == 'identify_payload: identified modes'
+        np.testing.assert_allclose(reply.natural_frequencies_hz,
+                                   true_model.natural_frequencies_hz, rtol=0.005)
+        document = load_identification(output, model)
+        assert document['passed'] == {'modes': True, 'payload': False}
+        agreement = mode_subspace_agreement(document['psi'], true_model.Psi,
+                                            true_model.natural_frequencies_hz)
+        assert np.all(agreement >= 0.99), agreement
+
+        # the law on the identified modes, on the rig as built: isotropic
+        results = probe.set_parameters('iso_plant_sim', **excitation_parameters(
+            modal_sweep(model, SWEEP_PERIOD_S)))
+        assert all(r.successful for r in results), [r.reason for r in results]
+        start = probe.samples() + int(5 * SAMPLE_RATE_HZ)      # the restarted law settles
+        period = int(SWEEP_PERIOD_S * SAMPLE_RATE_HZ)
+        probe.spin_until(lambda: probe.samples() >= start + period, 180.0, 'the sweep')
+        got = probe.arrays()
+    finally:
+        probe.close()
+    window = slice(start, start + period)
+    np.testing.assert_array_equal(got['frame_index'][window],
+                                  np.arange(got["frame_index"][start],
+                                            got['frame_index'][start] + period))
+    assert np.abs(got['command'][window]).max() < 200.0     # linear: no force limit reached
+    corner, damping, eta = identify_window(true_model, ControllerSettings(),
+                                           got['base_accel'][window],
+                                           got['payload_accel'][window])
+    print(f'  on the identified modes: corner {np.round(corner, 3)}, damping '
+          f'{np.round(damping, 3)}, eta {np.round(eta, 3)}')
+    for name, values, design in (('corner', corner, 5.0), ('damping', damping, 1.0),
+                                 ('eta', eta, 0.5)):
+        assert np.all(np.abs(values / design - 1.0) <= 0.02), (name, values)
+        assert isotropy_spread(values) <= 0.02, (name, values)
+    assert sim.poll() is None, sim.tail()

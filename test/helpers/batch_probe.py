@@ -54,7 +54,8 @@ class BatchProbe:
         return sum(m.count for m in self.commands)
 
     def arrays(self):
-        """index, leg_force (N, 6), payload_accel, command (N, 6), action, safe_state."""
+        """index, leg_force (N, 6), payload_accel, base_accel, command (N, 6), action,
+        safe_state."""
         index = np.concatenate([m.first_sample_index + np.arange(m.count)
                                 for m in self.commands]) if self.commands else np.zeros(0)
         command = np.concatenate([np.asarray(m.force).reshape(-1, 6) for m in self.commands])
@@ -67,10 +68,11 @@ class BatchProbe:
         leg = np.concatenate([np.asarray(m.leg_force).reshape(-1, 6) for m in self.frames])
         payload = np.concatenate([np.asarray(m.payload_accel).reshape(-1, 6)
                                   for m in self.frames])
+        base = np.concatenate([np.asarray(m.base_accel).reshape(-1, 6) for m in self.frames])
         return dict(index=index.astype(np.int64), command=command, action=action,
                     safe_state=safe_state,
                     frame_index=frame_index.astype(np.int64), leg_force=leg,
-                    payload_accel=payload)
+                    payload_accel=payload, base_accel=base)
 
     def set_parameters(self, target, timeout=10.0, **values):
         client = self.node.create_client(SetParameters, f'/{target}/set_parameters')

@@ -784,35 +784,52 @@ class ControllerNode(Node):
                 self.get_logger().info(f'identify_payload {said}')
 
     def _apply_identified_payload(self, run) -> None:
+        """The payload on the rig file if it passes set_payload's validation; else the
+        identified modes themselves (a rig unlike its file: the joints or the leg stiffness
+        the estimate needs are off, the modes are not); refused if neither builds a law."""
         payload = run.payload
+        if payload is not None:
+            try:
+                validate_payload(payload.mass, payload.center_of_mass, payload.inertia,
+                                 self._rig)
+            except RigError as error:
+                payload, run.payload = None, None
+                run.payload_refusal = f'payload rejected: {error}'
+                run.message += f'; {run.payload_refusal}'
         if run.output_file:
             try:
                 save_identification(run.output_file, identification_document(
-                    run.identified, payload, self._rig.name))
+                    run.identified, payload, self._rig.name, run.payload_refusal))
             except OSError as error:
                 run.message += f' (not written to {run.output_file}: {error})'
         if run.estimate_only:
             run.state = 'estimated'
             return
         try:
-            validate_payload(payload.mass, payload.center_of_mass, payload.inertia, self._rig)
-            rig = self._rig.with_payload(payload.mass, payload.center_of_mass, payload.inertia)
-            model = mechanism_model(rig)
+            if payload is not None:
+                rig = self._rig.with_payload(payload.mass, payload.center_of_mass,
+                                             payload.inertia)
+                model, source = mechanism_model(rig), 'identify_payload on the rig file'
+            else:
+                rig, source = self._rig, 'identify_payload: identified modes'
+                model = identified_mechanism_model(
+                    mechanism_model(rig), run.identified.natural_frequencies_hz,
+                    run.identified.psi, source=source)
             law = self._build_law(model, self._settings)
-        except (RigError, SettingsError, ValueError, np.linalg.LinAlgError) as error:
-            run.refuse(f'payload rejected, old payload kept: {error}')
+        except (RigError, SettingsError, IdentificationFileError, ValueError,
+                np.linalg.LinAlgError) as error:
+            run.refuse(f'{run.message}; not applied, old model kept: {error}')
             return
         # A restart, not a replaying swap: the law off, the command is zero, so rising from
         # zero is bumpless, and a law replayed on the injection's history would start with
         # integrator states that take seconds to settle.
-        self._install(self._settings, rig, model, law, 'identify_payload on the rig file',
-                      restart=True)
+        self._install(self._settings, rig, model, law, source, restart=True)
         run.state = 'applied'
-        run.message = 'applied: ' + run.message + '; modes ' + ', '.join(
-            f'{f:.2f}' for f in model.natural_frequencies_hz) + ' Hz'
+        run.message = ('applied: ' + run.message + ('' if payload is not None else
+                                                    '; the law is built on the identified '
+                                                    'modes'))
 
-    @staticmethod
-    def _fill_identification(response, run):
+    def _fill_identification(self, response, run):
         if run is None:
             response.success, response.state = False, 'idle'
             response.message = 'no identification has run'
@@ -832,6 +849,10 @@ class ControllerNode(Node):
             response.natural_frequencies_hz = np.asarray(
                 run.identified.natural_frequencies_hz, float)
             response.damping_ratios = np.asarray(run.identified.damping_ratios, float)
+        response.modes_passed = run.identified is not None
+        response.payload_passed = run.payload is not None
+        response.payload_refusal = run.payload_refusal
+        response.model_source = self._model_source
         return response
 
     def _identification_state(self) -> str:

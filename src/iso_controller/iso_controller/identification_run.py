@@ -3,7 +3,8 @@ the fit in a worker thread (seconds of numpy that must not stop the loop), the o
 
 The node starts a run after fading the law out and handing the injection to the controller
 (DiscreteController.inject), polls it from a timer, and applies the payload it estimates
-(core/payload_estimate.py) through set_payload's validation.
+(core/payload_estimate.py) through set_payload's validation, or, when the payload is
+refused, the identified modes themselves (all the law needs).
 """
 
 from __future__ import annotations
@@ -12,14 +13,15 @@ import threading
 import time
 
 from .core.modal_identification import IdentificationError
-from .core.payload_estimate import PayloadEstimateError, identify_payload
+from .core.payload_estimate import identify_modes_and_payload
 
 __all__ = ['IdentificationRun']
 
 
 class IdentificationRun:
     """States: injecting -> fitting -> fitted, or refused (message says why); the node then
-    sets applied / estimated, or refused if the payload fails set_payload's validation.
+    sets applied / estimated, or refused if neither the payload nor the modes can be used.
+    A fitted run may carry modes without a payload (payload None, payload_refusal why).
 
     Args:
         model: the MechanismModel whose geometry and leg stiffness the estimate uses.
@@ -43,7 +45,8 @@ class IdentificationRun:
         self.state = 'injecting'
         self.message = f'injecting {self.samples} samples of random force'
         self.identified = None
-        self.payload = None
+        self.payload = None            # None with identified modes: the estimate was refused
+        self.payload_refusal = ''      # why the payload was refused ('' when it passed)
         self.law_restored = False
         self._worker = None
         self._outcome = None
@@ -75,23 +78,28 @@ class IdentificationRun:
                 self.refuse('timed out: the injection did not finish (samples stopped '
                             'arriving?); old payload kept')
         elif self.state == 'fitting' and not self._worker.is_alive():
-            error, identified, payload = self._outcome
+            error, identified, payload, refusal = self._outcome
             if error is not None:
                 self.refuse(f'{error}; old payload kept')
+                return
+            self.identified, self.payload, self.payload_refusal = identified, payload, refusal
+            self.state = 'fitted'
+            modes = 'modes ' + ', '.join(f'{f:.2f}' for f in
+                                         identified.natural_frequencies_hz) + ' Hz'
+            if payload is None:
+                self.message = f'{modes}; payload estimate refused: {refusal}'
             else:
-                self.identified, self.payload = identified, payload
-                self.state = 'fitted'
-                self.message = (f'mass {payload.mass:.4g} +- {payload.mass_std:.2g} kg, '
-                                'centre of mass ['
+                self.message = (f'{modes}; mass {payload.mass:.4g} +- {payload.mass_std:.2g} '
+                                'kg, centre of mass ['
                                 + ', '.join(f'{v * 1e3:.2f}' for v in payload.center_of_mass)
                                 + '] mm')
 
     def _fit(self, applied, sensed) -> None:
         try:
-            identified, payload = identify_payload(applied, sensed, self.sample_rate_hz,
-                                                   self.model, self.band_hz)
-            self._outcome = (None, identified, payload)
-        except (IdentificationError, PayloadEstimateError) as error:
-            self._outcome = (error, None, None)
+            self._outcome = (None, *identify_modes_and_payload(
+                applied, sensed, self.sample_rate_hz, self.model, self.band_hz))
+        except IdentificationError as error:
+            self._outcome = (error, None, None, '')
         except Exception as error:       # noqa: BLE001 - a worker must report, not vanish
-            self._outcome = (f'the fit failed: {type(error).__name__}: {error}', None, None)
+            self._outcome = (f'the fit failed: {type(error).__name__}: {error}', None, None,
+                             '')

@@ -4,7 +4,9 @@ iso_sim_rig (lockstep, in-process loop) runs the simulator on the rig file given
 and the controller on --controller-rig (default: the default rig); iso_record records the
 session; this process asks the controller's ~/identify_payload for the estimate
 (estimate_only: nothing is applied) and its identification file, then plots the measured
-leg-space FRF (H1 from the bag) against the fitted modal model.
+leg-space FRF (H1 from the bag) against the fitted modal model. A payload estimate that is
+refused (a simulated rig unlike the controller's file) leaves the modes: they are written
+and compared with the simulated rig's all the same.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import yaml
 
 from iso_controller.core.mechanism import mechanism_model
 from iso_controller.core.modal_identification import (fitted_leg_frf, leg_frf_h1,
+                                                      mode_subspace_agreement,
                                                       plant_input_output)
 
 __all__ = ['run_identification']
@@ -162,6 +165,13 @@ def run_identification(args, sim_rig, controller_rig, workdir: Path, bag_dir: Pa
              + ', '.join(f'{f:.2f}' for f in document['natural_frequencies_hz'])
              + '\n                     simulated  '
              + ', '.join(f'{f:.2f}' for f in truth.natural_frequencies_hz))
+    agreement = mode_subspace_agreement(document['psi'], truth.Psi,
+                                        truth.natural_frequencies_hz)
+    progress('  mode shapes: MAC (a pair: its plane\'s agreement) against the simulated '
+             'rig ' + ', '.join(f'{v:.5f}' for v in agreement))
+    if not document.get('passed', {}).get('payload', 'mass' in document):
+        progress(f"  payload refused, the modes kept: {document.get('payload_refusal', '')}")
+        return document
     progress(f"  mass {document['mass']:.4f} +- {document['mass_std']:.2g} kg (simulated "
              f'{sim_rig.mass:.4f}); centre of mass '
              + str(np.round(np.asarray(document['center_of_mass']) * 1e3, 3).tolist())
