@@ -252,7 +252,9 @@ def test_identify_payload_closes_the_payload_case_by_data(ros_process, rclpy_con
 def test_identify_payload_on_the_in_process_loop(ros_process, rclpy_context, tmp_path):
     """iso_sim_rig (law and plant on the in-process loop, lockstep): the injection goes in
     through the loop's change queue, the estimate comes back (estimate_only: the payload is
-    reported, not applied)."""
+    reported, not applied). The floor moves as in config/sim_in_process.yaml (random z,
+    0.05 m/s^2): the base accelerometers are an input of the fit (unmeasured, that motion
+    refused the run for low coherence, 0.71)."""
     import yaml
 
     from iso_interfaces.srv import IdentifyPayload
@@ -260,8 +262,10 @@ def test_identify_payload_on_the_in_process_loop(ros_process, rclpy_context, tmp
     rig = default_rig()
     file = tmp_path / 'sim_rig.yaml'
     file.write_text(yaml.safe_dump({
-        'iso_plant_sim': {'ros__parameters': {'clock_mode': 'lockstep',
-                                              'wait_for_subscribers': 0}},
+        'iso_plant_sim': {'ros__parameters': {
+            'clock_mode': 'lockstep', 'wait_for_subscribers': 0,
+            'excitation': {'z': {'kind': 'random', 'amplitude': 0.05, 'start_hz': 1.0,
+                                 'end_hz': 200.0, 'seed': 1}}}},
         'iso_controller': {'ros__parameters': {'force_limit_n': 50.0}}}))
     sim = ros_process([installed_executable('iso_plant_sim', 'iso_sim_rig'), '--ros-args',
                        '--params-file', str(file)])
@@ -279,6 +283,9 @@ def test_identify_payload_on_the_in_process_loop(ros_process, rclpy_context, tmp
     probe.spin_until(done, 300.0, 'identify_payload to finish')
     reply = outcome['reply']
     assert reply.state == 'estimated', reply.message
+    assert 'base accelerations measured' in reply.message, reply.message
+    np.testing.assert_allclose(reply.natural_frequencies_hz,
+                               mechanism_model(rig).natural_frequencies_hz, rtol=0.005)
     assert reply.mass == pytest.approx(rig.mass, rel=0.01)
     com = np.array([reply.center_of_mass.x, reply.center_of_mass.y, reply.center_of_mass.z])
     assert np.linalg.norm(com - rig.center_of_mass) < 1e-3

@@ -22,7 +22,7 @@ import pytest
 
 from loop_support import as_built, moved_joints
 
-from iso_controller.core.excitation import BaseExcitation
+from iso_controller.core.excitation import AXES, AxisExcitation, BaseExcitation
 from iso_controller.core.identified_model import (IdentificationFileError,
                                                   identification_document,
                                                   identified_mechanism_model,
@@ -65,6 +65,30 @@ def record(true_model, duration_s=DURATION_S, noise_n=0.0, band_hz=(10.0, 300.0)
         rig.apply(force[n])
     assert rig.saturated_samples == 0
     return applied, sensed
+
+
+def record_on_a_moving_floor(true_model, base_rms: float, noise_n=0.02, accel_noise=1e-3,
+                             seed=1):
+    """record() with the base moving: band-limited random acceleration on all six axes
+    (base_rms m/s^2 or rad/s^2 each, 1-300 Hz); (applied, leg force, base accelerometers)."""
+    force = identification_excitation(RATE, DURATION_S, FORCE_LIMIT_N, (10.0, 300.0),
+                                      seed=seed)
+    count = force.shape[0]
+    floor = BaseExcitation({axis: AxisExcitation('random', base_rms, start_hz=1.0,
+                                                 end_hz=300.0, seed=10 + i)
+                            for i, axis in enumerate(AXES)}, RATE).samples(0, count)
+    rig = SimulatedRig(true_model.rig, RATE, ArrayExcitation(floor, RATE),
+                       force_limit_n=FORCE_LIMIT_N,
+                       sensor_errors=SensorErrors(force_noise_std_n=noise_n,
+                                                  accel_noise_std=accel_noise, seed=seed + 7),
+                       plant=DiscretePlant(true_model, RATE))
+    applied, sensed, base = np.empty((count, 6)), np.empty((count, 6)), np.empty((count, 6))
+    for n in range(count):
+        reading = rig.reading()
+        applied[n], sensed[n], base[n] = (reading.applied_force, reading.leg_force,
+                                          reading.base_accel)
+        rig.apply(force[n])
+    return applied, sensed, base
 
 
 @pytest.fixture(scope='module')
@@ -227,6 +251,34 @@ def test_a_rig_unlike_its_file_keeps_its_modes_when_the_payload_is_refused(model
                                true_model.natural_frequencies_hz, rtol=0.005)
 
 
+def test_a_moving_floor_is_an_input_of_the_fit(model):
+    """The floor moving 0.5 m/s^2 rms on every axis (1-300 Hz): unmeasured, the base-driven
+    leg force is a force the fit does not see and the run is refused (low coherence); with
+    the base accelerometers as six more inputs the modes come out as on a still floor, and
+    their uncertainties cover the truth."""
+    applied, sensed, base = record_on_a_moving_floor(model, 0.5)
+    with pytest.raises(IdentificationError, match='low coherence.*give the base'):
+        identify_leg_modes(applied, sensed, RATE, model)
+    found = identify_leg_modes(applied, sensed, RATE, model, base_accel=base)
+    error = found.natural_frequencies_hz - model.natural_frequencies_hz
+    relative = np.abs(error / model.natural_frequencies_hz).max()
+    print(f'\n  moving floor: frequency error {relative:.1e} (relative), '
+          f'{np.abs(error / found.natural_frequencies_hz_std).max():.1f} std; '
+          f'coherence {found.band_coherence:.4f}')
+    np.testing.assert_allclose(found.natural_frequencies_hz, model.natural_frequencies_hz,
+                               rtol=0.005)
+    agreement = mode_subspace_agreement(found.psi, model.Psi, model.natural_frequencies_hz)
+    assert np.all(agreement >= 0.99), agreement
+    assert np.all(np.abs(error) <= 4 * found.natural_frequencies_hz_std), \
+        (error, found.natural_frequencies_hz_std)
+    damping = model.c_over_k * model.omega / 2
+    assert np.all(np.abs(found.damping_ratios - damping) <= 4 * found.damping_ratios_std), \
+        (found.damping_ratios, damping, found.damping_ratios_std)
+    identified, payload, refusal = identify_modes_and_payload(applied, sensed, RATE, model,
+                                                              base_accel=base)
+    assert refusal == '' and payload.mass == pytest.approx(model.rig.mass, rel=0.005)
+
+
 def test_a_record_too_short_is_refused(model):
     applied, sensed = record(model, duration_s=3.0)
     with pytest.raises(IdentificationError, match='too short.*record longer'):
@@ -329,7 +381,8 @@ def test_payload_change_closed_by_data(model, capsys):
     controller.inject(force)
     for _ in range(count):
         sim.apply(controller.step(sim.reading().leg_force))
-    applied, sensed = controller.injection_record()
+    applied, sensed, base = controller.injection_record()
+    assert base is None                      # step() was given no base acceleration
     identified, payload = identify_payload(applied, sensed, RATE, model)
     assert payload.mass == pytest.approx(heavier.mass, rel=0.005)
     assert np.linalg.norm(payload.center_of_mass - heavier.center_of_mass) < 1e-3

@@ -47,6 +47,7 @@ class IdentificationRun:
         self.identified = None
         self.payload = None            # None with identified modes: the estimate was refused
         self.payload_refusal = ''      # why the payload was refused ('' when it passed)
+        self.base_measured = False     # the fit had the base accelerations (a moving floor)
         self.law_restored = False
         self._worker = None
         self._outcome = None
@@ -69,9 +70,10 @@ class IdentificationRun:
                             'held (missing or invalid sensors) during the injection, so the '
                             'record has gaps; old payload kept')
             elif controller.injection_record() is not None:
-                applied, sensed = controller.injection_record()
+                applied, sensed, base = controller.injection_record()
                 self.state, self.message = 'fitting', 'fitting the leg-space modes'
-                self._worker = threading.Thread(target=self._fit, args=(applied, sensed),
+                self.base_measured = base is not None
+                self._worker = threading.Thread(target=self._fit, args=(applied, sensed, base),
                                                 name='identify_payload', daemon=True)
                 self._worker.start()
             elif time.monotonic() > self.deadline:
@@ -85,7 +87,8 @@ class IdentificationRun:
             self.identified, self.payload, self.payload_refusal = identified, payload, refusal
             self.state = 'fitted'
             modes = 'modes ' + ', '.join(f'{f:.2f}' for f in
-                                         identified.natural_frequencies_hz) + ' Hz'
+                                         identified.natural_frequencies_hz) + ' Hz' + (
+                ' (base accelerations measured)' if self.base_measured else '')
             if payload is None:
                 self.message = f'{modes}; payload estimate refused: {refusal}'
             else:
@@ -94,10 +97,11 @@ class IdentificationRun:
                                 + ', '.join(f'{v * 1e3:.2f}' for v in payload.center_of_mass)
                                 + '] mm')
 
-    def _fit(self, applied, sensed) -> None:
+    def _fit(self, applied, sensed, base=None) -> None:
         try:
             self._outcome = (None, *identify_modes_and_payload(
-                applied, sensed, self.sample_rate_hz, self.model, self.band_hz))
+                applied, sensed, self.sample_rate_hz, self.model, self.band_hz,
+                base_accel=base))
         except IdentificationError as error:
             self._outcome = (error, None, None, '')
         except Exception as error:       # noqa: BLE001 - a worker must report, not vanish

@@ -135,14 +135,16 @@ class DiscreteController:
     def inject(self, force) -> None:
         """Add force[k] (N, (K, 6)) to the law's command at the next K samples, before the
         force limit, and record what the identification needs: per sample the force the
-        actuators held over the interval ending at it and the sensor forces (injection_record).
-        A reset or restart (a fault, the supervisor) abandons it."""
+        actuators held over the interval ending at it, the sensor forces and, where step() is
+        given it, the base acceleration (injection_record). A reset or restart (a fault, the
+        supervisor) abandons it."""
         force = np.array(force, dtype=float)
         if force.ndim != 2 or force.shape[1] != 6 or not np.all(np.isfinite(force)):
             raise ValueError(f'an injection must be finite, shape (K, 6), got {force.shape}')
         count = force.shape[0]
         # one row more than injected: the last injected force shows as applied one later
-        self._injection = _Injection(force, np.zeros((count + 1, 6)), np.zeros((count + 1, 6)))
+        self._injection = _Injection(force, np.zeros((count + 1, 6)), np.zeros((count + 1, 6)),
+                                     np.zeros((count + 1, 6)))
         self.injection_interrupted = False
 
     @property
@@ -150,11 +152,12 @@ class DiscreteController:
         return self._injection is not None and not self._injection.done
 
     def injection_record(self):
-        """(applied_force, sensor_force) (N, 6) of a finished injection, else None."""
+        """(applied_force, sensor_force, base_accel) (N, 6) of a finished injection, else
+        None; base_accel is None unless every sample of it came with one."""
         record = self._injection
         if record is None or not record.done:
             return None
-        return record.applied, record.sensed
+        return record.applied, record.sensed, None if record.base_missing else record.base
 
     # -- the loop -------------------------------------------------------------------------
     def step(self, sensor_force, applied_force=None, base_accel=None) -> np.ndarray:
@@ -186,7 +189,7 @@ class DiscreteController:
         injection, slot = self._injection, -1
         if injection is not None and not injection.done:
             slot = injection.index
-            injection.record(applied_force, sensor_force)
+            injection.record(applied_force, sensor_force, base_accel)
         # the command sent at the last sample is the law's sent-command input
         command = self._law_step(r, base_accel, self._commands[0])
         if self._offset is not None:
@@ -539,15 +542,21 @@ class _Injection:
     force: np.ndarray
     applied: np.ndarray
     sensed: np.ndarray
+    base: np.ndarray
     index: int = 0            # rows recorded so far
+    base_missing: bool = False    # a sample came without its base acceleration
 
     @property
     def done(self) -> bool:
         return self.index >= self.applied.shape[0]
 
-    def record(self, applied_force, sensor_force) -> None:
+    def record(self, applied_force, sensor_force, base_accel=None) -> None:
         self.applied[self.index] = applied_force
         self.sensed[self.index] = sensor_force
+        if base_accel is None:
+            self.base_missing = True
+        else:
+            self.base[self.index] = base_accel
         self.index += 1
 
 

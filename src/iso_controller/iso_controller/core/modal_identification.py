@@ -36,6 +36,13 @@ The fit (docs/identification.md):
 5. Uncertainty: the same fit on disjoint segments of the record, standard deviation of the
    segment results divided by sqrt(segments).
 
+With base motion, r = H f + G a: the base acceleration a (at the rig-frame origin) drives
+the legs through the same modes, G(s) = -(k + c s) Psi diag(1 / (s^2 + 2 zeta w s + w^2))
+Phi^-1 T, the same poles with other residues. Left out, it is a force the fit does not see
+(low coherence, biased residues). Given the base accelerometers, the six base channels are
+six more inputs of the model: their residues are fitted beside the legs' and set aside, and
+the poles and the leg residues come out as with a still base.
+
 A nonparametric estimate is kept beside it for the plot and the coherence gate: the H1
 estimate S_ru S_uu^-1 over Hann-windowed segments, and each leg's multiple coherence.
 """
@@ -56,6 +63,7 @@ __all__ = [
     'RefusalLimits',
     'fitted_leg_frf',
     'identification_excitation',
+    'base_input',
     'identify_leg_modes',
     'leg_frf_h1',
     'mode_subspace_agreement',
@@ -76,6 +84,13 @@ NEAR_POLE_FRACTION = 0.08
 #: the tail of modes outside the band leaking in, not three modes (seen with a 20-60 Hz
 #: band on a rig whose modes are 34-95 Hz: two poles of "3 modes" each passed as six).
 MAX_MODES_PER_POLE = 2
+
+
+#: Which base sample goes with u[n] (the force held over [t_n, t_n+1)): base_accel[n + 1].
+#: The residues absorb the rest of the phase, and the fit is the same to rounding with 0.
+BASE_LEAD_SAMPLES = 1
+#: Base channel combinations below this fraction of the largest are not inputs of the fit.
+BASE_RANK_TOLERANCE = 1e-6
 
 
 class IdentificationError(ValueError):
@@ -183,8 +198,11 @@ def leg_frf_h1(u, y, sample_rate_hz: float, segment_s: float,
                band_hz=(0.0, math.inf)) -> LegFrf:
     """H1 = S_yu S_uu^-1 over Hann-windowed, half-overlapping segments of segment_s (s).
 
-    A windowed estimate leaks for modes that ring longer than a segment; it is the picture
-    and the coherence gate, not what the modal fit uses (that is exact, see the module).
+    u (N, 6 + m): the leg forces, then m more measured inputs (the base accelerations); the
+    coherence is each output's multiple coherence with all of them, the response the leg
+    forces' part (F, 6, 6). A windowed estimate leaks for modes that ring longer than a
+    segment; it is the picture and the coherence gate, not what the modal fit uses (that is
+    exact, see the module).
     """
     u = np.asarray(u, dtype=float)
     y = np.asarray(y, dtype=float)
@@ -197,8 +215,9 @@ def leg_frf_h1(u, y, sample_rate_hz: float, segment_s: float,
     window = np.hanning(length)[:, None]
     frequencies = np.fft.rfftfreq(length, 1.0 / sample_rate_hz)
     keep = (frequencies >= band_hz[0]) & (frequencies <= band_hz[1])
-    suu = np.zeros((int(keep.sum()), 6, 6), dtype=complex)
-    syu = np.zeros_like(suu)
+    inputs = u.shape[1]
+    suu = np.zeros((int(keep.sum()), inputs, inputs), dtype=complex)
+    syu = np.zeros((int(keep.sum()), 6, inputs), dtype=complex)
     syy = np.zeros((int(keep.sum()), 6))
     for start in starts:
         uf = np.fft.rfft(u[start:start + length] * window, axis=0)[keep]
@@ -210,7 +229,7 @@ def leg_frf_h1(u, y, sample_rate_hz: float, segment_s: float,
     explained = np.einsum('kij,kij->ki', response, syu.conj()).real
     with np.errstate(divide='ignore', invalid='ignore'):
         coherence = np.clip(np.where(syy > 0, explained / syy, 0.0), 0.0, 1.0)
-    return LegFrf(frequencies[keep], response, coherence)
+    return LegFrf(frequencies[keep], response[:, :, :6], coherence)
 
 
 # -- the pole-residue fit ----------------------------------------------------------------------
@@ -228,12 +247,16 @@ class _BandData:
     """The DFT of one record over the band, and the projection onto a set of poles."""
 
     def __init__(self, frequencies_hz, U, Y, sample_rate_hz: float, scale: float | None = None):
-        """Bins frequencies_hz (K,) of the input and output DFTs U, Y (K, 6); `scale` the
-        rms the misfit is measured against (default: of Y)."""
+        """Bins frequencies_hz (K,) of the input and output DFTs U (K, 6 + m), Y (K, 6):
+        the six leg forces first, then m measured inputs whose residues are fitted but not
+        turned into modes (the base accelerations); `scale` the rms the misfit is measured
+        against (default: of Y)."""
         self.sample_rate_hz = float(sample_rate_hz)
         self.frequencies_hz = frequencies_hz
         self.z = np.exp(2j * np.pi * frequencies_hz / sample_rate_hz)
         self.U, self.Y = U, Y
+        self.inputs = U.shape[1]
+        self.width = 2 * self.inputs + 2       # regressor columns per pole
         self.Y_real = np.vstack([Y.real, Y.imag])
         self.scale = scale or float(np.sqrt(np.mean(np.abs(Y) ** 2))) or 1.0
         self._cache = None
@@ -247,7 +270,7 @@ class _BandData:
                    np.fft.rfft(y, axis=0)[keep], sample_rate_hz)
 
     def _columns(self, plus: np.ndarray, minus: np.ndarray) -> np.ndarray:
-        """Complex regressor (K, 14 P) from per-pole g + g* and j (g - g*) columns (K, P)."""
+        """Complex regressor (K, width P) from per-pole g + g* and j (g - g*) columns (K, P)."""
         z = self.z[:, None]
         blocks = []
         for i in range(plus.shape[1]):
@@ -256,8 +279,8 @@ class _BandData:
         return np.hstack(blocks)
 
     def regressor(self, p: np.ndarray) -> np.ndarray:
-        """Real regressor (2K, 14 P): per pole the real and imaginary parts of B (6 + 6
-        columns, one per input leg) and of the transient vector c (2 columns)."""
+        """Real regressor (2K, width P): per pole the real and imaginary parts of B (one
+        column each per input) and of the transient vector c (2 columns)."""
         z = self.z[:, None]
         g, gc = 1.0 / (z - p[None, :]), 1.0 / (z - p.conj()[None, :])
         phi = self._columns(g + gc, 1j * (g - gc))
@@ -309,7 +332,7 @@ class _BandData:
         g, gc = 1.0 / (z - p[None, :]), 1.0 / (z - p.conj()[None, :])
         columns = []
         for i in range(p.size):
-            rows = slice(14 * i, 14 * i + 14)
+            rows = slice(self.width * i, self.width * (i + 1))
             for which in (0, 1):
                 dp = p[i] * dlam[which][i] / self.sample_rate_hz
                 dg, dgc = g[:, i:i + 1] ** 2 * dp, gc[:, i:i + 1] ** 2 * np.conj(dp)
@@ -321,12 +344,13 @@ class _BandData:
         return np.column_stack(columns)
 
     def residues(self, parameters: np.ndarray) -> np.ndarray:
-        """Sampled residues B_p (P, 6, 6) [pole, output leg, input leg]."""
+        """Sampled residues B_p (P, 6, 6) [pole, output leg, input leg] of the leg forces."""
         theta = self._evaluate(parameters)[0]
-        out = np.empty((theta.shape[0] // 14, 6, 6), dtype=complex)
+        w, m = self.width, self.inputs
+        out = np.empty((theta.shape[0] // w, 6, 6), dtype=complex)
         for i in range(out.shape[0]):
-            block = theta[14 * i:14 * i + 12]
-            out[i] = (block[:6] + 1j * block[6:12]).T
+            block = theta[w * i:w * i + 2 * m]
+            out[i] = (block[:6] + 1j * block[m:m + 6]).T
         return out
 
 
@@ -381,7 +405,8 @@ def _fit_poles(data: _BandData, stiffness: float, c_over_k: float, modes: int = 
     """Greedy pole addition (module docstring, step 3). Returns refined [f, zeta] pairs."""
     parameters = np.zeros(0)
     smooth = np.ones(5) / 5.0
-    input_power = np.convolve(np.sum(np.abs(data.U) ** 2, axis=1), smooth, mode='same')
+    input_power = np.convolve(np.sum(np.abs(data.U[:, :6]) ** 2, axis=1), smooth,
+                              mode='same')
     counts = []
     for _ in range(max_poles):
         residual = data.residual_matrix(parameters)
@@ -589,15 +614,37 @@ def _check_length(count: int, sample_rate_hz: float, model, limits: RefusalLimit
             f'the least damped mode, and 20 periods of the band\'s low edge); record longer')
 
 
+def base_input(base_accel, rows: int, lead: int = BASE_LEAD_SAMPLES) -> np.ndarray:
+    """The base accelerations as the fit's extra inputs, aligned with plant_input_output's
+    u[n] = applied_force[n + 1]: from row n of base_accel[n + lead] (rows rows), the
+    independent combinations of its channels that move at all (a floor moving along z
+    alone is one input, not six of which five are zero: those would make the fit singular).
+    """
+    base = np.asarray(base_accel, dtype=float)
+    if base.ndim != 2 or base.shape[1] != 6 or base.shape[0] < rows + lead:
+        raise IdentificationError(f'base_accel must be (N, 6) like the forces, got '
+                                  f'{base.shape}')
+    if not np.all(np.isfinite(base)):
+        raise IdentificationError('the record contains NaN or infinite base accelerations')
+    base = base[lead:lead + rows]
+    _, singular, directions = np.linalg.svd(base, full_matrices=False)
+    moving = singular > BASE_RANK_TOLERANCE * singular.max() if singular.max() > 0 else \
+        np.zeros(6, bool)
+    return base @ directions[moving].T
+
+
 def identify_leg_modes(applied_force, leg_force, sample_rate_hz: float, model,
                        band_hz=(10.0, 300.0), limits: RefusalLimits = RefusalLimits(),
-                       ) -> LegModalModel:
+                       base_accel=None) -> LegModalModel:
     """Identify the leg-space modal model from one record (module docstring for the method).
 
     Args:
         applied_force, leg_force: (N, 6) per sample, N: the force the actuators held over
             the interval ending at the sample, and the leg force sensors (open or closed
-            loop: the relation r = H f holds either way; the base should be still).
+            loop: the relation r = H f holds either way).
+        base_accel: (N, 6) the base accelerometers' samples, or None for a still base: with
+            them the base-driven part of r is fitted too (six more inputs sharing the
+            poles), so the identification works on a floor that moves.
         sample_rate_hz: Hz.
         model: the MechanismModel of the rig file: its leg stiffness k and c/k turn
             residues into mode shapes; its modes only set how long a record must be.
@@ -609,6 +656,8 @@ def identify_leg_modes(applied_force, leg_force, sample_rate_hz: float, model,
             fit), and what to change.
     """
     u, y = plant_input_output(applied_force, leg_force)
+    if base_accel is not None:
+        u = np.hstack([u, base_input(base_accel, u.shape[0])])
     band = (float(band_hz[0]), float(band_hz[1]))
     _check_length(u.shape[0], sample_rate_hz, model, limits, band)
     segment_count = u.shape[0] // limits.segments
@@ -618,7 +667,9 @@ def identify_leg_modes(applied_force, leg_force, sample_rate_hz: float, model,
         raise IdentificationError(
             f'low coherence: the median multiple coherence over {band[0]:g}-{band[1]:g} Hz is '
             f'{band_coherence:.2f} (need {limits.min_coherence:g}): sensor noise or an '
-            'unmeasured force (base motion) dominates; inject more force, keep the base still')
+            + ('unmeasured force dominates; inject more force' if base_accel is not None else
+               'unmeasured force (base motion) dominates; inject more force, keep the base '
+               'still or give the base accelerations'))
     stiffness, c_over_k = float(model.rig.stiffness), float(model.c_over_k)
     full_data = _BandData.of_record(u, y, sample_rate_hz, band)
     full = _fit(full_data, stiffness, c_over_k)

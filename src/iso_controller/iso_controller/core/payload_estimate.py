@@ -153,14 +153,15 @@ def estimate_payload(psi, rig: Rig, psi_samples=None,
 
 
 def identify_modes_and_payload(applied_force, leg_force, sample_rate_hz: float, model,
-                               band_hz=(10.0, 300.0), limits=None):
+                               band_hz=(10.0, 300.0), limits=None, base_accel=None):
     """(LegModalModel, PayloadEstimate or None, refusal) from one injection record on the rig
     of `model` (its geometry and leg stiffness; its payload is what is being replaced).
 
     The two parts pass or fail on their own. The modes (Psi, frequencies, damping: all the
     law needs) come from the data alone; the payload also needs the rig file's joints and
     leg stiffness, so a rig unlike its file can give good modes and a refused payload. Then
-    the payload is None and `refusal` says why ('' when it passed).
+    the payload is None and `refusal` says why ('' when it passed). base_accel: the base
+    accelerometers over the record, for a floor that moves (identify_leg_modes).
 
     Raises:
         IdentificationError: the data cannot give the modes; the message says why.
@@ -168,7 +169,7 @@ def identify_modes_and_payload(applied_force, leg_force, sample_rate_hz: float, 
     from .modal_identification import RefusalLimits, identify_leg_modes
 
     identified = identify_leg_modes(applied_force, leg_force, sample_rate_hz, model, band_hz,
-                                    limits or RefusalLimits())
+                                    limits or RefusalLimits(), base_accel=base_accel)
     try:
         payload = estimate_payload(identified.psi, model.rig, identified.psi_segments)
     except PayloadEstimateError as error:
