@@ -114,7 +114,7 @@ def test_the_monitor_agrees_with_iso_analyze_on_a_bag_of_the_session(
     recorder.popen.send_signal(signal.SIGINT)
     assert recorder.popen.wait(timeout=30) == 0, recorder.tail()
     assert report.window_s == 10.0 and report.first_sample_index == last + 1 - 10 * RATE
-    assert report.samples >= 0 and report.held_samples == 0 and report.safe_state_samples == 0
+    assert report.held_samples == report.missed_samples == report.safe_state_samples == 0
 
     out = tmp_path / 'analysis'
     analysed = subprocess.run(

@@ -156,7 +156,8 @@ def test_the_health_counts_what_the_records_say():
     health.add(0, force, safe, 50.0, action, within, latency)
     health.add(15, force, safe, 50.0)                 # 5 samples lost between
     counts = health.take()
-    assert (counts.samples, counts.missing_samples, counts.late_samples, counts.held_samples,
-            counts.safe_state_samples, counts.saturated_samples) == (20, 5, 1, 2, 2, 2)
+    assert (counts.samples, counts.missing_samples, counts.late_samples,
+            counts.missed_samples, counts.held_samples, counts.safe_state_samples,
+            counts.saturated_samples) == (20, 5, 1, 1, 1, 2, 2)
     assert counts.worst_leg_force_n == 50.0
     assert health.take().samples == 0

@@ -37,7 +37,8 @@ bool[6] drifted                # a mode outside warn_band of its design (WARN on
 uint64 samples                 # samples answered or missed
 uint64 missing_samples         # gaps in the sample index of the records received
 uint64 late_samples            # answered, but not within one period (in-process loops)
-uint64 held_samples            # answered by repeating a command (bad sample, missed deadline)
+uint64 missed_samples          # not answered: a newer sample was already waiting (held)
+uint64 held_samples            # answered by repeating a command (bad sample)
 uint64 safe_state_samples      # zero force because of a fault
 uint64 saturated_samples       # a leg command at force_limit_n
 float64 worst_leg_force_n      # largest |command| of any leg, N

@@ -18,7 +18,8 @@ class HealthCounts:
     samples: int = 0               # answered or missed
     missing_samples: int = 0       # gaps in the sample index of the records
     late_samples: int = 0          # answered with a measured latency over one period
-    held_samples: int = 0          # a command repeated: bad sample or missed deadline
+    missed_samples: int = 0        # not answered: a newer sample was waiting (the target held)
+    held_samples: int = 0          # answered by repeating the command (a bad sample)
     safe_state_samples: int = 0    # zero force for a fault
     saturated_samples: int = 0     # a leg's command at the force limit
     worst_leg_force_n: float = 0.0
@@ -54,8 +55,8 @@ class LoopHealth:
                 np.any(magnitude >= force_limit_n * (1 - 1e-9), axis=1)))
         if action is not None:
             action = np.asarray(action)
-            c.held_samples += int(np.count_nonzero((action == ACTION_HOLD)
-                                                   | (action == ACTION_MISSED)))
+            c.missed_samples += int(np.count_nonzero(action == ACTION_MISSED))
+            c.held_samples += int(np.count_nonzero(action == ACTION_HOLD))
             if within_period is not None and latency_ns is not None:
                 measured = (np.asarray(latency_ns) > 0) & (action != ACTION_MISSED)
                 c.late_samples += int(np.count_nonzero(

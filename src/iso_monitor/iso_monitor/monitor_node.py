@@ -188,8 +188,8 @@ class MonitorNode(Node):
                      'eta_deviation', 'corner_deviation', 'damping_deviation'):
             setattr(report, name, nan6)
         health = self._health.take()
-        for name in ('samples', 'missing_samples', 'late_samples', 'held_samples',
-                     'safe_state_samples', 'saturated_samples'):
+        for name in ('samples', 'missing_samples', 'late_samples', 'missed_samples',
+                     'held_samples', 'safe_state_samples', 'saturated_samples'):
             setattr(report, name, getattr(health, name))
         report.worst_leg_force_n = health.worst_leg_force_n
         report.fault = self._fault
@@ -282,7 +282,7 @@ class MonitorNode(Node):
                f'{report.corner_frequency_hz[i]:.3f} Hz, damping {report.damping_ratio[i]:.3f}')
               for i in range(6)),
             ('samples', report.samples), ('missing_samples', report.missing_samples),
-            ('held_samples', report.held_samples),
+            ('missed_samples', report.missed_samples), ('held_samples', report.held_samples),
             ('saturated_samples', report.saturated_samples))]
         array = DiagnosticArray()
         array.header.stamp = report.header.stamp
