@@ -13,9 +13,11 @@ launch_files = sorted(glob('launch/*.launch.py'))
 if launch_files:
     data_files.append(('share/' + package_name + '/launch', launch_files))
 # Its own parameter files, and the repository's config/sim_in_process.yaml (the default of
-# sim_in_process.launch.py; setup.py runs two levels below config/).
+# sim_in_process.launch.py) and sim_monitor.yaml (the same launch file's params_file for the
+# monitor); setup.py runs two levels below config/.
 data_files.append(('share/' + package_name + '/config',
-                   sorted(glob('config/*.yaml') + glob('../../config/sim_in_process.yaml'))))
+                   sorted(glob('config/*.yaml') + glob('../../config/sim_in_process.yaml')
+                          + glob('../../config/sim_monitor.yaml'))))
 
 setup(
     name=package_name,
