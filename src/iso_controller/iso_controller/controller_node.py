@@ -864,14 +864,19 @@ class ControllerNode(Node):
         status = ControllerStatus()
         status.header.stamp = self.get_clock().now().to_msg()
         status.header.frame_id = topics.RIG_FRAME
-        s = self._settings
-        status.mode = s.mode
-        status.eta = float(s.eta)
-        status.corner_frequency_hz = float(s.corner_frequency_hz)
-        status.damping_ratio = float(s.damping_ratio)
-        status.sample_rate_hz = float(s.sample_rate_hz)
+        self._fill_design_figures(status)
         self._fill_model_fields(status)
         return status
+
+    def _fill_design_figures(self, msg) -> None:
+        """mode, eta, corner, damping and rate: the fields ControllerStatus and
+        ControllerDesign share."""
+        s = self._settings
+        msg.mode = s.mode
+        msg.eta = float(s.eta)
+        msg.corner_frequency_hz = float(s.corner_frequency_hz)
+        msg.damping_ratio = float(s.damping_ratio)
+        msg.sample_rate_hz = float(s.sample_rate_hz)
 
     def _publish_design(self, mode: str | None = None) -> None:
         """controller/design: the law now in use (mode: what runs, where it is not the
@@ -882,13 +887,10 @@ class ControllerNode(Node):
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.header.frame_id = topics.RIG_FRAME
         msg.revision = self._design_revision
+        self._fill_design_figures(msg)
         msg.mode = mode or s.mode
         msg.design = s.design
         msg.model_source = self._model_source
-        msg.eta = float(s.eta)
-        msg.corner_frequency_hz = float(s.corner_frequency_hz)
-        msg.damping_ratio = float(s.damping_ratio)
-        msg.sample_rate_hz = float(s.sample_rate_hz)
         msg.force_limit_n = float(s.force_limit_n)
         filters = s.filters()
         msg.highpass_hz, msg.highpass_order = float(filters.highpass_hz), filters.highpass_order
