@@ -205,6 +205,7 @@ class MonitorNode(Node):
         problems = []
         if estimate is not None:
             self._fill_estimate(report, estimate, design, problems)
+            self._publish_grid(report, estimate, design)
         report.note = self._note if estimate is None or not problems else \
             '; '.join(problems)
         self._report_pub.publish(report)
@@ -249,6 +250,8 @@ class MonitorNode(Node):
                             f'is {100 * deviation[worst][i]:+.1f} % from the design '
                             f'{design.figures()[worst]:g} (band {100 * report.warn_band:g} '
                             '%): a payload changed untold, or a sensor failing?')
+
+    def _publish_grid(self, report, estimate, design) -> None:
         grid = ModalTransmissibility()
         grid.header = report.header
         grid.design_revision = report.design_revision
