@@ -14,9 +14,8 @@ import time
 
 import numpy as np
 
-from iso_controller.core.excitation import AXES, AxisExcitation, BaseExcitation
-from iso_controller.core.frequency import modal_excitation
-from iso_controller.core.identify import modal_projection
+from iso_controller.core.excitation import BaseExcitation
+from iso_controller.core.identify import modal_random
 from iso_controller.core.mechanism import mechanism_model
 from iso_controller.core.plant import DiscretePlant
 from iso_controller.core.rig import default_rig
@@ -28,20 +27,11 @@ from iso_monitor.estimate import Design, estimate_window, grid_db
 def window(model, rate_hz: float, seconds: float):
     settings = ControllerSettings(sample_rate_hz=rate_hz, design='discrete',
                                   lowpass_hz=min(600.0, 0.3 * rate_hz))
-    direction = modal_excitation(model) @ np.ones(6)
-    direction = 0.05 * direction / np.abs(direction).max()
-    base = BaseExcitation({axis: AxisExcitation('random', float(direction[i]), start_hz=1.0,
-                                                end_hz=200.0, seed=i + 1)
-                           for i, axis in enumerate(AXES)}, rate_hz).samples(
+    base = BaseExcitation(modal_random(model, start_hz=1.0), rate_hz).samples(
         0, int(seconds * rate_hz))
     payload = simulate(DiscretePlant(model, rate_hz), start_controller(model, settings),
                        base).payload_accel
-    projection = modal_projection(model)
-    design = Design(0, 'isotropic', settings.eta, settings.corner_frequency_hz,
-                    settings.damping_ratio, rate_hz, 0.0, settings.filters(),
-                    model.natural_frequencies_hz, model.c_over_k, projection.base,
-                    projection.payload)
-    return base, payload, design
+    return base, payload, Design.of(model, settings)
 
 
 def main(argv=None) -> int:

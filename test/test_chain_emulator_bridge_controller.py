@@ -46,9 +46,7 @@ from loop_support import excitation_parameters, write_params
 from loop_probe import LoopProbe
 
 from iso_controller import topics
-from iso_controller.core.excitation import AXES, AxisExcitation
-from iso_controller.core.frequency import modal_excitation
-from iso_controller.core.identify import periodic_modal_transmissibility
+from iso_controller.core.identify import modal_sweep, periodic_modal_transmissibility
 from iso_controller.core.mechanism import mechanism_model
 from iso_controller.core.rig import default_rig
 
@@ -60,11 +58,7 @@ TOLERANCE_DB = 1.0
 
 
 def sweep_axes(model, peak=0.05):
-    direction = modal_excitation(model) @ np.ones(6)
-    direction = peak * direction / np.abs(direction).max()
-    return {axis: AxisExcitation('sweep', float(direction[i]), start_hz=0.0, end_hz=250.0,
-                                 duration_s=PERIOD / RATE_HZ)
-            for i, axis in enumerate(AXES)}
+    return modal_sweep(model, PERIOD / RATE_HZ, peak=peak)
 
 
 def start_controller(ros_process):

@@ -16,10 +16,10 @@ from geometry_msgs.msg import Point
 
 from batch_probe import BatchProbe
 from conftest import installed_executable
+from loop_support import excitation_parameters
 
 from iso_controller import topics
-from iso_controller.core.excitation import AXES
-from iso_controller.core.frequency import modal_excitation
+from iso_controller.core.identify import modal_random
 from iso_controller.core.mechanism import mechanism_model
 from iso_controller.core.rig import default_rig
 from iso_interfaces.msg import MonitorReport
@@ -34,15 +34,9 @@ def session_params(path, duration_s: float, wait_for_subscribers: int, rate=RATE
     """iso_sim_rig (or iso_plant_sim) at `rate`, lockstep, the discrete design (the one made
     for this rate), and a random base motion on all six axes, along the direction that moves
     every mode alike."""
-    model = mechanism_model(default_rig())
-    direction = modal_excitation(model) @ np.ones(6)
-    direction = 0.05 * direction / np.abs(direction).max()
     sim = {'clock_mode': 'lockstep', 'sample_rate_hz': rate, 'duration_s': duration_s,
-           'wait_for_subscribers': wait_for_subscribers}
-    for i, axis in enumerate(AXES):
-        sim.update({f'excitation.{axis}.kind': 'random',
-                    f'excitation.{axis}.amplitude': float(abs(direction[i])),
-                    f'excitation.{axis}.end_hz': 200.0, f'excitation.{axis}.seed': i + 1})
+           'wait_for_subscribers': wait_for_subscribers,
+           **excitation_parameters(modal_random(mechanism_model(default_rig())))}
     path.write_text(yaml.safe_dump({
         'iso_plant_sim': {'ros__parameters': sim},
         'iso_controller': {'ros__parameters': {'sample_rate_hz': rate, 'design': 'discrete',

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from iso_controller.core.design import transmissibility_isotropic
-from iso_controller.core.excitation import AXES, AxisExcitation, BaseExcitation
-from iso_controller.core.frequency import modal_excitation, sampled_transmissibility
-from iso_controller.core.identify import modal_projection
+from iso_controller.core.excitation import BaseExcitation
+from iso_controller.core.frequency import sampled_transmissibility
+from iso_controller.core.identify import modal_random
 from iso_controller.core.mechanism import mechanism_model
 from iso_controller.core.plant import DiscretePlant
 from iso_controller.core.rig import default_rig
@@ -26,22 +26,11 @@ SECONDS = 13.0
 WINDOW = 10.0
 
 
-def design_of(model, settings) -> Design:
-    projection = modal_projection(model)
-    return Design(0, settings.mode, settings.eta, settings.corner_frequency_hz,
-                  settings.damping_ratio, settings.sample_rate_hz, 0.0, settings.filters(),
-                  model.natural_frequencies_hz, model.c_over_k, projection.base,
-                  projection.payload)
-
-
 def session(true_model, law_model, settings):
     """(base, payload) of the offline loop: the law built on law_model, the plant
     true_model, a random base motion on all six axes that moves every mode alike."""
-    direction = modal_excitation(law_model) @ np.ones(6)
-    direction = 0.05 * direction / np.abs(direction).max()
-    base = BaseExcitation({axis: AxisExcitation('random', float(direction[i]), start_hz=1.0,
-                                                end_hz=200.0, seed=i + 1)
-                           for i, axis in enumerate(AXES)}, RATE).samples(0, int(SECONDS * RATE))
+    base = BaseExcitation(modal_random(law_model, start_hz=1.0),
+                          RATE).samples(0, int(SECONDS * RATE))
     result = simulate(DiscretePlant(true_model, RATE), start_controller(law_model, settings),
                       base)
     keep = slice(-int(WINDOW * RATE), None)
@@ -57,7 +46,7 @@ def nominal():
 
 def test_the_estimate_reads_the_design_the_loop_ran(nominal):
     model, settings, (base, payload) = nominal
-    design = design_of(model, settings)
+    design = Design.of(model, settings)
     estimate = estimate_window(base, payload, design, band_hz=(2.0, 20.0))
     assert estimate.averages >= 4 and estimate.frequencies_hz[1] == pytest.approx(0.49, 0.01)
     corner, damping, eta = (estimate.values(n) for n in ('corner_hz', 'damping_ratio', 'eta'))
@@ -81,19 +70,19 @@ def test_a_payload_changed_untold_leaves_the_band(nominal):
     heavier = mechanism_model(rig.with_payload(1.5 * rig.mass, rig.center_of_mass,
                                                1.5 * np.asarray(rig.inertia)))
     base, payload = session(heavier, model, settings)
-    design = design_of(model, settings)
+    design = Design.of(model, settings)
     estimate = estimate_window(base, payload, design, band_hz=(2.0, 20.0))
     deviation = deviations(estimate, design)
     print({k: v.round(3) for k, v in deviation.items()})
     assert drifted(deviation, 0.15).all()
     # a law that is not isotropic has no design to hold the modes to
-    off = design_of(model, settings.replace(mode='decentralized'))
+    off = Design.of(model, settings.replace(mode='decentralized'))
     assert not drifted(deviations(estimate, off), 0.15).any()
 
 
 def test_the_transmissibility_grid_flags_what_the_coherence_does_not_support(nominal):
     model, settings, (base, payload) = nominal
-    design = design_of(model, settings)
+    design = Design.of(model, settings)
     grid = np.geomspace(1.0, 200.0, 40)
     estimate = estimate_window(base, payload, design, draws=0)
     measured = grid_db(estimate, grid, 0.8)

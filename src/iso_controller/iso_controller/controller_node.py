@@ -784,18 +784,11 @@ class ControllerNode(Node):
                 self.get_logger().info(f'identify_payload {said}')
 
     def _apply_identified_payload(self, run) -> None:
-        """The payload on the rig file if it passes set_payload's validation; else the
-        identified modes themselves (a rig unlike its file: the joints or the leg stiffness
-        the estimate needs are off, the modes are not); refused if neither builds a law."""
+        """The payload on the rig file (the estimate has passed set_payload's validation
+        against it already: core.payload_estimate); without one, the identified modes
+        themselves (a rig unlike its file: the joints or the leg stiffness the estimate needs
+        are off, the modes are not); refused if neither builds a law."""
         payload = run.payload
-        if payload is not None:
-            try:
-                validate_payload(payload.mass, payload.center_of_mass, payload.inertia,
-                                 self._rig)
-            except RigError as error:
-                payload, run.payload = None, None
-                run.payload_refusal = f'payload rejected: {error}'
-                run.message += f'; {run.payload_refusal}'
         if run.output_file:
             try:
                 save_identification(run.output_file, identification_document(

@@ -26,7 +26,7 @@ from iso_bags.analysis import CLOSED_LOOP_BAND_HZ, OPEN_LOOP_BAND_HZ, h1_estimat
 from iso_controller.core.control_law import FilterSpec, filter_response
 from iso_controller.core.design import transmissibility_isotropic
 from iso_controller.core.frf_plan import magnitude_random_error
-from iso_controller.core.identify import identify_mode
+from iso_controller.core.identify import identify_mode, modal_projection
 
 __all__ = ['Design', 'SampleWindow', 'ModeEstimate', 'WindowEstimate', 'estimate_window',
            'grid_db', 'design_db', 'deviations', 'drifted', 'FIGURES']
@@ -51,6 +51,17 @@ class Design:
     c_over_k: float                # s
     base_to_modal: np.ndarray      # (6, 6): d = base_to_modal a_base
     payload_to_modal: np.ndarray   # (6, 6): q = payload_to_modal q_dd
+
+    @classmethod
+    def of(cls, model, settings, revision: int = 0) -> 'Design':
+        """The design of a law built with `settings` on `model` (a MechanismModel), as
+        the controller publishes it: for offline estimates."""
+        projection = modal_projection(model)
+        return cls(revision, settings.mode, settings.eta, settings.corner_frequency_hz,
+                   settings.damping_ratio, settings.sample_rate_hz,
+                   float(settings.force_limit_n), settings.filters(),
+                   np.asarray(model.natural_frequencies_hz, dtype=float), model.c_over_k,
+                   projection.base, projection.payload)
 
     @property
     def omega(self) -> np.ndarray:

@@ -169,8 +169,8 @@ def run_identification(args, sim_rig, controller_rig, workdir: Path, bag_dir: Pa
                                         truth.natural_frequencies_hz)
     progress('  mode shapes: MAC (a pair: its plane\'s agreement) against the simulated '
              'rig ' + ', '.join(f'{v:.5f}' for v in agreement))
-    if not document.get('passed', {}).get('payload', 'mass' in document):
-        progress(f"  payload refused, the modes kept: {document.get('payload_refusal', '')}")
+    if not document['passed']['payload']:
+        progress(f"  payload refused, the modes kept: {document['payload_refusal']}")
         return document
     progress(f"  mass {document['mass']:.4f} +- {document['mass_std']:.2g} kg (simulated "
              f'{sim_rig.mass:.4f}); centre of mass '

@@ -32,8 +32,8 @@ from .frequency import modal_excitation
 __all__ = ['ModeIdentification', 'SecondOrderFit', 'fit_second_order', 'identify_mode',
            'ModalProjection', 'modal_projection', 'periodic_modal_transmissibility',
            'periodic_settling_error',
-           'ModesIdentification', 'identify_modes', 'isotropy_spread', 'modal_sweep',
-           'SWEEP_END_HZ']
+           'ModesIdentification', 'identify_modes', 'isotropy_spread', 'modal_direction',
+           'modal_random', 'modal_sweep', 'SWEEP_END_HZ']
 
 #: Upper end of the identification sweep, Hz: above the default rig's highest mode (115 Hz).
 SWEEP_END_HZ = 250.0
@@ -65,15 +65,33 @@ def modal_projection(model) -> ModalProjection:
     return ModalProjection(base=phi_inv @ model.T, payload=phi_inv)
 
 
+def modal_direction(model, peak: float = 0.05) -> np.ndarray:
+    """(6,) the base direction that moves every mode with the same modal amplitude
+    (modal_excitation times ones), scaled so that its largest axis is `peak` (SI)."""
+    direction = modal_excitation(model) @ np.ones(6)
+    return peak * direction / np.abs(direction).max()
+
+
 def modal_sweep(model, period_s: float, end_hz: float = SWEEP_END_HZ,
                 peak: float = 0.05) -> dict:
     """{axis: AxisExcitation}: a repeating sweep 0..end_hz (period period_s) along the base
     direction that excites every mode with the same modal amplitude; `peak` is the largest
     axis amplitude (SI). Whole periods of it are what periodic_modal_transmissibility takes."""
-    direction = modal_excitation(model) @ np.ones(6)
-    direction = peak * direction / np.abs(direction).max()
+    direction = modal_direction(model, peak)
     return {axis: AxisExcitation('sweep', float(direction[i]), start_hz=0.0, end_hz=end_hz,
                                  duration_s=period_s) for i, axis in enumerate(AXES)}
+
+
+def modal_random(model, peak: float = 0.05, start_hz: float = 0.0, end_hz: float = 200.0,
+                 first_seed: int = 1) -> dict:
+    """{axis: AxisExcitation}: band-limited random base motion, independent on every axis
+    (seeds first_seed, first_seed + 1, ...), each axis as large as modal_direction says, so
+    that every mode moves: a floor for the Welch estimates of a running loop (iso_monitor,
+    iso_analyze), where the sweep is for the exact periodic ones."""
+    direction = np.abs(modal_direction(model, peak))
+    return {axis: AxisExcitation('random', float(direction[i]), start_hz=start_hz,
+                                 end_hz=end_hz, seed=first_seed + i)
+            for i, axis in enumerate(AXES)}
 
 
 @dataclasses.dataclass(frozen=True)

@@ -39,9 +39,9 @@ The fit (docs/identification.md):
 With base motion, r = H f + G a: the base acceleration a (at the rig-frame origin) drives
 the legs through the same modes, G(s) = -(k + c s) Psi diag(1 / (s^2 + 2 zeta w s + w^2))
 Phi^-1 T, the same poles with other residues. Left out, it is a force the fit does not see
-(low coherence, biased residues). Given the base accelerometers, the six base channels are
-six more inputs of the model: their residues are fitted beside the legs' and set aside, and
-the poles and the leg residues come out as with a still base.
+(low coherence, biased residues). Given the base accelerometers, their independent channels
+(base_input) are more inputs of the model: their residues are fitted beside the legs' and
+set aside, and the poles and the leg residues come out as with a still base.
 
 A nonparametric estimate is kept beside it for the plot and the coherence gate: the H1
 estimate S_ru S_uu^-1 over Hann-windowed segments, and each leg's multiple coherence.
